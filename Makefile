@@ -1,0 +1,26 @@
+# Two commands for a fresh machine: `make run` (the default scene on 2 ranks) and
+# `make test` (the whole test suite, serial and under mpiexec -n 2).  Both set up first.
+PY := .venv/bin/python
+NP ?= 2
+STAMP := .venv/.clot_petsc-built
+SOURCES := $(wildcard csrc/*.pyx) setup.py pyproject.toml run/setup.sh
+
+.PHONY: setup run test bench clean
+
+$(STAMP): $(SOURCES)
+	bash run/setup.sh
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+run: $(STAMP)
+	run/mpiexec -n $(NP) $(PY) -m clot_petsc run $(ARGS)
+
+test: $(STAMP)
+	$(PY) -m pytest -q tests
+
+bench: $(STAMP)
+	$(PY) bench/fluid_step.py
+
+clean:
+	rm -rf build .venv src/*.egg-info src/clot_petsc/_*.so src/clot_petsc/_*.c csrc/*.c

@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# One-time set-up of a fresh Debian 12/13 machine: system packages, a virtual environment
+# that sees Debian's PETSc stack, and clot_petsc built into it.  Idempotent.
+#
+# PETSc, petsc4py, mpi4py, h5py and numpy come from Debian and are built against each
+# other, so the venv is made from /usr/bin/python3 with --system-site-packages and none of
+# them is ever pip-installed into it (that would break the ABI).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PY=/usr/bin/python3
+pkgs=(python3-petsc4py python3-mpi4py python3-h5py-mpi python3-numpy python3-scipy
+      python3-matplotlib python3-pytest python3-venv python3-dev cython3 libpetsc-real-dev
+      build-essential)
+missing=()
+for p in "${pkgs[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup: installing Debian packages: ${missing[*]}"
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}" >/dev/null
+fi
+
+if [ ! -x .venv/bin/python ]; then
+  echo "setup: creating .venv from $PY (with system site packages)"
+  $PY -m venv --system-site-packages .venv
+fi
+echo "setup: building clot_petsc and its Cython kernels"
+.venv/bin/python -m pip install -q --no-build-isolation --no-deps -e . 
+.venv/bin/python -c "import clot_petsc, clot_petsc._advection; print('setup: clot_petsc', clot_petsc.__version__, 'ready in .venv')"
