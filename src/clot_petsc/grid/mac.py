@@ -146,8 +146,18 @@ class MACGrid:
         return v
 
     def owned_array(self, vec):
-        """Writable ``[j, i]`` view of a global vector's owned values."""
+        """Writable ``[j, i]`` view of a global vector's owned values.
+
+        Writing through it does not tell PETSc that the vector changed: its cached norms
+        stay stale (a KSP then sees the old ``||b||``).  Call :meth:`modified` after writing.
+        """
         return vec.getArray().reshape(self.owned.shape)
+
+    @staticmethod
+    def modified(*vecs):
+        """Mark vectors written through :meth:`owned_array` as changed (drops cached norms)."""
+        for v in vecs:
+            v.stateIncrease()
 
     def local_array(self, vec, out=None):
         """Ghosted ``[j, i]`` copy of a global vector (interior ghosts filled by MPI).
@@ -176,11 +186,13 @@ class MACGrid:
         self.owned_array(vec)[...] = func(X, Y)
         if field == "v":  # the dummy upper-wall row stays zero
             self.zero_dummy_v(vec)
+        vec.stateIncrease()
 
     def zero_dummy_v(self, vec):
         """Set the dummy v row (upper wall, j = ny - 1) to zero if this rank owns it."""
         if self.owned.ye == self.ny:
             self.owned_array(vec)[-1, :] = 0.0
+            vec.stateIncrease()
 
     def __repr__(self):
         return (f"MACGrid(lx={self.lx}, ly={self.ly}, nx={self.nx}, ny={self.ny}, "

@@ -1,0 +1,1 @@
+"""Incompressible Navier--Stokes in the channel: operators, boundary data, solvers, stepper."""

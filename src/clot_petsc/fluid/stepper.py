@@ -1,0 +1,193 @@
+"""The projection time step of the channel flow (thesis section 3.1.1, MODEL.md section 2).
+
+Two schemes, chosen by ``time.scheme``:
+
+``chorin`` (thesis, first order)
+    (1) U* = U^n + dt (-N(U^n) + A(t^n) e_x + f^n)
+    (2) (I - dt/Re Lap) U** = U*                    implicit viscosity
+    (3) -Lap p~ = -div U** / dt                      projection
+    (4) U^{n+1} = U** - dt grad p~
+``ab2cn`` (second order)
+    Adams--Bashforth 2 for N, Crank--Nicolson for viscosity, body forces at t^{n+1/2},
+    incremental pressure correction: the old gradient enters (1), p^{n+1/2} = p^{n-1/2} + phi.
+
+``f`` is the body-force slot (the immersed boundary adds its force there).  Every sub-step
+is a PETSc log stage, so ``-log_view`` shows where the time goes.  Nothing is built inside
+:meth:`Stepper.step`: matrices, factorisations, KSPs and vectors are made in ``__init__``.
+"""
+from __future__ import annotations
+
+import numpy as np
+from petsc4py import PETSc
+
+from .._advection import advection
+from ..errors import SceneError
+from . import operators as ops
+from .ghosts import fill_u, fill_v
+from .solvers import make_ksp, solve
+
+SCHEMES = ("chorin", "ab2cn")
+
+_STAGES = {}
+
+
+def stage(name):
+    """A PETSc log stage, registered once per process."""
+    if name not in _STAGES:
+        _STAGES[name] = PETSc.Log.Stage(name)
+    return _STAGES[name]
+
+
+class Stepper:
+    """Advance u, v, p~ on a :class:`~clot_petsc.grid.MACGrid` by one time step.
+
+    Parameters
+    ----------
+    grid : MACGrid
+    Re, dt : float
+    inflow : object
+        ``inflow(t, y)`` gives u at x = 0, ``inflow.driving(t)`` the imposed-gradient force.
+    scheme : {'chorin', 'ab2cn'}
+    upwind : float
+        Donor-cell blend of the advection terms (0 = central).
+    pressure_solver, velocity_solver : str
+        Solver families (see :mod:`.solvers`).
+    rtol : float
+        Relative tolerance of iterative solvers.
+    """
+
+    def __init__(self, grid, Re, dt, inflow, scheme="chorin", upwind=0.0,
+                 pressure_solver="fft", velocity_solver="fft", rtol=1e-10):
+        if scheme not in SCHEMES:
+            raise SceneError(f"time.scheme: unknown {scheme!r}; allowed: {', '.join(SCHEMES)}")
+        self.grid, self.Re, self.dt = grid, float(Re), float(dt)
+        self.inflow, self.scheme, self.upwind = inflow, scheme, float(upwind)
+        self.theta = 1.0 if scheme == "chorin" else 0.5
+        g = grid
+        nu_dt = self.theta * self.dt / self.Re
+        # --- operators (assembled once)
+        self.op_u = ops.laplacian_u(g, 1.0, -nu_dt, weighted=True)
+        self.op_v = ops.laplacian_v(g, 1.0, -nu_dt, dummy_diag=1.0)
+        self.op_p = ops.neg_laplacian_p(g)
+        self.Mu, self.Mv = ops.assemble(g, self.op_u), ops.assemble(g, self.op_v)
+        self.Lp = ops.assemble(g, self.op_p)
+        self.Gx, self.Gy = ops.gradient(g)
+        self.Du, self.Dv = ops.divergence(g)
+        if self.theta < 1.0:  # explicit half of Crank--Nicolson needs Lap on U^n
+            self.Lu0 = ops.assemble(g, ops.laplacian_u(g))
+            self.Lv0 = ops.assemble(g, ops.laplacian_v(g))
+        self.ksp_u = make_ksp(g, self.Mu, self.op_u, "velocity_", velocity_solver, rtol)
+        self.ksp_v = make_ksp(g, self.Mv, self.op_v, "velocity_", velocity_solver, rtol)
+        self.ksp_p = make_ksp(g, self.Lp, self.op_p, "pressure_", pressure_solver, rtol)
+        # --- state and work vectors (made once)
+        self.u, self.v, self.p = g.create_vec(), g.create_vec(), g.create_vec()
+        self.fu, self.fv = g.create_vec(), g.create_vec()  # body force slot
+        self._ru, self._rv, self._rp = g.create_vec(), g.create_vec(), g.create_vec()
+        self._phi, self._w = g.create_vec(), g.create_vec()
+        self._Nu_old = self._Nv_old = None
+        self._uloc, self._vloc = g.da.createLocalVec(), g.da.createLocalVec()
+        o = g.owned
+        J, I = g.owned_indices()
+        self._wu = ops.u_weight(g.nx)[I]
+        self._yu_ghost = (np.arange(g.ghosted.ys, g.ghosted.ye) + 0.5) * g.hy
+        self._yu = self._yu_ghost[o.ys - g.ghosted.ys:o.ye - g.ghosted.ys]
+        self._vdummy = (o.ye - o.ys - 1) if o.ye == g.ny else -1
+        self.t = 0.0
+        self.step_count = 0
+        self.iterations = {"u": 0, "v": 0, "p": 0}
+
+    # ------------------------------------------------------------------ helpers
+    def local_velocity(self, t=None):
+        """Ghosted local u, v arrays with every ghost filled (boundary data at ``t``)."""
+        g = self.grid
+        t = self.t if t is None else t
+        U = g.local_array(self.u, self._uloc)
+        V = g.local_array(self.v, self._vloc)
+        fill_u(g, U, self.inflow(t, self._yu_ghost))
+        fill_v(g, V)
+        return U, V
+
+    def _advection(self):
+        g = self.grid
+        U, V = self.local_velocity()
+        Nu = np.empty(g.owned.shape)
+        Nv = np.empty(g.owned.shape)
+        o, gh = g.owned, g.ghosted
+        advection(U, V, Nu, Nv, o.xs - gh.xs, o.ys - gh.ys, g.hx, g.hy, self.upwind,
+                  self._vdummy)
+        return Nu, Nv
+
+    def divergence(self, u=None, v=None, t=None):
+        """Discrete divergence at cell centres (owned ``[j, i]`` array) incl. inflow."""
+        g = self.grid
+        u = self.u if u is None else u
+        v = self.v if v is None else v
+        t = self.t if t is None else t
+        d = self._rp
+        self.Du.mult(u, d)
+        self.Dv.multAdd(v, d, d)
+        arr = g.owned_array(d).copy()
+        if g.owned.xs == 0:  # the inflow face's prescribed u
+            arr[:, 0] -= self.inflow(t, self._yu) / g.hx
+        return arr
+
+    # ------------------------------------------------------------------ the step
+    def step(self, force=None):
+        """Advance one step.  ``force(t, fu_vec, fv_vec)``, if given, fills the body force."""
+        g, dt = self.grid, self.dt
+        t0, t1 = self.t, self.t + dt
+        tf = t0 if self.theta == 1.0 else t0 + 0.5 * dt
+        with stage("advection"):
+            Nu, Nv = self._advection()
+            if self.theta < 1.0 and self._Nu_old is not None:
+                NuS, NvS = 1.5 * Nu - 0.5 * self._Nu_old, 1.5 * Nv - 0.5 * self._Nv_old
+            else:
+                NuS, NvS = Nu, Nv
+            self._Nu_old, self._Nv_old = Nu, Nv
+            if force is not None:
+                force(tf, self.fu, self.fv)
+                g.modified(self.fu, self.fv)
+            ru, rv = g.owned_array(self._ru), g.owned_array(self._rv)
+            ru[...] = g.owned_array(self.u) + dt * (self.inflow.driving(tf) - NuS
+                                                    + g.owned_array(self.fu))
+            rv[...] = g.owned_array(self.v) + dt * (g.owned_array(self.fv) - NvS)
+            if self.theta < 1.0:
+                # incremental pressure: old gradient; explicit half of the viscosity
+                self.Gx.mult(self.p, self._w)
+                ru -= dt * g.owned_array(self._w)
+                self.Gy.mult(self.p, self._w)
+                rv -= dt * g.owned_array(self._w)
+                c = (1.0 - self.theta) * dt / self.Re
+                self.Lu0.mult(self.u, self._w)
+                ru += c * g.owned_array(self._w)
+                if g.owned.xs == 0:
+                    ru[:, 0] += c * self.inflow(t0, self._yu) / g.hx ** 2
+                self.Lv0.mult(self.v, self._w)
+                rv += c * g.owned_array(self._w)
+            # implicit inflow value at t^{n+1}, then the symmetrising row weight
+            c1 = self.theta * dt / self.Re
+            if g.owned.xs == 0:
+                ru[:, 0] += c1 * self.inflow(t1, self._yu) / g.hx ** 2
+            ru *= self._wu
+            if self._vdummy >= 0:
+                rv[self._vdummy] = 0.0
+            g.modified(self._ru, self._rv)
+        with stage("velocity solve"):
+            self.iterations["u"] = solve(self.ksp_u, self._ru, self.u, "u velocity", self.step_count)
+            self.iterations["v"] = solve(self.ksp_v, self._rv, self.v, "v velocity", self.step_count)
+        with stage("pressure solve"):
+            rp = g.owned_array(self._rp)
+            rp[...] = -self.divergence(t=t1) / dt
+            g.modified(self._rp)
+            self.iterations["p"] = solve(self.ksp_p, self._rp, self._phi, "pressure", self.step_count)
+        with stage("correction"):
+            self.Gx.mult(self._phi, self._w)
+            self.u.axpy(-dt, self._w)
+            self.Gy.mult(self._phi, self._w)
+            self.v.axpy(-dt, self._w)
+            if self.theta == 1.0:
+                self._phi.copy(self.p)
+            else:
+                self.p.axpy(1.0, self._phi)
+        self.t = t1
+        self.step_count += 1
