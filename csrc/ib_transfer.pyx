@@ -1,0 +1,321 @@
+# cython: language_level=3
+"""Immersed-boundary force spreading and velocity interpolation on the MAC grid.
+
+Why Cython: every step visits each marker's 2 x npts^2 face neighbours twice; numpy
+fancy indexing would build (n, npts, npts) temporaries and an ``np.add.at`` scatter.
+
+Layout (clot_petsc.grid.mac): arrays are the GHOSTED local arrays of the DMDA, indexed
+``[jl, il]``, where local (il, jl) is global (gxs + il, gys + jl).  The u face of global
+cell (i, j) sits at ((i + 1) hx, (j + 1/2) hy), the v face at ((i + 1/2) hx, (j + 1) hy).
+So, for a marker at (x, y), the u-face weight of global point (i, j) is
+phi(x/hx - 1 - i) phi(y/hy - 1/2 - j), and the v-face weight phi(x/hx - 1/2 - i)
+phi(y/hy - 1 - j).
+
+Subsets of markers (those one MPI rank owns) are handled by the caller passing the subset
+arrays (``X[mask]``); the kernels themselves know nothing about ranks.
+
+The kernel ids below must equal ``Kernel.kid`` in clot_petsc.ib.kernels (a test checks).
+``noexcept`` needs Cython >= 0.29.31 (accepted and ignored there, required for speed in 3).
+"""
+import numpy as np
+from libc.math cimport sqrt, cos, fabs, floor, ceil
+
+cdef enum:
+    HAT2 = 1
+    ROMA3 = 2
+    PESKIN4 = 3
+    COSINE4 = 4
+    PESKIN6 = 5
+    MAXPTS = 6
+
+KERNEL_IDS = {"hat2": HAT2, "roma3": ROMA3, "peskin4": PESKIN4, "cosine4": COSINE4,
+              "peskin6": PESKIN6}
+
+cdef double PI = 3.14159265358979323846
+cdef double K6 = 59.0 / 60.0 - sqrt(29.0) / 20.0
+# |s| beyond this cannot be a grid index; it also catches inf and NaN before the cast
+cdef double SMAX = 1.0e9
+
+
+# ---------------------------------------------------------------------------- phi
+cdef inline double phi_hat2(double r) noexcept nogil:
+    r = fabs(r)
+    return 1.0 - r if r < 1.0 else 0.0
+
+
+cdef inline double phi_roma3(double r) noexcept nogil:
+    cdef double q
+    r = fabs(r)
+    if r <= 0.5:
+        return (1.0 + sqrt(1.0 - 3.0 * r * r)) / 3.0
+    if r < 1.5:
+        q = 1.0 - r
+        return (5.0 - 3.0 * r - sqrt(1.0 - 3.0 * q * q)) / 6.0
+    return 0.0
+
+
+cdef inline double phi_peskin4(double r) noexcept nogil:
+    r = fabs(r)
+    if r <= 1.0:
+        return (3.0 - 2.0 * r + sqrt(1.0 + 4.0 * r - 4.0 * r * r)) * 0.125
+    if r < 2.0:
+        return (5.0 - 2.0 * r - sqrt(-7.0 + 12.0 * r - 4.0 * r * r)) * 0.125
+    return 0.0
+
+
+cdef inline double phi_cosine4(double r) noexcept nogil:
+    r = fabs(r)
+    if r < 2.0:
+        return 0.25 * (1.0 + cos(0.5 * PI * r))
+    return 0.0
+
+
+cdef double phi_peskin6(double r) noexcept nogil:
+    # see clot_petsc.ib.kernels.phi_peskin6 / _peskin6_left for the derivation
+    cdef double m, t, t2, t3, beta, gamma, d, sq, a, K = K6
+    cdef int mi
+    if r <= -3.0 or r >= 3.0:
+        return 0.0
+    m = ceil(r) - 1.0
+    t = r - m
+    t2 = t * t
+    t3 = t2 * t
+    beta = 9.0 / 4.0 - 1.5 * (K + t2) + (22.0 / 3.0 - 7.0 * K) * t - (7.0 / 3.0) * t3
+    gamma = (t2 * (161.0 / 288.0 - 59.0 / 48.0 * K + 5.0 / 8.0 * K * K)
+             + t2 * t2 * (-109.0 / 288.0 + 5.0 / 12.0 * K) + (5.0 / 72.0) * t3 * t3)
+    d = beta * beta - 112.0 * gamma
+    sq = sqrt(d) if d > 0.0 else 0.0
+    if beta > 0.0:
+        a = -2.0 * gamma / (beta + sq)
+    else:
+        a = (sq - beta) / 56.0
+    mi = <int>(-m)
+    if mi == 3:
+        return a
+    if mi == 2:
+        return a * -3.0 + K * t / 4.0 + K / 8.0 + t3 / 12.0 + t2 / 8.0 - t / 12.0 - 1.0 / 16.0
+    if mi == 1:
+        return a * 2.0 - K * t / 2.0 - t3 / 6.0 + 2.0 * t / 3.0 + 0.25
+    if mi == 0:
+        return a * 2.0 - K / 4.0 - t2 / 4.0 + 5.0 / 8.0
+    if mi == -1:
+        return a * -3.0 + K * t / 2.0 + t3 / 6.0 - 2.0 * t / 3.0 + 0.25
+    return a - K * t / 4.0 + K / 8.0 - t3 / 12.0 + t2 / 8.0 + t / 12.0 - 1.0 / 16.0
+
+
+cdef inline double phi_of(int kid, double r) noexcept nogil:
+    if kid == PESKIN4:
+        return phi_peskin4(r)
+    if kid == COSINE4:
+        return phi_cosine4(r)
+    if kid == ROMA3:
+        return phi_roma3(r)
+    if kid == HAT2:
+        return phi_hat2(r)
+    return phi_peskin6(r)
+
+
+cdef int kernel_size(int kid, double* half, Py_ssize_t* npts) except -1:
+    """Support half-width and point count of a kernel; ValueError for an unknown id."""
+    if kid == HAT2:
+        half[0], npts[0] = 1.0, 2
+    elif kid == ROMA3:
+        half[0], npts[0] = 1.5, 3
+    elif kid == PESKIN4 or kid == COSINE4:
+        half[0], npts[0] = 2.0, 4
+    elif kid == PESKIN6:
+        half[0], npts[0] = 3.0, 6
+    else:
+        raise ValueError(f"unknown kernel id {kid}; known: {KERNEL_IDS}")
+    return 0
+
+
+cdef inline int stencil(int kid, double half, Py_ssize_t npts, double s, Py_ssize_t g0,
+                        Py_ssize_t glen, double* w, Py_ssize_t* lo) noexcept nogil:
+    """Weights w[m] = phi(s - (i0 + m)) and local start lo = i0 - g0; 1 if outside.
+
+    s is the marker's continuous index on the face lattice; i0 = floor(s - half) + 1 is
+    the first point with |s - i| < half, so npts points cover the support.
+    """
+    cdef Py_ssize_t i0, m
+    if not (fabs(s) < SMAX):
+        return 1
+    i0 = <Py_ssize_t>floor(s - half) + 1
+    lo[0] = i0 - g0
+    if lo[0] < 0 or lo[0] + npts > glen:
+        return 1
+    for m in range(npts):
+        w[m] = phi_of(kid, s - <double>(i0 + m))
+    return 0
+
+
+cdef check_shapes(X, F, A, B, name):
+    if X.shape[1] != 2 or F.shape[0] != X.shape[0] or F.shape[1] != 2:
+        raise ValueError(f"{name}: marker arrays must be (n, 2), got X {tuple(X.shape)[:2]}"
+                         f", second {tuple(F.shape)[:2]}")
+    if A.shape[0] != B.shape[0] or A.shape[1] != B.shape[1]:
+        raise ValueError(f"{name}: u and v local arrays differ in shape")
+
+
+cdef outside_error(name, const double[:, ::1] X, Py_ssize_t k, Py_ssize_t gxs,
+                   Py_ssize_t gys, A):
+    raise ValueError(
+        f"{name}: support of marker {k} at ({X[k, 0]!r}, {X[k, 1]!r}) leaves the local "
+        f"array (global x index {gxs}..{gxs + A.shape[1] - 1}, "
+        f"y index {gys}..{gys + A.shape[0] - 1})")
+
+
+# ---------------------------------------------------------------------------- public
+def phi(const double[::1] r, int kernel_id):
+    """Evaluate kernel ``kernel_id`` at every r (the C code, for tests); returns ndarray."""
+    cdef double half = 0.0
+    cdef Py_ssize_t npts = 0, k, n = r.shape[0]
+    kernel_size(kernel_id, &half, &npts)
+    out = np.empty(n, dtype=np.float64)
+    cdef double[::1] o = out
+    with nogil:
+        for k in range(n):
+            o[k] = phi_of(kernel_id, r[k])
+    return out
+
+
+def spread(const double[:, ::1] X, const double[:, ::1] F, double[:, ::1] FU,
+           double[:, ::1] FV, Py_ssize_t gxs, Py_ssize_t gys, double hx, double hy,
+           int kernel_id):
+    """Add the markers' forces, times the discrete delta, to the face force densities.
+
+    ``FU[j, i] += sum_k F[k, 0] phi(.) phi(.) / (hx hy)`` over the u faces around each
+    marker, and likewise F[k, 1] into FV on the v faces.
+
+    Parameters
+    ----------
+    X, F : (n, 2) float64
+        Marker positions and forces (only the markers to spread: the caller's subset).
+    FU, FV : (gy, gx) float64
+        Ghosted local u- and v-face arrays, added to (not zeroed here).
+    gxs, gys : int
+        Global indices of local point [0, 0] (the ghosted extent's start).
+    hx, hy : float
+        Cell sizes.
+    kernel_id : int
+        ``Kernel.kid`` of clot_petsc.ib.kernels.
+
+    Raises
+    ------
+    ValueError
+        Bad shapes, unknown kernel, or a marker whose support leaves the local arrays
+        (markers before it have already been spread).
+    """
+    cdef double half = 0.0, sx, sy, fk, fj, inv = 1.0 / (hx * hy)
+    cdef Py_ssize_t npts = 0, n = X.shape[0], gy = FU.shape[0], gx = FU.shape[1]
+    cdef Py_ssize_t k, a, b, il = 0, jl = 0, bad = -1
+    cdef double wx[MAXPTS]
+    cdef double wy[MAXPTS]
+    check_shapes(X, F, FU, FV, "spread")
+    kernel_size(kernel_id, &half, &npts)
+    with nogil:
+        for k in range(n):
+            sx = X[k, 0] / hx
+            sy = X[k, 1] / hy
+            # u faces: x = (i + 1) hx, y = (j + 1/2) hy
+            if (stencil(kernel_id, half, npts, sx - 1.0, gxs, gx, wx, &il)
+                    or stencil(kernel_id, half, npts, sy - 0.5, gys, gy, wy, &jl)):
+                bad = k
+                break
+            fk = F[k, 0] * inv
+            for b in range(npts):
+                fj = fk * wy[b]
+                for a in range(npts):
+                    FU[jl + b, il + a] += fj * wx[a]
+            # v faces: x = (i + 1/2) hx, y = (j + 1) hy
+            if (stencil(kernel_id, half, npts, sx - 0.5, gxs, gx, wx, &il)
+                    or stencil(kernel_id, half, npts, sy - 1.0, gys, gy, wy, &jl)):
+                bad = k
+                break
+            fk = F[k, 1] * inv
+            for b in range(npts):
+                fj = fk * wy[b]
+                for a in range(npts):
+                    FV[jl + b, il + a] += fj * wx[a]
+    if bad >= 0:
+        outside_error("spread", X, bad, gxs, gys, FU)
+
+
+cdef interp(const double[:, ::1] UL, const double[:, ::1] VL, const double[:, ::1] X,
+            double[:, ::1] out, Py_ssize_t gxs, Py_ssize_t gys, double hx, double hy,
+            int kernel_id, name):
+    cdef double half = 0.0, sx, sy, acc, row
+    cdef Py_ssize_t npts = 0, n = X.shape[0], gy = UL.shape[0], gx = UL.shape[1]
+    cdef Py_ssize_t k, a, b, il = 0, jl = 0, bad = -1
+    cdef double wx[MAXPTS]
+    cdef double wy[MAXPTS]
+    check_shapes(X, out, UL, VL, name)
+    kernel_size(kernel_id, &half, &npts)
+    with nogil:
+        for k in range(n):
+            sx = X[k, 0] / hx
+            sy = X[k, 1] / hy
+            if (stencil(kernel_id, half, npts, sx - 1.0, gxs, gx, wx, &il)
+                    or stencil(kernel_id, half, npts, sy - 0.5, gys, gy, wy, &jl)):
+                bad = k
+                break
+            acc = 0.0
+            for b in range(npts):
+                row = 0.0
+                for a in range(npts):
+                    row = row + UL[jl + b, il + a] * wx[a]
+                acc = acc + row * wy[b]
+            out[k, 0] = acc
+            if (stencil(kernel_id, half, npts, sx - 0.5, gxs, gx, wx, &il)
+                    or stencil(kernel_id, half, npts, sy - 1.0, gys, gy, wy, &jl)):
+                bad = k
+                break
+            acc = 0.0
+            for b in range(npts):
+                row = 0.0
+                for a in range(npts):
+                    row = row + VL[jl + b, il + a] * wx[a]
+                acc = acc + row * wy[b]
+            out[k, 1] = acc
+    if bad >= 0:
+        outside_error(name, X, bad, gxs, gys, UL)
+
+
+def interpolate(const double[:, ::1] UL, const double[:, ::1] VL, const double[:, ::1] X,
+                double[:, ::1] out, Py_ssize_t gxs, Py_ssize_t gys, double hx, double hy,
+                int kernel_id):
+    """Interpolate face velocities to markers with the delta kernel (adjoint of spread).
+
+    ``out[k, 0] = sum UL[j, i] phi(.) phi(.)`` over the u faces around marker k (no
+    1/(hx hy): the weights sum to one), ``out[k, 1]`` likewise from VL on the v faces.
+    With the same kernel, sum(FU * UL + FV * VL) hx hy == sum_k F_k . out_k.
+
+    Parameters
+    ----------
+    UL, VL : (gy, gx) float64
+        Ghosted local u and v, ghost values (MPI and boundary) already filled.
+    X : (n, 2) float64
+        Marker positions (the caller's subset).
+    out : (n, 2) float64
+        Overwritten with the marker velocities.
+    gxs, gys, hx, hy, kernel_id
+        As for :func:`spread`.
+
+    Raises
+    ------
+    ValueError
+        Bad shapes, unknown kernel, or a marker whose support leaves the local arrays.
+    """
+    interp(UL, VL, X, out, gxs, gys, hx, hy, kernel_id, "interpolate")
+
+
+def interpolate_bilinear(const double[:, ::1] UL, const double[:, ::1] VL,
+                         const double[:, ::1] X, double[:, ::1] out, Py_ssize_t gxs,
+                         Py_ssize_t gys, double hx, double hy):
+    """The thesis's interpolation: bilinear from the 4 surrounding u (v) faces.
+
+    The tensor product of hat functions (1 - |r|) is exactly the bilinear interpolant of
+    the four faces around the marker, so this is :func:`interpolate` with the hat kernel
+    (whatever kernel spreads the force).  Arguments as for :func:`interpolate`.
+    """
+    interp(UL, VL, X, out, gxs, gys, hx, hy, HAT2, "interpolate_bilinear")

@@ -1,0 +1,171 @@
+"""Command line: ``python -m clot_petsc <verb> ...`` (run, check, scenes, info).
+
+PETSc options (single dash, e.g. ``-pressure_ksp_type cg -log_view``) may appear anywhere
+after the verb; they are handed to PETSc before petsc4py.PETSc is imported.  Scene
+overrides are ``section.key=value``.
+
+Errors: a bad scene or command line prints one line and exits with status 2 before any
+output is written; a run that blows up prints where and exits with 1; any other exception
+on any rank aborts the whole MPI job (no hung mpiexec).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .errors import SceneError, SimulationError
+
+VERBS = ("run", "check", "scenes", "info")
+
+
+def split_petsc_args(tokens):
+    """Separate PETSc options (``-opt [value]``) from our own arguments."""
+    ours, petsc = [], []
+    it = iter(range(len(tokens)))
+    i = 0
+    while i < len(tokens):
+        tok = tokens[i]
+        if tok.startswith("-") and not tok.startswith("--") and len(tok) > 1 \
+                and not _is_number(tok):
+            petsc.append(tok)
+            nxt = tokens[i + 1] if i + 1 < len(tokens) else None
+            if nxt is not None and (not nxt.startswith("-") or _is_number(nxt)) \
+                    and "=" not in nxt:
+                petsc.append(nxt)
+                i += 1
+        else:
+            ours.append(tok)
+        i += 1
+    del it
+    return ours, petsc
+
+
+def _is_number(tok):
+    try:
+        float(tok)
+        return True
+    except ValueError:
+        return False
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="python -m clot_petsc",
+                                description="Blood clot detachment simulator (PETSc/MPI).")
+    sub = p.add_subparsers(dest="verb", metavar="VERB")
+    r = sub.add_parser("run", help="run a scene (default: the built-in default scene)")
+    r.usage = "python -m clot_petsc run [SCENE] [key=value ...] [--out DIR] [--quiet] [-petsc_option ...]"
+    r.add_argument("--out", default=None, help="results directory (default: output.dir)")
+    r.add_argument("--quiet", action="store_true", help="no progress lines")
+    c = sub.add_parser("check", help="validate a scene and print it resolved; runs nothing")
+    c.usage = "python -m clot_petsc check [SCENE] [key=value ...]"
+    sub.add_parser("scenes", help="list the built-in scenes")
+    sub.add_parser("info", help="versions of PETSc, petsc4py, MPI, hypre, h5py; ranks")
+    return p
+
+
+DEFAULT_SCENE = "channel"
+
+
+def _positionals(args, extra):
+    """SCENE (the one token without '=') and the key=value overrides, in any order.
+
+    argparse cannot mix optional flags between two variable-length positionals, so run and
+    check declare none and take them from what the parser left over.
+    """
+    args.scene, args.overrides = None, []
+    for tok in extra:
+        if tok.startswith("--"):
+            raise SceneError(f"unknown option {tok!r}; see `python -m clot_petsc "
+                             f"{args.verb} --help`")
+        if "=" in tok:
+            args.overrides.append(tok)
+        elif args.scene is None:
+            args.scene = tok
+        else:
+            raise SceneError(f"two scenes given ({args.scene!r} and {tok!r}); give one")
+    return args
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    ours, petsc = split_petsc_args(argv)
+    args, extra = build_parser().parse_known_args(ours)
+    if args.verb is None:
+        build_parser().print_help()
+        return 2
+    import petsc4py
+    petsc4py.init([sys.argv[0]] + petsc)
+    from mpi4py import MPI
+    rank = MPI.COMM_WORLD.Get_rank()
+    try:
+        if args.verb in ("run", "check"):
+            _positionals(args, extra)
+        elif extra:
+            raise SceneError(f"{args.verb}: unexpected arguments {' '.join(extra)}")
+        return _dispatch(args, rank)
+    except SceneError as exc:
+        if rank == 0:
+            print(f"clot_petsc: error: {exc}", file=sys.stderr)
+        return 2
+    except SimulationError as exc:
+        if rank == 0:
+            print(f"clot_petsc: run stopped: {exc}", file=sys.stderr)
+        return 1
+    except Exception:  # an error on one rank must stop them all
+        import traceback
+        traceback.print_exc()
+        sys.stderr.flush()
+        if MPI.COMM_WORLD.Get_size() > 1:
+            MPI.COMM_WORLD.Abort(1)
+        return 1
+
+
+def _dispatch(args, rank):
+    from . import scene as sc
+    from .io import console
+    if args.verb == "scenes":
+        if rank == 0:
+            for name, desc in sc.builtin_scenes():
+                print(f"{name:24s} {desc}")
+        return 0
+    if args.verb == "info":
+        return _info(rank)
+    scene = sc.resolve(args.scene or DEFAULT_SCENE, args.overrides)
+    if args.verb == "check":
+        from .checks import report
+        text = report(scene)
+        if rank == 0:
+            print(text)
+        return 0
+    console.setup(rank, quiet=args.quiet)
+    from .simulation import Simulation
+    try:
+        sim = Simulation(scene)
+    except ValueError as exc:
+        raise SceneError(str(exc)) from None
+    out = args.out or scene["output"]["dir"] or f"results/{scene['scene']['name']}"
+    summary = sim.run(out)
+    if rank == 0 and not args.quiet:
+        print(f"clot_petsc: {summary['steps']} steps to t = {summary['t']:.4f} in "
+              f"{summary['wall_seconds']:.2f} s on {summary['ranks']} rank(s); "
+              f"max |div u| = {summary['max_divergence']:.2e}; results in {out}/")
+    return 0
+
+
+def _info(rank):
+    import h5py
+    import numpy
+    import petsc4py
+    from mpi4py import MPI
+    from petsc4py import PETSc
+    if rank == 0:
+        ver = PETSc.Sys.getVersion()
+        print(f"PETSc      {'.'.join(map(str, ver))}")
+        print(f"petsc4py   {petsc4py.__version__}")
+        print(f"MPI        {MPI.Get_library_version().splitlines()[0].strip()}")
+        print(f"mpi4py     {__import__('mpi4py').__version__}")
+        print(f"hypre      {'yes' if PETSc.Sys.hasExternalPackage('hypre') else 'no'}")
+        print(f"h5py       {h5py.__version__} (parallel: {h5py.get_config().mpi})")
+        print(f"numpy      {numpy.__version__}")
+        print(f"ranks      {MPI.COMM_WORLD.Get_size()}")
+    return 0

@@ -1,0 +1,223 @@
+"""Force spreading and velocity interpolation between markers and the distributed grid.
+
+Parallel design
+---------------
+Marker arrays are *replicated*: every rank holds identical copies of all positions and
+forces.  Each marker has exactly one owner, the rank whose owned cell range contains the
+cell of the marker (x in [xs hx, xe hx) and y in [ys hy, ye hy); markers left of / below
+the domain belong to the first rank in that direction, right of / above it to the last).
+A rank spreads and interpolates only its owned markers:
+
+* spreading writes into the rank's ghosted local arrays, and ``localToGlobal`` with
+  ``ADD_VALUES`` sums the contributions that fall into neighbours' ghost layers; the
+  result differs between rank counts only by summation order (round-off);
+* interpolation reads the ghosted local velocities and an ``Allreduce(SUM)`` gives every
+  rank every marker's velocity; with one owner per marker it adds zeros only, so the
+  result is identical for every rank count.
+
+The stencil width 3 of the DMDA covers the support of every kernel for owned markers, so
+no marker needs more than one rank.
+
+Default interpolation is ``'delta'``, the same kernel as spreading: interpolation is
+then the adjoint of spreading, so the power the markers put into the fluid equals the
+power the fluid does on them (Peskin 2002, section 6); the thesis's ``'bilinear'`` is
+offered for comparison with its results.
+"""
+from __future__ import annotations
+
+import numpy as np
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from .. import _ib_transfer
+from ..errors import SceneError
+from ..grid.mac import STENCIL_WIDTH
+from .kernels import MAX_SUPPORT, get_kernel
+
+INTERPOLATIONS = ("delta", "bilinear")
+
+if MAX_SUPPORT > STENCIL_WIDTH:  # pragma: no cover - guards a future wider kernel
+    raise ImportError(f"kernel support {MAX_SUPPORT} exceeds the DMDA stencil width "
+                      f"{STENCIL_WIDTH}; owned markers would not fit a rank's ghosts")
+
+
+class Transfer:
+    """Spread marker forces to, and interpolate velocities from, a :class:`MACGrid`.
+
+    Parameters
+    ----------
+    grid : clot_petsc.grid.MACGrid
+    kernel : str, optional
+        Delta kernel for spreading (and for interpolation when ``interpolation`` is
+        ``'delta'``); see :data:`clot_petsc.ib.kernels.KERNELS`.  Default ``'peskin4'``.
+    interpolation : {'delta', 'bilinear'}, optional
+        ``'delta'`` (default): the adjoint of spreading.  ``'bilinear'``: the thesis's
+        interpolation from the four surrounding faces.
+
+    Raises
+    ------
+    SceneError
+        Unknown kernel or interpolation.
+
+    Notes
+    -----
+    Force spread onto face points outside the physical domain (beyond a wall, the inflow
+    face x = 0, or past the outflow) is dropped by PETSc, and force on the upper-wall
+    dummy v row is zeroed: a marker within ``support`` cells of a wall loses that part
+    of its force.  This is the usual near-wall behaviour of the IB method (the wall
+    takes the load); total force is conserved only for markers farther from the walls.
+    """
+
+    def __init__(self, grid, kernel="peskin4", interpolation="delta"):
+        self.grid = grid
+        self.kernel = get_kernel(kernel)
+        if interpolation not in INTERPOLATIONS:
+            raise SceneError(f"unknown interpolation {interpolation!r}; allowed: "
+                             + ", ".join(INTERPOLATIONS))
+        self.interpolation = interpolation
+        self._fu_loc = grid.da.createLocalVec()
+        self._fv_loc = grid.da.createLocalVec()
+        self._mpi = grid.comm.tompi4py()
+
+    def __repr__(self):
+        return (f"Transfer(kernel={self.kernel.name!r}, "
+                f"interpolation={self.interpolation!r}, grid={self.grid!r})")
+
+    # ------------------------------------------------------------------ ownership
+    def owned_mask(self, X):
+        """Boolean mask of the markers this rank owns.
+
+        Parameters
+        ----------
+        X : (n, 2) array_like
+            Marker positions (the replicated array, identical on every rank).
+
+        Returns
+        -------
+        (n,) bool ndarray
+            Every marker is owned by exactly one rank of ``grid.comm``.
+        """
+        X = _markers(X)
+        g, o = self.grid, self.grid.owned
+        # the cell index, clipped so that markers outside the channel have an owner too;
+        # every rank evaluates the same expression, so there is one owner even at ties
+        with np.errstate(invalid="ignore"):
+            ix = np.clip(np.floor(X[:, 0] / g.hx), 0, g.nx - 1)
+            iy = np.clip(np.floor(X[:, 1] / g.hy), 0, g.ny - 1)
+        return (ix >= o.xs) & (ix < o.xe) & (iy >= o.ys) & (iy < o.ye)
+
+    # ------------------------------------------------------------------ spreading
+    def spread(self, X, F, fu_vec, fv_vec):
+        """Spread marker forces into face force densities (global vectors).
+
+        Parameters
+        ----------
+        X, F : (n, 2) array_like
+            Replicated marker positions and forces.
+        fu_vec, fv_vec : PETSc.Vec
+            Global vectors of the grid layout; overwritten with the force density on the
+            u faces and on the v faces (dummy v row zero).
+
+        Returns
+        -------
+        fu_vec, fv_vec : PETSc.Vec
+
+        Raises
+        ------
+        ValueError
+            A marker's support leaves the ghosted grid (raised on every rank alike,
+            before any communication, because the check uses the replicated X).
+        """
+        X = _markers(X)
+        F = _markers(F, "F")
+        if F.shape != X.shape:
+            raise ValueError(f"spread: F has shape {F.shape}, X has {X.shape}")
+        self._check_inside(X, self.kernel.support, self.kernel.npoints)
+        m = self.owned_mask(X)
+        g, gh = self.grid, self.grid.ghosted
+        self._fu_loc.set(0.0)
+        self._fv_loc.set(0.0)
+        FU = self._fu_loc.getArray().reshape(gh.shape)
+        FV = self._fv_loc.getArray().reshape(gh.shape)
+        _ib_transfer.spread(X[m], F[m], FU, FV, gh.xs, gh.ys, g.hx, g.hy, self.kernel.kid)
+        add = PETSc.InsertMode.ADD_VALUES
+        for loc, vec in ((self._fu_loc, fu_vec), (self._fv_loc, fv_vec)):
+            vec.set(0.0)
+            g.da.localToGlobal(loc, vec, addv=add)  # drops points outside the domain
+        g.zero_dummy_v(fv_vec)
+        return fu_vec, fv_vec
+
+    # ------------------------------------------------------------------ interpolation
+    def interpolate(self, UL, VL, X):
+        """Velocities at all markers, on every rank.
+
+        Parameters
+        ----------
+        UL, VL : (gy, gx) array_like
+            Ghosted local ``[j, i]`` arrays of u and v (shape ``grid.ghosted.shape``)
+            with all ghost values (neighbour ranks and boundary conditions) filled.
+            They must be two distinct buffers (``grid.local_array`` reuses one buffer
+            unless given ``out``).
+        X : (n, 2) array_like
+            Replicated marker positions.
+
+        Returns
+        -------
+        (n, 2) ndarray
+            Marker velocities, identical on every rank (collective over ``grid.comm``).
+        """
+        X = _markers(X)
+        shape = self.grid.ghosted.shape
+        UL = np.ascontiguousarray(UL, dtype=np.float64)
+        VL = np.ascontiguousarray(VL, dtype=np.float64)
+        if UL.shape != shape or VL.shape != shape:
+            raise ValueError(f"interpolate: UL {UL.shape} and VL {VL.shape} must both be "
+                             f"the ghosted shape {shape}")
+        if self.interpolation == "delta":
+            self._check_inside(X, self.kernel.support, self.kernel.npoints)
+        else:
+            self._check_inside(X, 1.0, 2)
+        m = self.owned_mask(X)
+        g, gh = self.grid, self.grid.ghosted
+        Xm = X[m]
+        om = np.empty_like(Xm)
+        if self.interpolation == "delta":
+            _ib_transfer.interpolate(UL, VL, Xm, om, gh.xs, gh.ys, g.hx, g.hy,
+                                     self.kernel.kid)
+        else:
+            _ib_transfer.interpolate_bilinear(UL, VL, Xm, om, gh.xs, gh.ys, g.hx, g.hy)
+        out = np.zeros_like(X)
+        out[m] = om
+        if self._mpi.Get_size() > 1:
+            self._mpi.Allreduce(MPI.IN_PLACE, out, op=MPI.SUM)
+        return out
+
+    # ------------------------------------------------------------------ checks
+    def _check_inside(self, X, half, npts):
+        """Raise ValueError if a marker's support leaves the ghosted global index range.
+
+        Uses the same index arithmetic as the C kernels, on the replicated X, so every
+        rank raises together (a raise on one rank alone would hang the others in the
+        next collective).  Owned markers inside this range fit their owner's ghosts.
+        """
+        g, w = self.grid, STENCIL_WIDTH
+        for col, h, n, name in ((0, g.hx, g.nx, "x"), (1, g.hy, g.ny, "y")):
+            for shift in (1.0, 0.5):  # u and v faces are shifted by 1 or 1/2 cells
+                lo = np.floor(X[:, col] / h - shift - half) + 1
+                bad = np.flatnonzero((lo < -w) | (lo + (npts - 1) > n - 1 + w))
+                if bad.size:
+                    k = bad[0]
+                    raise ValueError(
+                        f"{bad.size} marker(s) too close to or beyond the grid edge in "
+                        f"{name} for a support of {half} cells, first: marker {k} at "
+                        f"({X[k, 0]!r}, {X[k, 1]!r})")
+
+
+def _markers(A, name="X"):
+    """A C-contiguous float64 (n, 2) copy-if-needed of a marker array; finite values."""
+    A = np.ascontiguousarray(A, dtype=np.float64)
+    if A.ndim != 2 or A.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (n, 2), got {A.shape}")
+    if not np.isfinite(A).all():
+        raise ValueError(f"{name} has non-finite values (markers blew up?)")
+    return A

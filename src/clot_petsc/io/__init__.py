@@ -1,0 +1,1 @@
+"""Output: HDF5 fields, rank-aware console messages."""

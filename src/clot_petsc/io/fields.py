@@ -1,0 +1,83 @@
+"""Write the flow fields to HDF5, in parallel where h5py has MPI, atomically.
+
+Each field is stored on its own points (``u`` on vertical faces, ``v`` on horizontal
+faces, ``p`` at cell centres, all ``[j, i]`` arrays of shape (ny, nx); see
+clot_petsc.grid.mac) and, for viewing, the velocity averaged to cell centres.  The file is
+written as ``NAME.tmp`` and renamed when complete, so a kill at any moment leaves either
+the previous file or the new one, never a torn one.
+"""
+from __future__ import annotations
+
+import os
+
+import h5py
+import numpy as np
+
+
+def _cell_centred(grid, U, V, u_in):
+    """Velocity at cell centres from full (ny, nx) face arrays."""
+    uw = np.concatenate([u_in[:, None], U[:, :-1]], axis=1)
+    uc = 0.5 * (uw + U)
+    vs = np.concatenate([np.zeros((1, grid.nx)), V[:-1]], axis=0)
+    vc = 0.5 * (vs + V)
+    return uc, vc
+
+
+def write_fields(path, grid, fields, attrs=None, inflow=None, t=0.0):
+    """Write named global vectors (``{'u': vec, ...}``) and attributes to ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+    grid : MACGrid
+    fields : dict of str -> PETSc.Vec
+    attrs : dict, optional
+        Stored as file attributes (numbers and strings).
+    inflow : callable, optional
+        ``inflow(t, y)``; with it and fields 'u', 'v' the cell-centred velocity is added.
+    """
+    path = str(path)
+    tmp = path + ".tmp"
+    comm = grid.comm.tompi4py()
+    parallel = comm.Get_size() > 1 and h5py.get_config().mpi
+    o = grid.owned
+    if parallel:
+        f = h5py.File(tmp, "w", driver="mpio", comm=comm)
+        for name, vec in fields.items():
+            d = f.create_dataset(name, (grid.ny, grid.nx), dtype="f8")
+            d[o.ys:o.ye, o.xs:o.xe] = grid.owned_array(vec)
+        full = None
+    else:
+        full = {name: grid.gather(vec) for name, vec in fields.items()}
+        f = h5py.File(tmp, "w") if comm.Get_rank() == 0 else None
+        if f is not None:
+            for name, arr in full.items():
+                f.create_dataset(name, data=arr)
+    if f is not None:
+        if inflow is not None and "u" in fields and "v" in fields:
+            if full is None:
+                full = {"u": grid.gather(fields["u"]), "v": grid.gather(fields["v"])}
+            uc, vc = _cell_centred(grid, full["u"], full["v"],
+                                   inflow(t, (np.arange(grid.ny) + 0.5) * grid.hy))
+            if parallel:
+                for name, arr in (("u_cell", uc), ("v_cell", vc)):
+                    d = f.create_dataset(name, (grid.ny, grid.nx), dtype="f8")
+                    d[o.ys:o.ye, o.xs:o.xe] = arr[o.ys:o.ye, o.xs:o.xe]
+            else:
+                f.create_dataset("u_cell", data=uc)
+                f.create_dataset("v_cell", data=vc)
+        f.attrs["lx"], f.attrs["ly"] = grid.lx, grid.ly
+        f.attrs["nx"], f.attrs["ny"] = grid.nx, grid.ny
+        for k, v in (attrs or {}).items():
+            f.attrs[k] = v
+        f.close()
+    comm.Barrier()
+    if comm.Get_rank() == 0:
+        os.replace(tmp, path)
+    comm.Barrier()
+
+
+def read_fields(path):
+    """All datasets and attributes of a fields file as numpy arrays and a dict."""
+    with h5py.File(path, "r") as f:
+        return {k: f[k][...] for k in f.keys()}, dict(f.attrs)

@@ -1,0 +1,222 @@
+"""Scenes: the parameters of a run, resolved defaults -> scene file -> command line.
+
+A scene is a TOML file of sections (``[domain]``, ``[flow]``, ...).  Every key is declared
+once in :data:`SCHEMA` with its type, default, allowed range and meaning, so that
+
+* an unknown section or key is an error that names the nearest valid one,
+* a value out of range is an error that names the key and what is allowed,
+* the resolved scene (every key, defaults included) can be written next to the results.
+
+Command-line overrides are ``section.key=value`` (or ``key=value`` when the key name is
+unique); the value is read as a TOML value, so ``flow.inflow=poiseuille`` and
+``time.dt=5e-4`` both work.  Physics a scene does not name is never built (see
+:mod:`clot_petsc.simulation`).
+"""
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from .errors import SceneError
+
+SCENE_DIR = Path(__file__).with_name("scenes")
+
+
+@dataclass(frozen=True)
+class Key:
+    """Declaration of one scene parameter."""
+
+    type: type
+    default: Any
+    allowed: str                       # human words for the allowed values
+    check: Callable[[Any], bool] = lambda v: True
+    doc: str = ""
+
+
+def _positive(v):
+    return v > 0 and math.isfinite(v)
+
+
+def _choice(*names, doc=""):
+    """A string key that takes one of ``names``; the first is the default."""
+    return Key(str, names[0], "one of " + ", ".join(repr(n) for n in names),
+               lambda v: v in names, doc)
+
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "scene": {
+        "name": Key(str, "unnamed", "a string", doc="short name, used for the results folder"),
+        "description": Key(str, "", "a string", doc="one line shown by `scenes`"),
+    },
+    "domain": {
+        "lx": Key(float, 5.0, "a number > 0", _positive, "channel length"),
+        "ly": Key(float, 1.0, "a number > 0", _positive, "channel height"),
+        "nx": Key(int, 250, "an integer >= 6", lambda v: v >= 6, "cells along x"),
+        "ny": Key(int, 50, "an integer >= 6", lambda v: v >= 6, "cells along y"),
+    },
+    "flow": {
+        "Re": Key(float, 346.0, "a number > 0", _positive, "Reynolds number"),
+        "inflow": _choice("startup_poiseuille", "poiseuille", "uniform", "pulsatile",
+                          doc="inflow profile by name (see clot_petsc.fluid.inflow)"),
+        "mean_speed": Key(float, 1.0, "a number > 0", _positive, "mean inflow speed"),
+        "pulse_amplitude": Key(float, 0.0, "a number >= 0", lambda v: v >= 0,
+                               "pulsatile driving A2 / A1"),
+        "pulse_frequency": Key(float, 1.0, "a number > 0", _positive,
+                               "pulsatile driving frequency (cycles per unit time)"),
+        "upwind": Key(float, 0.0, "a number in [0, 1]", lambda v: 0 <= v <= 1,
+                      "donor-cell blend of advection (0 = central, 2nd order)"),
+    },
+    "time": {
+        "dt": Key(float, 1e-3, "a number > 0", _positive, "time step"),
+        "steps": Key(int, 1000, "an integer >= 0", lambda v: v >= 0, "number of steps"),
+        "scheme": _choice("chorin", "ab2cn",
+                          doc="chorin: thesis, 1st order; ab2cn: AB2/Crank-Nicolson, 2nd order"),
+    },
+    "solver": {
+        "pressure": _choice("auto", "fft", "direct", "amg", "jacobi",
+                            doc="pressure solver family (auto: fastest measured)"),
+        "velocity": _choice("auto", "fft", "direct", "amg", "jacobi",
+                            doc="velocity solver family (auto: fastest measured)"),
+        "rtol": Key(float, 1e-10, "a number in (0, 1)", lambda v: 0 < v < 1,
+                    "relative tolerance of iterative solvers"),
+    },
+    "output": {
+        "dir": Key(str, "", "a path (empty: results/<scene name>)"),
+        "interval": Key(int, 0, "an integer >= 0", lambda v: v >= 0,
+                        "steps between field outputs (0: final fields only)"),
+        "progress": Key(int, 100, "an integer >= 0", lambda v: v >= 0,
+                        "steps between progress lines (0: none)"),
+    },
+}
+
+def _nearest(word, choices):
+    near = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.5)
+    return f"; did you mean {near[0]!r}?" if near else f"; valid: {', '.join(choices)}"
+
+
+def _coerce(section, key, value):
+    spec = SCHEMA[section][key]
+    name = f"{section}.{key}"
+    if spec.type is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if spec.type is int and isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if not isinstance(value, spec.type) or (spec.type is not bool and isinstance(value, bool)):
+        raise SceneError(f"{name} = {value!r}: expected {spec.allowed}")
+    if not spec.check(value):
+        raise SceneError(f"{name} = {value!r}: must be {spec.allowed}")
+    return value
+
+
+def defaults():
+    """The scene with every key at its default value."""
+    return {s: {k: copy.copy(spec.default) for k, spec in keys.items()}
+            for s, keys in SCHEMA.items()}
+
+
+def merge(scene, updates, where="scene"):
+    """Validate ``updates`` (nested dict) and apply it to ``scene`` in place."""
+    if not isinstance(updates, dict):
+        raise SceneError(f"{where}: expected a table of sections")
+    for section, table in updates.items():
+        if section not in SCHEMA:
+            raise SceneError(f"{where}: unknown section [{section}]{_nearest(section, SCHEMA)}")
+        if not isinstance(table, dict):
+            raise SceneError(f"{where}: [{section}] must be a table of keys")
+        for key, value in table.items():
+            if key not in SCHEMA[section]:
+                raise SceneError(f"{where}: unknown key {section}.{key}"
+                                 f"{_nearest(key, SCHEMA[section])}")
+            scene[section][key] = _coerce(section, key, value)
+    return scene
+
+
+def find_scene_file(name):
+    """Path of a scene given as a file path or the name of a built-in scene."""
+    p = Path(name)
+    if p.suffix == ".toml" and p.exists():
+        return p
+    builtin = SCENE_DIR / f"{name}.toml"
+    if builtin.exists():
+        return builtin
+    names = sorted(q.stem for q in SCENE_DIR.glob("*.toml"))
+    raise SceneError(f"scene {name!r}: no such file or built-in scene"
+                     f"{_nearest(str(name), names)}")
+
+
+def read_file(path):
+    """Parse a TOML scene file; a syntax error becomes a one-line SceneError."""
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{path}: malformed TOML: {exc}") from None
+    except OSError as exc:
+        raise SceneError(f"{path}: cannot read: {exc.strerror}") from None
+
+
+def parse_override(text):
+    """``section.key=value`` -> (section, key, value); bare unique keys allowed."""
+    if "=" not in text:
+        raise SceneError(f"override {text!r}: expected key=value")
+    lhs, rhs = text.split("=", 1)
+    lhs = lhs.strip()
+    if "." in lhs:
+        section, key = lhs.split(".", 1)
+    else:
+        owners = [s for s, keys in SCHEMA.items() if lhs in keys]
+        if len(owners) != 1:
+            allk = sorted(f"{s}.{k}" for s, ks in SCHEMA.items() for k in ks)
+            if not owners:
+                raise SceneError(f"override {text!r}: unknown key {lhs!r}{_nearest(lhs, allk)}")
+            raise SceneError(f"override {text!r}: {lhs!r} is ambiguous; write "
+                             + " or ".join(f"{s}.{lhs}" for s in owners))
+        section, key = owners[0], lhs
+    try:
+        value = tomllib.loads(f"v = {rhs}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = rhs  # a bare word is a string: flow.inflow=poiseuille
+    return section, key, value
+
+
+def resolve(scene_name=None, overrides=()):
+    """Defaults, then the scene file (if any), then the command-line overrides."""
+    scene = defaults()
+    if scene_name is not None:
+        path = find_scene_file(scene_name)
+        merge(scene, read_file(path), where=str(path))
+        if scene["scene"]["name"] == "unnamed":
+            scene["scene"]["name"] = path.stem
+    for text in overrides:
+        section, key, value = parse_override(text)
+        merge(scene, {section: {key: value}}, where="command line")
+    return scene
+
+
+def to_toml(scene):
+    """The resolved scene as TOML text (every key written)."""
+    def fmt(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return repr(v)
+    lines = ["# resolved scene: defaults -> scene file -> command line"]
+    for section, table in scene.items():
+        lines.append(f"\n[{section}]")
+        lines += [f"{k} = {fmt(v)}" for k, v in table.items()]
+    return "\n".join(lines) + "\n"
+
+
+def builtin_scenes():
+    """(name, description) of every built-in scene."""
+    out = []
+    for p in sorted(SCENE_DIR.glob("*.toml")):
+        desc = read_file(p).get("scene", {}).get("description", "")
+        out.append((p.stem, desc))
+    return out

@@ -1,0 +1,110 @@
+"""The command line: runs, outputs, PETSc options, and one-line errors for bad input."""
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from clot_petsc import scene as sc
+from conftest import run_cli
+
+
+def test_scenes_lists_builtins():
+    p = run_cli(["scenes"])
+    assert p.returncode == 0
+    for name, _ in sc.builtin_scenes():
+        assert name in p.stdout
+
+
+@pytest.mark.parametrize("name", [n for n, _ in sc.builtin_scenes()])
+def test_check_every_builtin_scene(name):
+    p = run_cli(["check", name])
+    assert p.returncode == 0, p.stderr
+    assert "[domain]" in p.stdout and "advective CFL" in p.stdout
+
+
+def test_run_writes_fields_and_summary(tmp_path):
+    out = tmp_path / "r"
+    p = run_cli(["run", "channel_quick", "time.steps=20", "--out", out, "--quiet"])
+    assert p.returncode == 0, p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["steps"] == 20 and s["max_divergence"] < 1e-10
+    with h5py.File(out / "fields_final.h5") as f:
+        assert f["u"].shape == (12, 60) and f.attrs["step"] == 20
+        assert "time.steps" not in f.attrs["scene"] and "steps = 20" in f.attrs["scene"]
+    assert "steps = 20" in (out / "scene.toml").read_text()
+
+
+def test_petsc_options_reach_the_solvers(tmp_path):
+    p = run_cli(["run", "channel_quick", "time.steps=3", "--out", tmp_path / "r",
+                 "-pressure_ksp_type", "cg", "-pressure_pc_type", "jacobi",
+                 "-pressure_ksp_view"])
+    assert p.returncode == 0, p.stderr
+    assert "type: cg" in p.stdout and "type: jacobi" in p.stdout
+
+
+@pytest.mark.mpi
+def test_two_ranks_write_the_same_fields_as_one(tmp_path):
+    args = ["run", "channel_quick", "time.steps=30", "--quiet", "time.scheme=ab2cn"]
+    p1 = run_cli(args + ["--out", tmp_path / "one"])
+    p2 = run_cli(args + ["--out", tmp_path / "two"], n=2)
+    assert p1.returncode == 0 and p2.returncode == 0, p2.stderr
+    with h5py.File(tmp_path / "one" / "fields_final.h5") as a, \
+            h5py.File(tmp_path / "two" / "fields_final.h5") as b:
+        for k in ("u", "v", "p", "u_cell", "v_cell"):
+            assert np.allclose(a[k][...], b[k][...], rtol=0, atol=1e-12), k
+
+
+BAD = [
+    (["domain.nx=0"], "domain.nx"),
+    (["domain.nx=-5"], "domain.nx"),
+    (["flow.Re=0"], "flow.Re"),
+    (["flow.Re=-100"], "flow.Re"),
+    (["time.dt=0"], "time.dt"),
+    (["time.dt=-1e-3"], "time.dt"),
+    (["domain.lx=0"], "domain.lx"),
+    (["domain.lx=-2"], "domain.lx"),
+    (["flow.inflow=parabolic"], "flow.inflow"),
+    (["flow.Rey=100"], "did you mean 'Re'"),
+    (["flwo.Re=100"], "did you mean 'flow'"),
+    (["time.steps=1.5"], "time.steps"),
+    (["time.scheme=rk4"], "time.scheme"),
+]
+
+
+@pytest.mark.parametrize("overrides,needle", BAD)
+def test_bad_input_one_line_exit_2_nothing_written(tmp_path, overrides, needle):
+    out = tmp_path / "res"
+    p = run_cli(["run", "channel_quick", "--out", out] + overrides)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], p.stderr
+    assert not out.exists()
+
+
+def test_bad_scene_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[domain]\nnx = 10\nlx = \n")
+    p = run_cli(["run", bad, "--out", tmp_path / "r"])
+    assert p.returncode == 2 and "malformed TOML" in p.stderr
+    unknown = tmp_path / "unknown.toml"
+    unknown.write_text("[domain]\nnxx = 10\n")
+    p = run_cli(["run", unknown, "--out", tmp_path / "r"])
+    assert p.returncode == 2 and "did you mean 'nx'" in p.stderr
+    assert not (tmp_path / "r").exists()
+    p = run_cli(["run", "no_such_scene"])
+    assert p.returncode == 2 and "no such file or built-in scene" in p.stderr
+
+
+def test_split_petsc_args():
+    from clot_petsc.cli import split_petsc_args
+    ours, petsc = split_petsc_args(["run", "x", "-log_view", "-ksp_rtol", "1e-3",
+                                    "flow.Re=5", "--quiet", "-a", "-5"])
+    assert ours == ["run", "x", "flow.Re=5", "--quiet"]
+    assert petsc == ["-log_view", "-ksp_rtol", "1e-3", "-a", "-5"]
+
+
+@pytest.mark.mpi
+def test_bad_input_on_two_ranks_exits_2():
+    p = run_cli(["run", "channel_quick", "flow.Re=-1"], n=2)
+    assert p.returncode == 2 and p.stderr.count("flow.Re") == 1
