@@ -40,10 +40,22 @@ def solve(const double[:, ::1] lower, const double[:, ::1] inv_piv,
     cdef Py_ssize_t m = rhs.shape[0], n = rhs.shape[1], k, i
     if inv_piv.shape[0] != m or inv_piv.shape[1] != n:
         raise ValueError("solve: factor and right-hand side shapes differ")
+    # The recurrence is sequential along x, but the m systems are independent: sweeping a
+    # block of B systems together along x gives the CPU B independent chains to overlap
+    # (one system at a time waits on each multiply-subtract), while a small B keeps the
+    # number of memory streams low enough for the prefetcher on large grids.  B = 8 measured
+    # fastest of 1, 4, 8, 16 and "all" at 50 x 250 (19 us) and 400 x 2000 (1.3 ms).
+    cdef Py_ssize_t k0, k1, B = 8
+    k0 = 0
     with nogil:
-        for k in range(m):
-            rhs[k, 0] = rhs[k, 0] * inv_piv[k, 0]
+        while k0 < m:
+            k1 = min(k0 + B, m)
+            for k in range(k0, k1):
+                rhs[k, 0] = rhs[k, 0] * inv_piv[k, 0]
             for i in range(1, n):
-                rhs[k, i] = (rhs[k, i] - lower[k, i] * rhs[k, i - 1]) * inv_piv[k, i]
+                for k in range(k0, k1):
+                    rhs[k, i] = (rhs[k, i] - lower[k, i] * rhs[k, i - 1]) * inv_piv[k, i]
             for i in range(n - 2, -1, -1):
-                rhs[k, i] = rhs[k, i] - cprime[k, i] * rhs[k, i + 1]
+                for k in range(k0, k1):
+                    rhs[k, i] = rhs[k, i] - cprime[k, i] * rhs[k, i + 1]
+            k0 = k1

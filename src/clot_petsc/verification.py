@@ -57,6 +57,10 @@ class ManufacturedFlow:
     def __call__(self, t, y):
         return self.u(t, 0.0, np.asarray(y, dtype=float))
 
+    def bind(self, y):
+        y = np.asarray(y, dtype=float)
+        return lambda t: self.u(t, 0.0, y)
+
     def driving(self, t):
         return 0.0
 

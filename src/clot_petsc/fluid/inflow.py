@@ -13,6 +13,9 @@ u = 0 on the walls; in a sine series (s = y / ly, lambda_n = (n pi / ly)^2 / Re)
 With A2 = 0 this is the thesis's start-up Poiseuille series (MODEL.md section 2); with
 A1 = 12 U / (Re ly^2) its steady limit is 6 U s (1 - s), mean speed U.  The same series
 serves as the inflow profile and, in tests, as the exact answer in the whole channel.
+
+Every profile offers ``profile(t, y)`` and ``profile.bind(y)`` -> ``f(t)`` for the fixed
+heights the stepper needs each step (the sine table of the series is built once).
 """
 from __future__ import annotations
 
@@ -48,6 +51,7 @@ class ChannelSeries:
         return self.A1 + self.A2 * np.sin(self.omega * t)
 
     def amplitudes(self, t):
+        """Coefficients of sin(n pi y / ly) in u(t, y) (all kept modes)."""
         lam, w = self._lam, self.omega
         e = np.exp(-lam * t)
         b = self.A1 * (1.0 - e) / lam
@@ -57,9 +61,43 @@ class ChannelSeries:
 
     def __call__(self, t, y):
         """u(t, y) at the given heights (any shape)."""
+        return self.bind(y)(t)
+
+    def bind(self, y):
+        """``f(t)`` = u(t, y) at fixed heights, cheap enough to call every step.
+
+        The series is split into its quasi-steady part, A(t) Re y (ly - y) / 2 in closed
+        form (the sum of c_n sin / lambda_n), and the corrections: the start-up transient
+        -A1 c_n e^{-lambda_n t} / lambda_n, summed only over modes with lambda_n t < 40
+        (the rest are below 1e-17), and for pulsatile driving the lag term, of size
+        A2 w c_n / lambda_n^2, kept while above 1e-17 of A2 / lambda_1.  The sine table is
+        built once.
+        """
         y = np.asarray(y, dtype=float)
-        s = np.sin(np.multiply.outer(y, self._k))
-        return s @ self.amplitudes(t)
+        shape = y.shape
+        yf = y.ravel()
+        table = np.sin(np.multiply.outer(yf, self._k))
+        quasi = self.Re * yf * (self.ly - yf) / 2.0
+        lam, c, w = self._lam, self._c, self.omega
+        if self.A2 != 0.0:
+            lag = np.nonzero(c * w / lam ** 2 > 1e-17 / lam[0])[0]
+            n_lag = int(lag[-1]) + 1 if lag.size else 0
+        else:
+            n_lag = 0
+
+        def f(t):
+            out = self.driving(t) * quasi
+            n_tr = int(np.searchsorted(lam * t, 40.0)) if t > 0 else lam.size
+            if n_tr:
+                out = out - table[:, :n_tr] @ (self.A1 * c[:n_tr] * np.exp(-lam[:n_tr] * t)
+                                               / lam[:n_tr])
+            if n_lag:
+                L = lam[:n_lag]
+                corr = (self.A2 * w * (L * (np.exp(-L * t) - np.cos(w * t)) - w * np.sin(w * t))
+                        / (L * (L ** 2 + w ** 2)))
+                out = out + table[:, :n_lag] @ (c[:n_lag] * corr)
+            return out.reshape(shape)
+        return f
 
 
 class SteadyProfile:
@@ -73,6 +111,11 @@ class SteadyProfile:
 
     def __call__(self, t, y):
         return self._func(np.asarray(y, dtype=float))
+
+    def bind(self, y):
+        """``f(t)`` = u(t, y) at fixed heights (computed once: the profile is steady)."""
+        values = self._func(np.asarray(y, dtype=float))
+        return lambda t: values
 
 
 INFLOW_NAMES = ("startup_poiseuille", "poiseuille", "uniform", "pulsatile")

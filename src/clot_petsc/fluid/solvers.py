@@ -60,6 +60,8 @@ def _configure(ksp, family, nranks, rtol):
     if family not in ("amg", "jacobi"):
         raise SceneError(f"solver: unknown family {family!r}; allowed: {', '.join(FAMILIES)}")
     ksp.setType("cg")
+    # the vector solved into holds the previous step's solution: a good first guess
+    ksp.setInitialGuessNonzero(True)
     ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
     ksp.setTolerances(rtol=rtol, atol=1e-50, max_it=10000)
     if family == "amg":

@@ -17,6 +17,8 @@ is a PETSc log stage, so ``-log_view`` shows where the time goes.  Nothing is bu
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from petsc4py import PETSc
 
@@ -31,11 +33,23 @@ SCHEMES = ("chorin", "ab2cn")
 _STAGES = {}
 
 
-def stage(name):
-    """A PETSc log stage, registered once per process."""
-    if name not in _STAGES:
-        _STAGES[name] = PETSc.Log.Stage(name)
-    return _STAGES[name]
+class _Phase:
+    """A PETSc log stage (for -log_view) that also accumulates wall time per phase."""
+
+    __slots__ = ("stage", "name", "timers", "_t")
+
+    def __init__(self, name, timers):
+        if name not in _STAGES:
+            _STAGES[name] = PETSc.Log.Stage(name)
+        self.stage, self.name, self.timers = _STAGES[name], name, timers
+
+    def __enter__(self):
+        self.stage.push()
+        self._t = time.perf_counter()
+
+    def __exit__(self, *exc):
+        self.timers[self.name] = self.timers.get(self.name, 0.0) + time.perf_counter() - self._t
+        self.stage.pop()
 
 
 class Stepper:
@@ -89,12 +103,17 @@ class Stepper:
         o = g.owned
         J, I = g.owned_indices()
         self._wu = ops.u_weight(g.nx)[I]
-        self._yu_ghost = (np.arange(g.ghosted.ys, g.ghosted.ye) + 0.5) * g.hy
-        self._yu = self._yu_ghost[o.ys - g.ghosted.ys:o.ye - g.ghosted.ys]
+        yu_ghost = (np.arange(g.ghosted.ys, g.ghosted.ye) + 0.5) * g.hy
+        self._inflow_ghosted = inflow.bind(yu_ghost)  # u_in at the ghosted rows
+        self._inflow_owned = inflow.bind(yu_ghost[o.ys - g.ghosted.ys:o.ye - g.ghosted.ys])
         self._vdummy = (o.ye - o.ys - 1) if o.ye == g.ny else -1
         self.t = 0.0
         self.step_count = 0
         self.iterations = {"u": 0, "v": 0, "p": 0}
+        #: accumulated wall seconds per phase (same names as the PETSc log stages)
+        self.timers = {}
+        self._phases = {n: _Phase(n, self.timers) for n in
+                        ("advection", "velocity solve", "pressure solve", "correction")}
 
     # ------------------------------------------------------------------ helpers
     def local_velocity(self, t=None):
@@ -103,7 +122,7 @@ class Stepper:
         t = self.t if t is None else t
         U = g.local_array(self.u, self._uloc)
         V = g.local_array(self.v, self._vloc)
-        fill_u(g, U, self.inflow(t, self._yu_ghost))
+        fill_u(g, U, self._inflow_ghosted(t))
         fill_v(g, V)
         return U, V
 
@@ -128,7 +147,7 @@ class Stepper:
         self.Dv.multAdd(v, d, d)
         arr = g.owned_array(d).copy()
         if g.owned.xs == 0:  # the inflow face's prescribed u
-            arr[:, 0] -= self.inflow(t, self._yu) / g.hx
+            arr[:, 0] -= self._inflow_owned(t) / g.hx
         return arr
 
     # ------------------------------------------------------------------ the step
@@ -137,7 +156,7 @@ class Stepper:
         g, dt = self.grid, self.dt
         t0, t1 = self.t, self.t + dt
         tf = t0 if self.theta == 1.0 else t0 + 0.5 * dt
-        with stage("advection"):
+        with self._phases["advection"]:
             Nu, Nv = self._advection()
             if self.theta < 1.0 and self._Nu_old is not None:
                 NuS, NvS = 1.5 * Nu - 0.5 * self._Nu_old, 1.5 * Nv - 0.5 * self._Nv_old
@@ -161,26 +180,26 @@ class Stepper:
                 self.Lu0.mult(self.u, self._w)
                 ru += c * g.owned_array(self._w)
                 if g.owned.xs == 0:
-                    ru[:, 0] += c * self.inflow(t0, self._yu) / g.hx ** 2
+                    ru[:, 0] += c * self._inflow_owned(t0) / g.hx ** 2
                 self.Lv0.mult(self.v, self._w)
                 rv += c * g.owned_array(self._w)
             # implicit inflow value at t^{n+1}, then the symmetrising row weight
             c1 = self.theta * dt / self.Re
             if g.owned.xs == 0:
-                ru[:, 0] += c1 * self.inflow(t1, self._yu) / g.hx ** 2
+                ru[:, 0] += c1 * self._inflow_owned(t1) / g.hx ** 2
             ru *= self._wu
             if self._vdummy >= 0:
                 rv[self._vdummy] = 0.0
             g.modified(self._ru, self._rv)
-        with stage("velocity solve"):
+        with self._phases["velocity solve"]:
             self.iterations["u"] = solve(self.ksp_u, self._ru, self.u, "u velocity", self.step_count)
             self.iterations["v"] = solve(self.ksp_v, self._rv, self.v, "v velocity", self.step_count)
-        with stage("pressure solve"):
+        with self._phases["pressure solve"]:
             rp = g.owned_array(self._rp)
             rp[...] = -self.divergence(t=t1) / dt
             g.modified(self._rp)
             self.iterations["p"] = solve(self.ksp_p, self._rp, self._phi, "pressure", self.step_count)
-        with stage("correction"):
+        with self._phases["correction"]:
             self.Gx.mult(self._phi, self._w)
             self.u.axpy(-dt, self._w)
             self.Gy.mult(self._phi, self._w)

@@ -1,0 +1,183 @@
+# cython: language_level=3
+"""Kelvin-Voigt bond forces, their Jacobian blocks and stretches (MODEL.md section 3).
+
+For a bond (i, j) with r = X[j] - X[i], l = |r|, rest length L0 and previous length lprev,
+
+    T = kappa (l - L0) + eta (l - lprev) / dt        (thesis eq. 2.2.13)
+    F_on_i = T r / l,    F_on_j = -F_on_i
+
+T > 0 pulls the two beads together.  With ``tension_only`` the *whole* bracket is clipped,
+T <- max(T, 0): a bond never pushes, neither through its spring (compressed) nor through
+its dashpot (a stretched bond shortening fast); its Jacobian is then zero too.
+
+The Jacobian block of one bond is K = dF_on_i / dX_j
+(= dF_on_j / dX_i = -dF_on_i / dX_i = -dF_on_j / dX_j):
+
+    K = (kappa + eta/dt) r r^T / l^2 + (T / l) (I - r r^T / l^2)
+
+Why Cython: these loops run over every bond in every Newton iteration of every step.
+Index arrays are int64 and the alive flags uint8 (pass ``alive.view(np.uint8)``): the
+buffer formats of numpy's bool and of a platform ``long`` are not portable across
+Cython 0.29 / 3 and numpy 1 / 2.
+"""
+from libc.math cimport sqrt
+from libc.stdint cimport int64_t, uint8_t
+
+
+cdef Py_ssize_t _check(const double[:, ::1] X, const int64_t[:, ::1] bonds,
+                       const double[::1] L0, Py_ssize_t nother) except -1:
+    """Validate shapes and bond indices; return the number of bonds."""
+    cdef Py_ssize_t m = bonds.shape[0], n = X.shape[0], k
+    if X.shape[1] != 2 or bonds.shape[1] != 2:
+        raise ValueError("bonds: X must be (n, 2) and bonds (m, 2)")
+    if L0.shape[0] != m or (nother >= 0 and nother != m):
+        raise ValueError(f"bonds: per-bond arrays must have length {m}")
+    for k in range(m):
+        if bonds[k, 0] < 0 or bonds[k, 0] >= n or bonds[k, 1] < 0 or bonds[k, 1] >= n:
+            raise IndexError(f"bonds: bond {k} refers to a bead outside 0..{n - 1}")
+    return m
+
+
+cdef inline double _bracket(double l, double L0, double lprev, double kappa,
+                            double eta_dt, bint tension_only) noexcept nogil:
+    cdef double T = kappa * (l - L0) + eta_dt * (l - lprev)
+    if tension_only and T < 0.0:
+        return 0.0
+    return T
+
+
+def bond_lengths(const double[:, ::1] X, const int64_t[:, ::1] bonds, double[::1] out):
+    """Write |X[j] - X[i]| of every bond into ``out`` (m,)."""
+    cdef Py_ssize_t m = _check(X, bonds, out, -1), k, i, j
+    cdef double rx, ry
+    with nogil:
+        for k in range(m):
+            i = bonds[k, 0]
+            j = bonds[k, 1]
+            rx = X[j, 0] - X[i, 0]
+            ry = X[j, 1] - X[i, 1]
+            out[k] = sqrt(rx * rx + ry * ry)
+
+
+def bond_stretch(const double[:, ::1] X, const int64_t[:, ::1] bonds,
+                 const double[::1] L0, double[::1] out):
+    """Write the stretch l / L0 of every bond (alive or not) into ``out`` (m,)."""
+    cdef Py_ssize_t m = _check(X, bonds, L0, out.shape[0]), k, i, j
+    cdef double rx, ry
+    with nogil:
+        for k in range(m):
+            i = bonds[k, 0]
+            j = bonds[k, 1]
+            rx = X[j, 0] - X[i, 0]
+            ry = X[j, 1] - X[i, 1]
+            out[k] = sqrt(rx * rx + ry * ry) / L0[k]
+
+
+def bond_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
+                const double[::1] L0, const double[::1] lprev, const uint8_t[::1] alive,
+                double kappa, double eta, double dt, bint tension_only,
+                double[:, ::1] F, double[::1] T):
+    """Accumulate the Kelvin-Voigt forces of the alive bonds into ``F``.
+
+    Parameters
+    ----------
+    X : (n, 2) float64
+        Bead positions.
+    bonds : (m, 2) int64
+        Bead indices of each bond.
+    L0, lprev : (m,) float64
+        Rest lengths and lengths at the previous time step.
+    alive : (m,) uint8
+        Nonzero for bonds that still act.
+    kappa, eta, dt : float
+        Spring constant, viscous coefficient, time step (dt > 0).
+    tension_only : bool
+        Clip the bracket at zero (see the module docstring).
+    F : (n, 2) float64
+        Per-bead forces, *added to* (zero it first for a fresh sum).
+    T : (m,) float64
+        Output: the bracket applied by each bond (0 for dead bonds).
+
+    Raises
+    ------
+    ValueError
+        On bad shapes, dt <= 0, or an alive bond of zero length (no direction).
+    """
+    cdef Py_ssize_t m = _check(X, bonds, L0, lprev.shape[0]), k, i, j
+    cdef Py_ssize_t bad = -1
+    cdef double rx, ry, l, t, eta_dt
+    if alive.shape[0] != m or T.shape[0] != m or F.shape[0] != X.shape[0] or F.shape[1] != 2:
+        raise ValueError("bond_forces: alive/T must be (m,) and F (n, 2)")
+    if not dt > 0.0:
+        raise ValueError(f"bond_forces: dt must be positive, got {dt}")
+    eta_dt = eta / dt
+    with nogil:
+        for k in range(m):
+            T[k] = 0.0
+            if not alive[k]:
+                continue
+            i = bonds[k, 0]
+            j = bonds[k, 1]
+            rx = X[j, 0] - X[i, 0]
+            ry = X[j, 1] - X[i, 1]
+            l = sqrt(rx * rx + ry * ry)
+            if l == 0.0:
+                bad = k
+                break
+            t = _bracket(l, L0[k], lprev[k], kappa, eta_dt, tension_only)
+            T[k] = t
+            t = t / l
+            F[i, 0] += t * rx
+            F[i, 1] += t * ry
+            F[j, 0] -= t * rx
+            F[j, 1] -= t * ry
+    if bad >= 0:
+        raise ValueError(f"bond_forces: bond {bad} has zero length (beads coincide)")
+
+
+def bond_jacobian(const double[:, ::1] X, const int64_t[:, ::1] bonds,
+                  const double[::1] L0, const double[::1] lprev, const uint8_t[::1] alive,
+                  double kappa, double eta, double dt, bint tension_only,
+                  double[:, :, ::1] K):
+    """Write the 2x2 block K = dF_on_i / dX_j of every bond into ``K`` (m, 2, 2).
+
+    Dead bonds, and bonds clipped by ``tension_only``, get K = 0.  Arguments as in
+    :func:`bond_forces`; raises ValueError likewise.
+    """
+    cdef Py_ssize_t m = _check(X, bonds, L0, lprev.shape[0]), k, i, j
+    cdef Py_ssize_t bad = -1
+    cdef double rx, ry, l, t, eta_dt, ex, ey, a, b
+    if alive.shape[0] != m or K.shape[0] != m or K.shape[1] != 2 or K.shape[2] != 2:
+        raise ValueError("bond_jacobian: alive must be (m,) and K (m, 2, 2)")
+    if not dt > 0.0:
+        raise ValueError(f"bond_jacobian: dt must be positive, got {dt}")
+    eta_dt = eta / dt
+    with nogil:
+        for k in range(m):
+            K[k, 0, 0] = 0.0
+            K[k, 0, 1] = 0.0
+            K[k, 1, 0] = 0.0
+            K[k, 1, 1] = 0.0
+            if not alive[k]:
+                continue
+            i = bonds[k, 0]
+            j = bonds[k, 1]
+            rx = X[j, 0] - X[i, 0]
+            ry = X[j, 1] - X[i, 1]
+            l = sqrt(rx * rx + ry * ry)
+            if l == 0.0:
+                bad = k
+                break
+            t = kappa * (l - L0[k]) + eta_dt * (l - lprev[k])
+            if tension_only and t < 0.0:
+                continue
+            ex = rx / l
+            ey = ry / l
+            a = kappa + eta_dt        # dT/dl: along the bond
+            b = t / l                 # geometric stiffness: across the bond
+            K[k, 0, 0] = a * ex * ex + b * (1.0 - ex * ex)
+            K[k, 0, 1] = (a - b) * ex * ey
+            K[k, 1, 0] = (a - b) * ex * ey
+            K[k, 1, 1] = a * ey * ey + b * (1.0 - ey * ey)
+    if bad >= 0:
+        raise ValueError(f"bond_jacobian: bond {bad} has zero length (beads coincide)")

@@ -1,0 +1,137 @@
+"""The Kelvin-Voigt bond law applied to a network's bonds, and bond rupture.
+
+Thin wrapper over the Cython kernels of ``clot_petsc._bonds`` (see its docstring for the
+formulas).  Sign convention: the bracket T = kappa (l - L0) + eta (l - lprev) / dt is
+positive in tension; the force on bead i of bond (i, j) is T (X_j - X_i) / l.
+
+Rupture is irreversible: :meth:`BondLaw.snap` only ever clears ``network.alive``; nothing
+in clot_petsc sets a flag back, so a snapped bond never re-forms.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import _bonds
+from ..errors import SceneError
+
+
+class BondLaw:
+    """Kelvin-Voigt bonds of one network (dimensionless parameters).
+
+    Parameters
+    ----------
+    network : Network
+        The network whose bonds (``bonds``, ``L0``, ``alive``) this law acts on.
+    kappa : float
+        Spring constant kappa* (>= 0).
+    eta : float
+        Viscous coefficient eta* (>= 0).
+    dt : float
+        Time step of the rate term (l - lprev) / dt (> 0).
+    tension_only : bool
+        If true, a bond whose bracket T is negative exerts no force at all (the whole
+        bracket, spring and dashpot, is clipped at 0); default: the law both ways.
+    snap_ratio : float
+        A bond snaps for good when l / L0 >= snap_ratio (> 1).
+    """
+
+    def __init__(self, network, kappa, eta, dt, *, tension_only=False, snap_ratio=3.0):
+        for name, value, low in (("kappa", kappa, 0.0), ("eta", eta, 0.0)):
+            if not (math.isfinite(value) and value >= low):
+                raise SceneError(f"bonds: {name} must be finite and >= 0, got {value!r}")
+        if not (math.isfinite(dt) and dt > 0):
+            raise SceneError(f"bonds: dt must be positive, got {dt!r}")
+        if not (math.isfinite(snap_ratio) and snap_ratio > 1):
+            raise SceneError(f"bonds: snap_ratio must be > 1, got {snap_ratio!r}")
+        self.network = network
+        self.kappa = float(kappa)
+        self.eta = float(eta)
+        self.dt = float(dt)
+        self.tension_only = bool(tension_only)
+        self.snap_ratio = float(snap_ratio)
+
+    def __repr__(self):
+        return (f"BondLaw(kappa={self.kappa:g}, eta={self.eta:g}, dt={self.dt:g}, "
+                f"tension_only={self.tension_only}, snap_ratio={self.snap_ratio:g})")
+
+    @property
+    def stiffness(self):
+        """dT/dl = kappa + eta / dt: the stiffness of a bond along itself within a step."""
+        return self.kappa + self.eta / self.dt
+
+    def _X(self, X):
+        X = self.network.X if X is None else X
+        return np.ascontiguousarray(X, dtype=np.float64)
+
+    def _lprev(self, lprev):
+        lprev = np.ascontiguousarray(lprev, dtype=np.float64)
+        if lprev.shape != (self.network.n_bonds,):
+            raise ValueError(f"bonds: lprev must have shape ({self.network.n_bonds},), "
+                             f"got {lprev.shape}")
+        return lprev
+
+    def lengths(self, X=None):
+        """Length (m,) of every bond at ``X`` (default: the network's positions)."""
+        out = np.empty(self.network.n_bonds)
+        _bonds.bond_lengths(self._X(X), self.network.bonds, out)
+        return out
+
+    def stretch(self, X=None):
+        """l / L0 (m,) of every bond, alive or not."""
+        out = np.empty(self.network.n_bonds)
+        _bonds.bond_stretch(self._X(X), self.network.bonds, self.network.L0, out)
+        return out
+
+    def forces(self, X, lprev, return_tension=False):
+        """Net bond force on every bead.
+
+        Parameters
+        ----------
+        X : (n, 2) float or None
+            Positions (None: the network's).
+        lprev : (m,) float
+            Bond lengths at the previous time step (for the dashpot).
+        return_tension : bool
+            Also return the bracket T (m,) of each bond (0 for dead or clipped bonds).
+
+        Returns
+        -------
+        F : (n, 2) float
+            F[i] = sum over alive bonds (i, j) of T (X_j - X_i) / l.
+        T : (m,) float, only with ``return_tension``
+        """
+        X = self._X(X)
+        net = self.network
+        F = np.zeros_like(X)
+        T = np.empty(net.n_bonds)
+        _bonds.bond_forces(X, net.bonds, net.L0, self._lprev(lprev), net.alive.view(np.uint8),
+                           self.kappa, self.eta, self.dt, self.tension_only, F, T)
+        return (F, T) if return_tension else F
+
+    def jacobian_blocks(self, X, lprev):
+        """K (m, 2, 2) = dF_i / dX_j of every bond (i, j); dF_i / dX_i gets -K.
+
+        Zero for dead bonds and for bonds clipped by ``tension_only``.
+        """
+        X = self._X(X)
+        net = self.network
+        K = np.empty((net.n_bonds, 2, 2))
+        _bonds.bond_jacobian(X, net.bonds, net.L0, self._lprev(lprev),
+                             net.alive.view(np.uint8), self.kappa, self.eta, self.dt,
+                             self.tension_only, K)
+        return K
+
+    def snap(self, X=None):
+        """Kill, for good, every alive bond with l / L0 >= snap_ratio.
+
+        Returns
+        -------
+        (k,) int
+            Indices of the bonds that snapped in this call (in increasing order).
+        """
+        net = self.network
+        snapped = np.flatnonzero(net.alive & (self.stretch(X) >= self.snap_ratio))
+        net.alive[snapped] = False
+        return snapped

@@ -1,0 +1,255 @@
+"""Positions of the massless interior beads: sum_j F_ij = 0, solved at once with SNES.
+
+The thesis (eq. 2.2.14, section 3.3) places the interior beads one by one with MATLAB's
+fsolve.  Here all interior beads are the unknowns of one nonlinear system R(x) = 0, where
+R is the net bond force on each interior bead (boundary beads and anchors held where
+they are), solved by Newton's method with a backtracking line search and the analytic
+Jacobian (2x2 blocks per bond from ``clot_petsc._bonds``).  dR/dx is symmetric; the
+default linear solve is a direct LU (``preonly`` + ``lu``), the robust choice for the
+small, possibly indefinite systems that compressed bonds produce.
+
+Design decisions
+----------------
+* **Replicated, redundant.**  The network is small (hundreds to thousands of beads) and
+  is replicated on every MPI rank; every rank solves the same system on
+  ``PETSc.COMM_SELF``.  No communication, and the result is bit-identical on every rank
+  and for every rank count.
+* **Reuse.**  The SNES, Jacobian and vectors are built once and reused while the set of
+  alive bonds and the kinds do not change (checked on each solve, O(m)); they are rebuilt
+  after a topology change, with the same options prefix.
+* **Isolated interior beads** (INTERIOR kind but no alive bond) are not unknowns: nothing
+  acts on them, they would only add zero rows.  They stay where they are (the topology
+  update normally turns them into BOUNDARY beads before this matters).
+* **Slack beads.**  With tension-only bonds, a bead whose bonds are all slack has a zero
+  Jacobian block (any nearby position balances it) and LU would meet a zero pivot.  In
+  that mode the Jacobian is shifted by -SLACK_SHIFT (kappa + eta/dt) I: the slack bead's
+  Newton step is then zero (its force is zero) and it stays where it is, while the
+  shift's effect on the other beads is a relative 1e-10 per iteration.
+* **Options.**  Prefix ``clot_``; the defaults (newtonls + bt, rtol 1e-10, stol 1e-14,
+  max_it 50, preonly + lu) are set first and ``setFromOptions`` is called after, so
+  ``-clot_snes_rtol``, ``-clot_snes_monitor``, ``-clot_pc_type`` ... override them.  ``atol`` is scaled by a typical bond force, (kappa + eta/dt) median(L0),
+  so the test "residual below tolerance" means the same at every stiffness factor.
+"""
+from __future__ import annotations
+
+import numpy as np
+from petsc4py import PETSc
+
+from .. import _bonds
+from ..errors import SimulationError
+from .network import INTERIOR
+
+#: Default absolute residual tolerance, relative to a typical bond force.
+ATOL_SCALED = 1e-12
+#: Diagonal shift of the tension-only Jacobian, relative to kappa + eta/dt (see below).
+SLACK_SHIFT = 1e-10
+
+_REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items()
+            if not k.startswith("_") and isinstance(v, int)}
+
+# Block (row bead, column bead, sign) of one bond (i, j): dF_i/dX_i = -K, dF_i/dX_j = K,
+# dF_j/dX_j = -K, dF_j/dX_i = K.
+_ROW = np.array([0, 0, 1, 1])
+_COL = np.array([0, 1, 1, 0])
+_SIGN = np.array([-1.0, 1.0, -1.0, 1.0])
+
+
+def reason_name(reason):
+    """Name of a SNES converged reason (e.g. ``DIVERGED_LINE_SEARCH``)."""
+    return _REASONS.get(int(reason), str(int(reason)))
+
+
+class Equilibrium:
+    """Newton solver for the interior beads of one network.
+
+    Parameters
+    ----------
+    law : BondLaw
+        Bond law (and, through ``law.network``, the network; its positions are the warm
+        start and receive the solution).
+    prefix : str
+        PETSc options prefix.
+
+    Attributes
+    ----------
+    residual_norm : float
+        2-norm of the net force on the interior beads after the last solve.
+    iterations : int
+        Newton iterations of the last solve.
+    reason : str
+        SNES converged reason of the last solve.
+    tolerance : float
+        What the last solve had to reach: max(atol, rtol * initial residual norm);
+        ``residual_norm <= tolerance`` unless SNES stopped on a small step.
+    atol, rtol : float
+        Tolerances in use (after options).
+    """
+
+    def __init__(self, law, prefix="clot_"):
+        self.law = law
+        self.network = law.network
+        self.prefix = prefix
+        self.snes = None
+        self.residual_norm = 0.0
+        self.iterations = 0
+        self.reason = "CONVERGED_ITS"
+        self.atol = self.rtol = self.tolerance = 0.0
+        self._key = None
+
+    # ------------------------------------------------------------ set-up
+
+    def _topology_changed(self):
+        net = self.network
+        return (self._key is None or not np.array_equal(self._key[0], net.alive)
+                or not np.array_equal(self._key[1], net.kind))
+
+    def _build(self):
+        """(Re)create index maps, Jacobian pattern, Vecs and SNES for the current topology."""
+        self.destroy()
+        net = self.network
+        self._key = (net.alive.copy(), net.kind.copy())
+        degree = np.bincount(net.bonds[net.alive].ravel(), minlength=net.n_beads)
+        self.free = np.flatnonzero((net.kind == INTERIOR) & (degree > 0))
+        uidx = np.full(net.n_beads, -1, dtype=np.int64)
+        uidx[self.free] = np.arange(len(self.free))
+        self.N = 2 * len(self.free)
+        ends = uidx[net.bonds]
+        self.active = np.flatnonzero(net.alive & (ends >= 0).any(axis=1))
+        self._bonds = np.ascontiguousarray(net.bonds[self.active])
+        self._L0 = np.ascontiguousarray(net.L0[self.active])
+        self._ones = np.ones(len(self.active), dtype=np.uint8)
+        if self.N == 0:
+            return
+        # COO triplets of all 4 blocks x 4 entries of every active bond, shape (4, 2, 2, b)
+        u = ends[self.active].T                          # (2, b) unknown index or -1
+        rb, cb = u[_ROW][:, None, None, :], u[_COL][:, None, None, :]
+        a = np.arange(2)[None, :, None, None]
+        c = np.arange(2)[None, None, :, None]
+        rows, cols = np.broadcast_arrays(2 * rb + a, 2 * cb + c)
+        self._mask = np.broadcast_to((rb >= 0) & (cb >= 0), rows.shape)
+        keys = (rows * self.N + cols)[self._mask]
+        uniq, self._pos = np.unique(keys, return_inverse=True)
+        self._nnz = len(uniq)
+        self._indices = (uniq % self.N).astype(PETSc.IntType)
+        self._indptr = np.searchsorted(uniq // self.N, np.arange(self.N + 1)).astype(
+            PETSc.IntType)
+        self._diag = np.searchsorted(uniq, np.arange(self.N) * (self.N + 1))
+        comm = PETSc.COMM_SELF
+        self.J = PETSc.Mat().createAIJ(
+            (self.N, self.N), csr=(self._indptr, self._indices, np.zeros(self._nnz)),
+            comm=comm)
+        self.J.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+        self.x = PETSc.Vec().createSeq(self.N, comm=comm)
+        self.r = self.x.duplicate()
+        snes = PETSc.SNES().create(comm=comm)
+        snes.setOptionsPrefix(self.prefix)
+        snes.setType(PETSc.SNES.Type.NEWTONLS)
+        if hasattr(snes, "getLineSearch"):
+            snes.getLineSearch().setType("bt")
+        else:  # petsc4py < 3.20 has no SNESLineSearch API: default through the options
+            opts = PETSc.Options(self.prefix)
+            if not opts.hasName("snes_linesearch_type"):
+                opts["snes_linesearch_type"] = "bt"
+        scale = self.law.stiffness * float(np.median(net.L0[net.alive]))
+        snes.setTolerances(rtol=1e-10, atol=ATOL_SCALED * scale, stol=1e-14, max_it=50)
+        ksp = snes.getKSP()
+        ksp.setType(PETSc.KSP.Type.PREONLY)
+        ksp.getPC().setType(PETSc.PC.Type.LU)
+        snes.setFunction(self._residual, self.r)
+        snes.setJacobian(self._jacobian, self.J, self.J)
+        snes.setConvergenceHistory(reset=True)
+        snes.setFromOptions()
+        self.rtol, self.atol = snes.getTolerances()[:2]
+        self.snes = snes
+
+    def destroy(self):
+        """Free the PETSc objects (rebuilt on the next solve)."""
+        for name in ("snes", "J", "x", "r"):
+            obj = getattr(self, name, None)
+            if obj is not None:
+                obj.destroy()
+            setattr(self, name, None)
+        self._key = None
+
+    # ------------------------------------------------------------ callbacks
+
+    def _set_positions(self, x):
+        self._Xw[self.free] = x.getArray(readonly=True).reshape(-1, 2)
+
+    def _residual(self, snes, x, f):
+        self._set_positions(x)
+        F = np.zeros_like(self._Xw)
+        T = np.empty(len(self.active))
+        law = self.law
+        _bonds.bond_forces(self._Xw, self._bonds, self._L0, self._lprev, self._ones,
+                           law.kappa, law.eta, law.dt, law.tension_only, F, T)
+        f.setArray(F[self.free].ravel())
+
+    def _jacobian(self, snes, x, J, P):
+        self._set_positions(x)
+        K = np.empty((len(self.active), 2, 2))
+        law = self.law
+        _bonds.bond_jacobian(self._Xw, self._bonds, self._L0, self._lprev, self._ones,
+                             law.kappa, law.eta, law.dt, law.tension_only, K)
+        vals = _SIGN[:, None, None, None] * K.transpose(1, 2, 0)[None]
+        data = np.bincount(self._pos, weights=vals[self._mask], minlength=self._nnz)
+        if law.tension_only:
+            data[self._diag] -= SLACK_SHIFT * law.stiffness
+        P.setValuesCSR(self._indptr, self._indices, data)
+        P.assemble()
+        if J != P:
+            J.assemble()
+
+    # ------------------------------------------------------------ solve
+
+    def solve(self, lprev, step=None):
+        """Move the interior beads of the network to equilibrium, warm-started in place.
+
+        Parameters
+        ----------
+        lprev : (m,) float
+            Bond lengths at the previous time step (dashpot term).
+        step : int, optional
+            Time step number, for the error message.
+
+        Returns
+        -------
+        int
+            Newton iterations taken (0 when the start already balances within atol).
+
+        Raises
+        ------
+        SimulationError
+            If SNES does not converge (the message names the reason and the step).
+        """
+        net = self.network
+        lprev = np.asarray(lprev, dtype=np.float64)
+        if lprev.shape != (net.n_bonds,):
+            raise ValueError(f"equilibrium: lprev must have shape ({net.n_bonds},)")
+        if self._topology_changed():
+            self._build()
+        if self.N == 0:
+            self.residual_norm, self.iterations, self.reason = 0.0, 0, "CONVERGED_ITS"
+            self.tolerance = self.atol
+            return 0
+        self._lprev = np.ascontiguousarray(lprev[self.active])
+        self._Xw = np.array(net.X, dtype=np.float64, order="C")
+        self.x.setArray(self._Xw[self.free].ravel())
+        try:
+            self.snes.solve(None, self.x)
+        except (ValueError, PETSc.Error) as exc:
+            raise SimulationError(f"clot equilibrium failed at step {step}: {exc}") from exc
+        reason = self.snes.getConvergedReason()
+        self.reason = reason_name(reason)
+        self.iterations = self.snes.getIterationNumber()
+        self.residual_norm = float(self.snes.getFunctionNorm())
+        history = self.snes.getConvergenceHistory()[0]
+        start = float(history[0]) if len(history) else self.residual_norm
+        self.tolerance = max(self.atol, self.rtol * start)
+        if reason < 0:
+            raise SimulationError(
+                f"clot equilibrium failed at step {step}: SNES {self.reason} after "
+                f"{self.iterations} Newton iterations, |F| = {self.residual_norm:.3e} "
+                f"(atol {self.atol:.3e}, {len(self.free)} interior beads)")
+        net.X[self.free] = self.x.getArray(readonly=True).reshape(-1, 2)
+        return self.iterations

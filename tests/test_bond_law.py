@@ -1,0 +1,126 @@
+"""Kelvin-Voigt bond law: forces, signs, tension-only, snapping, Jacobian (MODEL.md sec. 3)."""
+import numpy as np
+import pytest
+
+from clot_petsc import _bonds
+from clot_petsc.clot import BondLaw, Network, semi_ellipse
+from clot_petsc.errors import SceneError
+
+
+def one_bond(xj=(3.0, 4.0), L0=4.0):
+    """Bead 0 at the origin, bead 1 at xj, one bond of rest length L0."""
+    X = np.array([[0.0, 0.0], xj])
+    return Network(X, [1, 1], [[0, 1]], [L0], np.zeros((0, 3)), np.zeros((0, 3)))
+
+
+def test_single_bond_formula():
+    net = one_bond()                          # l = 5, unit vector (0.6, 0.8)
+    law = BondLaw(net, kappa=2.0, eta=0.5, dt=0.1)
+    F, T = law.forces(None, lprev=np.array([4.5]), return_tension=True)
+    bracket = 2.0 * (5 - 4) + 0.5 * (5 - 4.5) / 0.1     # = 4.5
+    assert T[0] == pytest.approx(bracket)
+    np.testing.assert_allclose(F[0], bracket * np.array([0.6, 0.8]), rtol=1e-14)
+    np.testing.assert_allclose(F[1], -F[0], rtol=1e-14)
+    np.testing.assert_allclose(law.lengths(), [5.0])
+    np.testing.assert_allclose(law.stretch(), [1.25])
+
+
+def test_newtons_third_law_and_no_torque():
+    net = semi_ellipse(0.0, 0.3, 0.2, n_boundary=20, n_interior=15, seed=3)
+    rng = np.random.default_rng(0)
+    X = net.X + 0.01 * rng.standard_normal(net.X.shape)
+    law = BondLaw(net, kappa=1.3, eta=0.2, dt=1e-2)
+    F = law.forces(X, lprev=net.L0 * 1.01)
+    assert np.abs(F).max() > 1e-3
+    np.testing.assert_allclose(F.sum(axis=0), 0.0, atol=1e-13)
+    torque = X[:, 0] * F[:, 1] - X[:, 1] * F[:, 0]
+    assert abs(torque.sum()) < 1e-13          # central forces
+
+
+def test_dashpot_sign():
+    net = one_bond(xj=(4.0, 0.0), L0=4.0)     # at rest length: only the dashpot acts
+    law = BondLaw(net, kappa=1.0, eta=1.0, dt=0.1)
+    lengthening = law.forces(None, lprev=np.array([3.9]))
+    shortening = law.forces(None, lprev=np.array([4.1]))
+    assert lengthening[0, 0] > 0              # pulls bead 0 towards bead 1 (resists)
+    assert shortening[0, 0] < 0               # pushes them apart (resists)
+    assert lengthening[0, 0] == pytest.approx(1.0 * 0.1 / 0.1)
+
+
+def test_tension_only():
+    net = one_bond(xj=(3.0, 0.0), L0=4.0)     # compressed spring, l = 3
+    both = BondLaw(net, kappa=1.0, eta=0.0, dt=0.1)
+    tens = BondLaw(net, kappa=1.0, eta=0.0, dt=0.1, tension_only=True)
+    lp = np.array([3.0])
+    assert both.forces(None, lp)[0, 0] == pytest.approx(-1.0)   # pushes apart
+    np.testing.assert_array_equal(tens.forces(None, lp), 0.0)
+    np.testing.assert_array_equal(tens.jacobian_blocks(None, lp), 0.0)
+    # stretched but shortening fast: bracket 1*(5-4) + 1*(5-6)/0.1 = -9 < 0 -> no force
+    net = one_bond(xj=(5.0, 0.0), L0=4.0)
+    tens = BondLaw(net, kappa=1.0, eta=1.0, dt=0.1, tension_only=True)
+    np.testing.assert_array_equal(tens.forces(None, np.array([6.0])), 0.0)
+    # bracket > 0: identical to the law both ways
+    both = BondLaw(net, kappa=1.0, eta=1.0, dt=0.1)
+    np.testing.assert_array_equal(tens.forces(None, np.array([4.9])),
+                                  both.forces(None, np.array([4.9])))
+
+
+def test_snap_at_ratio_and_never_reform():
+    X = np.array([[0.0, 0.0], [3.0, 0.0], [0.0, 2.99], [-3.2, 0.0]])
+    net = Network(X, [2, 1, 1, 1], [[0, 1], [0, 2], [0, 3]], [1.0, 1.0, 1.0],
+                  np.zeros((0, 3)), np.zeros((0, 3)))
+    law = BondLaw(net, kappa=1.0, eta=0.0, dt=1.0, snap_ratio=3.0)
+    snapped = law.snap()
+    np.testing.assert_array_equal(snapped, [0, 2])         # l/L0 = 3.0 and 3.2 snap
+    np.testing.assert_array_equal(net.alive, [False, True, False])
+    assert law.snap().size == 0                              # nothing new
+    net.X[1] = [0.5, 0.0]                                    # back to a short length
+    assert law.snap().size == 0 and not net.alive[0]         # stays dead
+    F = law.forces(None, lprev=net.lengths())
+    np.testing.assert_allclose(F[1], 0.0)                    # dead bonds exert nothing
+    assert F[2, 1] < 0                                       # the alive one still pulls
+
+
+def test_jacobian_blocks_vs_finite_differences():
+    net = semi_ellipse(0.0, 0.3, 0.2, n_boundary=16, n_interior=10, seed=1)
+    rng = np.random.default_rng(2)
+    X = net.X + 0.005 * rng.standard_normal(net.X.shape)
+    lprev = net.L0 * (1 + 0.02 * rng.standard_normal(net.n_bonds))
+    for tension_only in (False, True):
+        law = BondLaw(net, kappa=1.7, eta=0.3, dt=0.05, tension_only=tension_only)
+        K = law.jacobian_blocks(X, lprev)
+        n = net.n_beads
+        Jfull = np.zeros((2 * n, 2 * n))         # dF/dX assembled from the blocks
+        for sign, (r, c) in zip((-1, 1, -1, 1), ((0, 0), (0, 1), (1, 1), (1, 0))):
+            bi, bj = net.bonds[:, r], net.bonds[:, c]
+            for a in range(2):
+                for d in range(2):
+                    np.add.at(Jfull, (2 * bi + a, 2 * bj + d), sign * K[:, a, d])
+        h = 1e-7
+        Jfd = np.empty_like(Jfull)
+        for k in range(2 * n):                   # central differences, column by column
+            E = np.zeros(2 * n)
+            E[k] = h
+            Fp = law.forces(X + E.reshape(n, 2), lprev).ravel()
+            Fm = law.forces(X - E.reshape(n, 2), lprev).ravel()
+            Jfd[:, k] = (Fp - Fm) / (2 * h)
+        scale = np.abs(Jfull).max()
+        assert np.abs(Jfull - Jfd).max() < 1e-6 * scale
+        np.testing.assert_allclose(Jfull, Jfull.T, atol=1e-12 * scale)   # symmetric
+
+
+def test_kernel_errors():
+    net = one_bond(xj=(0.0, 0.0), L0=1.0)         # coincident beads: no direction
+    law = BondLaw(net, kappa=1.0, eta=0.0, dt=1.0)
+    with pytest.raises(ValueError, match="zero length"):
+        law.forces(None, np.array([1.0]))
+    with pytest.raises(IndexError):
+        _bonds.bond_lengths(np.zeros((2, 2)), np.array([[0, 5]], dtype=np.int64),
+                            np.empty(1))
+    with pytest.raises(ValueError, match="lprev"):
+        law.forces(None, np.ones(3))
+    for bad in (dict(kappa=-1.0), dict(dt=0.0), dict(snap_ratio=1.0)):
+        args = dict(kappa=1.0, eta=0.0, dt=1.0) | bad
+        snap = args.pop("snap_ratio", 3.0)
+        with pytest.raises(SceneError):
+            BondLaw(net, snap_ratio=snap, **args)

@@ -1,0 +1,162 @@
+"""Interior equilibrium by SNES: known answers, warm start, reuse, failures (MODEL.md 3)."""
+import numpy as np
+import pytest
+from petsc4py import PETSc
+
+from clot_petsc.clot import (ANCHOR, BOUNDARY, INTERIOR, BondLaw, Equilibrium, Network,
+                             from_points, semi_ellipse)
+from clot_petsc.errors import SimulationError
+
+
+def chain(L0, length=5.0, wobble=0.1, seed=0):
+    """Beads on a line from x=0 (anchor) to x=length (boundary), interior ones perturbed."""
+    m = len(L0)
+    X = np.stack([np.linspace(0, length, m + 1), np.zeros(m + 1)], axis=1)
+    X[1:-1] += wobble * np.random.default_rng(seed).standard_normal((m - 1, 2))
+    kind = [ANCHOR] + [INTERIOR] * (m - 1) + [BOUNDARY]
+    bonds = np.stack([np.arange(m), np.arange(1, m + 1)], axis=1)
+    return Network(X, kind, bonds, L0, np.zeros((0, 3)), np.zeros((0, 3)))
+
+
+@pytest.fixture
+def options():
+    """PETSc options set by a test, removed afterwards."""
+    opts, names = PETSc.Options(), []
+
+    def set_(name, value):
+        opts[name] = value
+        names.append(name)
+    yield set_
+    for name in names:
+        opts.delValue(name)
+
+
+def test_chain_evenly_spaced():
+    net = chain(np.full(5, 0.8))                      # stretched: 5 bonds of 0.8 span 5
+    law = BondLaw(net, kappa=2.0, eta=0.0, dt=1e-3)
+    eq = Equilibrium(law)
+    its = eq.solve(law.lengths())
+    assert its >= 1 and eq.reason.startswith("CONVERGED")
+    np.testing.assert_allclose(net.X[:, 0], np.arange(6.0), atol=1e-10)
+    np.testing.assert_allclose(net.X[:, 1], 0.0, atol=1e-10)
+    assert eq.residual_norm <= eq.tolerance
+    F = law.forces(None, law.lengths())
+    assert np.abs(F[net.kind == INTERIOR]).max() <= eq.tolerance
+
+
+def test_chain_with_dashpot_and_unequal_rest_lengths():
+    L0 = np.array([0.5, 1.0, 0.7, 0.9, 0.6])
+    net = chain(L0, wobble=0.05)
+    lprev = np.array([0.9, 1.1, 1.0, 0.8, 1.2])
+    kappa, eta, dt = 1.5, 0.02, 0.01
+    eq = Equilibrium(BondLaw(net, kappa, eta, dt))
+    eq.solve(lprev)
+    # one tension T along the chain: l_k = (kappa L0_k + eta/dt lprev_k + T) / c, sum = 5
+    c = kappa + eta / dt
+    T = (5.0 * c - (kappa * L0 + eta / dt * lprev).sum()) / len(L0)
+    expect = np.concatenate([[0], np.cumsum((kappa * L0 + eta / dt * lprev + T) / c)])
+    np.testing.assert_allclose(net.X[:, 0], expect, atol=1e-10)
+    assert eq.residual_norm <= eq.tolerance
+
+
+def triangle_with_centre(offset=(0.15, -0.1)):
+    """An equilateral triangle of fixed beads and one interior bead, bonds of equal L0."""
+    ang = np.pi / 2 + 2 * np.pi * np.arange(3) / 3
+    X = np.vstack([np.stack([np.cos(ang), np.sin(ang)], axis=1), [offset]])
+    net = from_points(X, [BOUNDARY, ANCHOR, ANCHOR, INTERIOR])
+    spoke = (net.bonds == 3).any(axis=1)
+    net.L0[spoke] = 0.5                                  # spokes stretched (|r| ~ 1)
+    return net
+
+
+def test_centre_of_symmetric_triangle_and_warm_start():
+    net = triangle_with_centre()
+    law = BondLaw(net, kappa=1.0, eta=0.3, dt=0.1)
+    eq = Equilibrium(law)
+    lprev = np.where((net.bonds == 3).any(axis=1), 1.0, law.lengths())   # symmetric
+    assert eq.solve(lprev, step=1) >= 1
+    np.testing.assert_allclose(net.X[3], [0.0, 0.0], atol=1e-12)
+    assert eq.residual_norm <= eq.tolerance
+    snes = eq.snes
+    # already at equilibrium: warm start takes no Newton step and reuses the solver
+    its = eq.solve(lprev, step=2)
+    assert its == 0 and eq.residual_norm <= eq.tolerance
+    assert eq.snes is snes
+    np.testing.assert_allclose(net.X[3], [0.0, 0.0], atol=1e-12)
+
+
+def test_rebuild_after_snap_and_isolated_bead():
+    net = triangle_with_centre()
+    law = BondLaw(net, kappa=1.0, eta=0.0, dt=0.1)
+    eq = Equilibrium(law)
+    eq.solve(law.lengths())
+    snes = eq.snes
+    spokes = np.flatnonzero((net.bonds == 3).any(axis=1))
+    net.alive[spokes[0]] = False                         # topology changed: rebuild
+    eq.solve(law.lengths())
+    assert eq.snes is not snes and eq.reason.startswith("CONVERGED")
+    F = law.forces(None, law.lengths())
+    assert np.linalg.norm(F[3]) <= 2 * eq.tolerance
+    # two stretched springs: the bead sits on the segment between their far ends
+    ends = net.bonds[spokes[1:], 0]                      # bead 3 is the higher index
+    np.testing.assert_allclose(net.X[3], net.X[ends].mean(axis=0), atol=1e-10)
+    # every spoke gone: the bead is isolated, not an unknown, and stays put
+    net.alive[spokes] = False
+    where = net.X[3].copy()
+    assert eq.solve(law.lengths()) == 0 and eq.N == 0
+    np.testing.assert_array_equal(net.X[3], where)
+
+
+def test_sheared_semi_ellipse():
+    net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
+    law = BondLaw(net, kappa=3.4, eta=96.0, dt=1e-3)     # Re 346, factor 1e4
+    eq = Equilibrium(law)
+    moving = net.kind == BOUNDARY
+    for step in range(5):                                # shear the boundary in 5 steps
+        lprev = law.lengths()
+        net.X[moving, 0] += 0.01 * net.X[moving, 1]
+        eq.solve(lprev, step=step)
+        assert eq.iterations <= 6 and eq.residual_norm <= eq.tolerance
+    eq.solve(lprev, step=5)                              # warm start at the solution
+    assert eq.iterations <= 1 and eq.residual_norm <= eq.tolerance
+    F = law.forces(None, lprev)
+    assert np.linalg.norm(F[net.kind == INTERIOR]) <= 2 * eq.tolerance
+    assert np.abs(F[net.kind == BOUNDARY]).max() > 1e3 * eq.atol   # boundary is loaded
+
+
+def test_tension_only_slack_bead():
+    # bead 1: two stretched bonds (needs Newton); bead 4: two compressed, slack bonds
+    X = np.array([[0, 0], [1.1, 0.2], [2, 0], [0, 5], [0.5, 5.1], [1, 5]], float)
+    kind = [ANCHOR, INTERIOR, BOUNDARY, BOUNDARY, INTERIOR, BOUNDARY]
+    net = Network(X, kind, [[0, 1], [1, 2], [3, 4], [4, 5]], [0.8, 0.8, 1.0, 1.0],
+                  np.zeros((0, 3)), np.zeros((0, 3)))
+    law = BondLaw(net, kappa=1.0, eta=0.0, dt=0.1, tension_only=True)
+    eq = Equilibrium(law)
+    eq.solve(law.lengths())
+    np.testing.assert_allclose(net.X[1], [1.0, 0.0], atol=1e-10)
+    np.testing.assert_array_equal(net.X[4], [0.5, 5.1])       # slack: stays put
+    assert eq.residual_norm <= eq.tolerance
+
+
+def test_options_prefix_and_failure(options):
+    options("clot_snes_max_it", 1)                       # -clot_snes_max_it 1
+    net = chain(np.full(5, 0.8), wobble=0.3)
+    eq = Equilibrium(BondLaw(net, kappa=2.0, eta=0.0, dt=1e-3))
+    with pytest.raises(SimulationError, match=r"step 17.*DIVERGED_MAX_IT"):
+        eq.solve(net.lengths(), step=17)
+
+
+def test_coincident_beads_fail():
+    net = chain(np.full(5, 0.8), wobble=0.0)
+    net.X[1] = net.X[0]                                  # an interior bead on the anchor
+    eq = Equilibrium(BondLaw(net, kappa=2.0, eta=0.0, dt=1e-3))
+    with pytest.raises(SimulationError, match=r"step 4.*zero length"):
+        eq.solve(np.full(5, 1.0), step=4)
+
+
+def test_nan_positions_fail():
+    net = chain(np.full(5, 0.8))
+    net.X[2, 0] = np.nan                                 # e.g. a blow-up upstream
+    eq = Equilibrium(BondLaw(net, kappa=2.0, eta=0.0, dt=1e-3))
+    with pytest.raises(SimulationError, match=r"step 3.*DIVERGED_FNORM_NAN"):
+        eq.solve(np.full(5, 1.0), step=3)
