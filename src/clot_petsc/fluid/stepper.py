@@ -97,7 +97,7 @@ class Stepper:
         self.u, self.v, self.p = g.create_vec(), g.create_vec(), g.create_vec()
         self.fu, self.fv = g.create_vec(), g.create_vec()  # body force slot
         self._ru, self._rv, self._rp = g.create_vec(), g.create_vec(), g.create_vec()
-        self._phi, self._w = g.create_vec(), g.create_vec()
+        self._phi, self._phi2, self._w = g.create_vec(), g.create_vec(), g.create_vec()
         self._Nu_old = self._Nv_old = None
         self._uloc, self._vloc = g.da.createLocalVec(), g.da.createLocalVec()
         o = g.owned
@@ -151,8 +151,40 @@ class Stepper:
         return arr
 
     # ------------------------------------------------------------------ the step
-    def step(self, force=None):
-        """Advance one step.  ``force(t, fu_vec, fv_vec)``, if given, fills the body force."""
+    def project_increment(self, du, dv, add_pressure=True):
+        """Make a velocity increment divergence-free, in place (homogeneous BCs).
+
+        Used by the implicit immersed-boundary coupling, whose force is applied after
+        the main projection.  The pressure increment is added to p~ if ``add_pressure``
+        (not for the probes that measure the markers' mobility).
+        """
+        g = self.grid
+        d = self._rp
+        self.Du.mult(du, d)
+        self.Dv.multAdd(dv, d, d)
+        d.scale(-1.0 / self.dt)
+        self.iterations["p"] = solve(self.ksp_p, d, self._phi2, "pressure (IB correction)",
+                                     self.step_count)
+        self.Gx.mult(self._phi2, self._w)
+        du.axpy(-self.dt, self._w)
+        self.Gy.mult(self._phi2, self._w)
+        dv.axpy(-self.dt, self._w)
+        if add_pressure:
+            self.p.axpy(1.0, self._phi2)
+        return self._phi2
+
+    def step(self, force=None, after_projection=None):
+        """Advance one step.
+
+        Parameters
+        ----------
+        force : callable, optional
+            ``force(t, fu_vec, fv_vec)`` fills the explicit body force (at t^n for
+            ``chorin``, t^{n+1/2} for ``ab2cn``).
+        after_projection : callable, optional
+            ``after_projection(stepper)`` may correct the projected velocity (and p~)
+            in place: the slot where the immersed boundary applies its implicit force.
+        """
         g, dt = self.grid, self.dt
         t0, t1 = self.t, self.t + dt
         tf = t0 if self.theta == 1.0 else t0 + 0.5 * dt
@@ -208,5 +240,7 @@ class Stepper:
                 self._phi.copy(self.p)
             else:
                 self.p.axpy(1.0, self._phi)
+        if after_projection is not None:
+            after_projection(self)
         self.t = t1
         self.step_count += 1

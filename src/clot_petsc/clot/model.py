@@ -1,0 +1,194 @@
+"""The clot in the flow: one time step of the bead network coupled to the fluid.
+
+Per step (MODEL.md sections 3 and 8):
+
+1. ``force`` (before the viscous solve): interpolate u^n at the boundary beads; spread
+   the explicit force -- for the default ``implicit`` coupling the linearised end-of-step
+   force's known part F0 (spring forces, with the interior's response condensed in), for
+   the thesis's ``explicit`` coupling the full Kelvin--Voigt force of the current state;
+2. ``after_projection`` (implicit coupling only): apply the stiffness part -dt K_eff U
+   to the projected velocity by the marker-space solve of clot_petsc.ib.implicit;
+3. ``finish``: move the boundary beads -- implicit coupling: with the end-of-step
+   velocity U = J u^{n+1} that its force used (backward Euler, so the bond rates the
+   force assumed are the rates the bonds get); explicit coupling: the thesis's modified
+   Euler with u^n and u^{n+1} -- bring the interior to equilibrium with SNES, snap over-stretched bonds,
+   re-detect the boundary, label fragments, drop emboli that reach the outflow, record
+   events and diagnostics.
+
+The network is replicated on every rank and every rank does the same marker arithmetic,
+so the clot evolves identically everywhere; only the grid work is distributed.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import SimulationError
+from ..ib.implicit import ImplicitForce
+from ..ib.transfer import Transfer
+from . import topology
+from .bonds import BondLaw
+from .equilibrium import Equilibrium
+from .network import ANCHOR, BOUNDARY
+from .stiffness import BoundaryResponse
+
+COUPLINGS = ("implicit", "explicit")
+
+
+class ClotModel:
+    """A Kelvin--Voigt bead network attached to the wall, moving with the fluid.
+
+    Parameters
+    ----------
+    network : Network
+    grid : MACGrid
+    kappa, eta : float
+        Dimensionless spring and dashpot coefficients (kappa*, eta*).
+    dt : float
+    scales : clot_petsc.units.Scales
+        For physical time in events and diagnostics.
+    coupling : {'implicit', 'explicit'}
+    kernel, interpolation : str
+        Delta kernel and marker interpolation ('delta' or 'bilinear').
+    tension_only : bool
+    snap_ratio : float
+    """
+
+    def __init__(self, network, grid, kappa, eta, dt, scales, coupling="implicit",
+                 kernel="peskin4", interpolation="delta", tension_only=False, snap_ratio=3.0):
+        if coupling not in COUPLINGS:
+            raise ValueError(f"clot.coupling must be one of {COUPLINGS}")
+        self.net, self.grid, self.dt, self.scales = network, grid, float(dt), scales
+        self.coupling = coupling
+        self.law = BondLaw(network, kappa, eta, dt, tension_only=tension_only,
+                           snap_ratio=snap_ratio)
+        self.equilibrium = Equilibrium(self.law)
+        self.transfer = Transfer(grid, kernel=kernel, interpolation=interpolation)
+        self.implicit = ImplicitForce(grid, kernel) if coupling == "implicit" else None
+        self.response = BoundaryResponse(network, kappa + eta / dt)
+        self._topology_changed = True
+        self.active = np.ones(network.n_beads, dtype=bool)   # False once an embolus left
+        self.lprev = network.lengths()                         # bond lengths at step n-1
+        self.events = []
+        self.history = []
+        self.emboli_exited = 0
+        self._labels_known = topology.fragments(network).n
+
+    # ---------------------------------------------------------------- helpers
+    def moving(self):
+        """Indices of the beads that move with the fluid and spread force."""
+        return np.flatnonzero((self.net.kind == BOUNDARY) & self.active)
+
+    def _interp(self, stepper, X):
+        UL, VL = stepper.local_velocity()
+        return self.transfer.interpolate(UL, VL, X)
+
+    # ---------------------------------------------------------------- the step
+    def force(self, stepper):
+        """Prepare this step; return the body-force callback for :meth:`Stepper.step`."""
+        net, dt = self.net, self.dt
+        self._mv = mv = self.moving()
+        self._X0 = net.X[mv].copy()
+        if self.coupling == "explicit":
+            self._U0 = self._interp(stepper, self._X0)
+        l_now = net.lengths()
+        if self.coupling == "implicit":
+            F = self.law.forces(net.X, l_now)          # spring part: l = lprev
+            if self._topology_changed or self.implicit.stale(self._X0):
+                self.response.update(net.X, net.alive, mv)
+                self._topology_changed = False
+            K = self.response.K
+            self.implicit.prepare(self._X0, K, dt, stepper)
+            self._F_explicit, self._K = self.response.force(F), K
+        else:
+            F = self.law.forces(net.X, self.lprev)     # thesis: dashpot of the last step
+            self._F_explicit = F[mv]
+        self._F_applied = self._F_explicit
+        self._l_now = l_now
+
+        def fill(t, fu, fv):
+            self.transfer.spread(self._X0, self._F_explicit, fu, fv)
+        return fill
+
+    def after_projection(self, stepper):
+        """Implicit stiffness force on the projected velocity (implicit coupling)."""
+        if self.implicit is None:
+            return
+        self._U_end = U = self.implicit.correct(stepper)
+        self._F_applied = self._F_explicit - self.dt * (self._K @ U.ravel()).reshape(-1, 2)
+
+    def finish(self, stepper):
+        """Move the beads, re-equilibrate, snap, re-detect, label; record diagnostics."""
+        net, dt, mv = self.net, self.dt, self._mv
+        step = stepper.step_count
+        if self.coupling == "implicit":
+            X1 = self._X0 + dt * self._U_end
+        else:
+            Xt = self._X0 + dt * self._U0
+            X1 = self._X0 + 0.5 * dt * (self._U0 + self._interp(stepper, Xt))
+        if not np.all(np.isfinite(X1)):
+            k = int(np.argwhere(~np.isfinite(X1).all(axis=1))[0, 0])
+            raise SimulationError(f"step {step}: boundary bead {mv[k]} position is not finite")
+        net.X[mv] = X1
+        self.equilibrium.solve(self._l_now, step=step)
+        self.lprev = self._l_now
+        snapped = self.law.snap()
+        t = stepper.t
+        if snapped.size:
+            self._topology_changed = True
+            changed = topology.update_kinds(net)
+            self._event(step, t, "snap", bonds=snapped.tolist(), kind_changes=int(changed.size))
+        frags = topology.fragments(net)
+        if snapped.size and frags.n > self._labels_known:
+            for f in range(frags.n):
+                self._event(step, t, "fragment", beads=int(frags.count[f]),
+                            area=float(frags.area[f]), centroid=frags.centroid[f].tolist(),
+                            embolus=bool(frags.embolus[f]))
+            self._labels_known = frags.n
+        self._drop_exited(frags, step, t)
+        self._record(step, t, X1, frags)
+
+    def _drop_exited(self, frags, step, t):
+        """Emboli whose beads reach the last cells before the outflow leave the model."""
+        g = self.grid
+        xmax = g.lx - (self.transfer.kernel.support + 1.0) * g.hx
+        for f in np.flatnonzero(frags.embolus):
+            beads = np.flatnonzero((frags.labels == f) & self.active)
+            if beads.size and self.net.X[beads, 0].max() > xmax:
+                self.active[beads] = False
+                touching = np.isin(self.net.bonds, beads).any(axis=1)
+                self.net.alive[touching] = False
+                self.emboli_exited += 1
+                self._topology_changed = True
+                self._event(step, t, "embolus_exit", beads=int(beads.size),
+                            area=float(frags.area[f]))
+
+    def _event(self, step, t, kind, **data):
+        self.events.append(dict(step=int(step), t=float(t),
+                                t_phys=float(self.scales.physical_time(t)), event=kind, **data))
+
+    def _record(self, step, t, X1, frags):
+        net, g = self.net, self.grid
+        speed = np.linalg.norm((X1 - self._X0) / self.dt, axis=1)
+        F_full = self.law.forces(net.X, self.lprev)
+        stretch = self.law.stretch()[net.alive]
+        e = topology.boundary_edges(net)
+        spacing = (net.lengths()[e].max() / min(g.hx, g.hy)) if np.any(e) else 0.0
+        present = np.bincount(frags.labels[self.active], minlength=frags.n) > 0
+        Fs = self._F_applied.sum(axis=0)
+        self.history.append(dict(
+            step=int(step), t=float(t), t_phys=float(self.scales.physical_time(t)),
+            mean_boundary_speed=float(speed.mean()) if speed.size else 0.0,
+            bonds_alive=int(np.count_nonzero(net.alive)),
+            fragments=int(np.count_nonzero(present)),
+            emboli=int(np.count_nonzero(present & frags.embolus)),
+            emboli_exited=int(self.emboli_exited),
+            max_stretch=float(stretch.max()) if stretch.size else 0.0,
+            force_x=float(Fs[0]), force_y=float(Fs[1]),
+            adhesion_x=float(F_full[net.kind == ANCHOR, 0].sum()),
+            adhesion_y=float(F_full[net.kind == ANCHOR, 1].sum()),
+            area=float(frags.area[frags.anchored].sum()),
+            spacing_ratio=float(spacing),
+            snes_iterations=int(self.equilibrium.iterations),
+            snes_residual=float(self.equilibrium.residual_norm),
+            snes_tolerance=float(self.equilibrium.tolerance),
+        ))

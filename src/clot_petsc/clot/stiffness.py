@@ -1,0 +1,118 @@
+"""Linearised response of the bead network, as seen by its boundary beads.
+
+The fluid moves the BOUNDARY beads; ANCHOR beads are held by the wall; INTERIOR beads are
+massless and stay in equilibrium.  Over one step the boundary beads move by
+Delta_b = dt U_b.  Linearising the bead forces about the current state (stiffness
+``S = -dF/dX``) and letting the interior follow in equilibrium gives the force on the
+boundary beads at the end of the step
+
+    F_b(X + Delta) = F0 - K_eff Delta_b,
+    F0    = F_b - S_bi S_ii^{-1} F_i,
+    K_eff = S_bb - S_bi S_ii^{-1} S_ib        (Schur complement over the interior).
+
+Only the *material* stiffness (kappa + eta/dt) e e^T of each bond is used: it is positive
+semi-definite, so the implicit coupling built on it (see :mod:`.coupling`) can only remove
+energy from the fluid; the geometric (tension) part is left to the explicit force F0.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .network import ANCHOR, BOUNDARY, INTERIOR
+
+
+def material_stiffness(net, X, kmat, active_bonds):
+    """Sparse (2n, 2n) stiffness sum over bonds of kmat e e^T (bead-major x, y ordering)."""
+    b = net.bonds[active_bonds]
+    k = np.broadcast_to(kmat, (len(net.bonds),))[active_bonds]
+    r = X[b[:, 1]] - X[b[:, 0]]
+    e = r / np.linalg.norm(r, axis=1)[:, None]
+    blk = k[:, None, None] * e[:, :, None] * e[:, None, :]          # (m, 2, 2)
+    i, j = b[:, 0], b[:, 1]
+    rows, cols, vals = [], [], []
+    for a in range(2):
+        for c in range(2):
+            v = blk[:, a, c]
+            # +B on the diagonal blocks (i,i), (j,j); -B off the diagonal (i,j), (j,i)
+            rows += [2 * i + a, 2 * j + a, 2 * i + a, 2 * j + a]
+            cols += [2 * i + c, 2 * j + c, 2 * j + c, 2 * i + c]
+            vals += [v, v, -v, -v]
+    n2 = 2 * net.n_beads
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(n2, n2))
+
+
+class BoundaryResponse:
+    """(F0, K_eff) of the moving beads, with the expensive condensation cached.
+
+    The Schur complement needs a sparse factorisation of the interior stiffness and one
+    solve per moving-bead component.  The stiffness depends only on the bond directions
+    and the set of alive bonds, which change slowly, so it is rebuilt only when
+    :meth:`update` is told to (topology changed, or markers moved enough to rebuild the
+    mobility as well); in between, F0 reuses the factorisation with the current forces.
+    A lagged K_eff stays symmetric positive semi-definite, so the coupling stays stable;
+    F0 is always the current force, condensed with the lagged interior response.
+    """
+
+    def __init__(self, net, kmat):
+        self.net, self.kmat = net, kmat
+        self.K = None
+        self.builds = 0
+
+    def update(self, X, active_bonds, moving):
+        """Rebuild S, its interior factorisation and K_eff at positions X."""
+        net = self.net
+        S = material_stiffness(net, X, self.kmat, active_bonds)
+        interior = np.flatnonzero(net.kind == INTERIOR)
+        bi = np.stack([2 * moving, 2 * moving + 1], axis=1).ravel()
+        ii = np.stack([2 * interior, 2 * interior + 1], axis=1).ravel()
+        Sbb = S[bi][:, bi].toarray()
+        self.moving, self.interior = moving.copy(), interior
+        self.lu = None
+        if ii.size:
+            Sr = S[ii].tocsc()
+            Sii = Sr[:, ii]
+            # interior beads cut off from every bond have a zero row: they do not respond
+            diag = Sii.diagonal()
+            Sii = (Sii + sp.diags(np.where(diag > 0, 0.0, 1.0))).tocsc()
+            self.lu = spla.splu(Sii)
+            self.Sib = Sr[:, bi].tocsr()
+            # S_bi S_ii^{-1} S_ib with S_ii^{-1} S_ib dense (nb columns)
+            Sbb = Sbb - (self.Sib.T @ self.lu.solve(self.Sib.toarray()))
+        self.K = 0.5 * (Sbb + Sbb.T)
+        self.builds += 1
+        return self.K
+
+    def force(self, F):
+        """F0 = F_b - S_bi S_ii^{-1} F_i for bead forces F (n, 2)."""
+        Fb = F[self.moving].ravel()
+        if self.lu is not None:
+            Fb = Fb - self.Sib.T @ self.lu.solve(F[self.interior].ravel())
+        return Fb.reshape(-1, 2)
+
+
+def boundary_response(net, X, F, kmat, active_bonds, moving):
+    """(F0, K_eff) for the moving beads, computed afresh (see :class:`BoundaryResponse`).
+
+    Parameters
+    ----------
+    net : Network
+    X, F : (n, 2)
+        Current positions and bond forces on every bead.
+    kmat : float or (m,) float
+        Material stiffness kappa + eta/dt of each bond.
+    active_bonds : (m,) bool
+        Bonds that carry force.
+    moving : (nb,) int
+        Beads that move with the fluid.
+
+    Returns
+    -------
+    F0 : (nb, 2)
+    K_eff : (2 nb, 2 nb) dense, bead-major (x0, y0, x1, y1, ...)
+    """
+    r = BoundaryResponse(net, kmat)
+    K = r.update(X, active_bonds, moving)
+    return r.force(F), K
