@@ -108,3 +108,56 @@ def test_split_petsc_args():
 def test_bad_input_on_two_ranks_exits_2():
     p = run_cli(["run", "channel_quick", "flow.Re=-1"], n=2)
     assert p.returncode == 2 and p.stderr.count("flow.Re") == 1
+
+
+@pytest.mark.mpi
+def test_clot_straddling_ranks_same_on_two_ranks_as_one(tmp_path):
+    """clot_quick with the clot centred on x = 2.5, the boundary between the 2 ranks."""
+    args = ["run", "clot_quick", "clot.cx=2.5", "time.steps=25", "flow.inflow=poiseuille",
+            "--quiet"]
+    p1 = run_cli(args + ["--out", tmp_path / "one"])
+    p2 = run_cli(args + ["--out", tmp_path / "two"], n=2)
+    assert p1.returncode == 0 and p2.returncode == 0, p1.stderr + p2.stderr
+    with h5py.File(tmp_path / "one" / "fields_final.h5") as a, \
+            h5py.File(tmp_path / "two" / "fields_final.h5") as b:
+        beads = a["beads"][...]
+        assert beads[:, 0].min() < 2.5 < beads[:, 0].max()
+        assert np.allclose(beads, b["beads"][...], rtol=0, atol=1e-11)
+        assert np.array_equal(a["bond_alive"][...], b["bond_alive"][...])
+        for k in ("u", "v", "p"):
+            scale = np.abs(a[k][...]).max()
+            assert np.allclose(a[k][...], b[k][...], rtol=0, atol=1e-9 * scale), k
+    d1 = (tmp_path / "one" / "diagnostics.csv").read_text().splitlines()
+    d2 = (tmp_path / "two" / "diagnostics.csv").read_text().splitlines()
+    assert len(d1) == len(d2) == 26
+
+
+@pytest.mark.parametrize("overrides,needle", [
+    (["clot.cx=0.1"], "inflow"),
+    (["clot.cx=4.9"], "outflow"),
+    (["clot.b=0.99"], "upper wall"),
+    (["clot.n_boundary=10"], "n_boundary"),
+    (["clot.kernel=gauss"], "clot.kernel"),
+    (["clot.coupling=semi"], "clot.coupling"),
+])
+def test_bad_clot_input(tmp_path, overrides, needle):
+    out = tmp_path / "res"
+    p = run_cli(["run", "clot_quick", "--out", out] + overrides)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], p.stderr
+    assert not out.exists()
+
+
+def test_flow_only_scene_builds_no_clot_machinery():
+    """A flow-only run imports no clot, IB or SNES code (model only what a scene needs)."""
+    code = ("import sys; from clot_petsc import scene as sc; "
+            "from clot_petsc.simulation import Simulation; "
+            "s = Simulation(sc.resolve('channel_quick', ['time.steps=2'])); s.step(); "
+            "bad = [m for m in sys.modules if m.startswith(('clot_petsc.clot', "
+            "'clot_petsc.ib', 'clot_petsc._bonds', 'clot_petsc._ib'))]; "
+            "print('LOADED', bad); assert not bad and s.clot is None")
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 0, p.stdout + p.stderr

@@ -63,7 +63,7 @@ def build_parser():
     return p
 
 
-DEFAULT_SCENE = "channel"
+DEFAULT_SCENE = "thesis_re346_f1e5"
 
 
 def _positionals(args, extra):

@@ -85,6 +85,46 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "rtol": Key(float, 1e-10, "a number in (0, 1)", lambda v: 0 < v < 1,
                     "relative tolerance of iterative solvers"),
     },
+    "clot": {
+        "enabled": Key(bool, False, "true or false",
+                       doc="a scene that has a [clot] section gets a clot unless false"),
+        "shape": _choice("semi_ellipse", "polygon", "points",
+                         doc="semi_ellipse (cx, a, b), polygon (vertices) or points (file)"),
+        "cx": Key(float, 1.0, "a number > 0", _positive, "centre of the base on the wall"),
+        "a": Key(float, 0.25, "a number > 0", _positive, "half-length of the base"),
+        "b": Key(float, 0.25, "a number > 0", _positive, "height"),
+        "vertices": Key(list, [], "a list of [x, y] pairs (polygon shape)",
+                        lambda v: all(isinstance(p, list) and len(p) == 2 and
+                                      all(isinstance(c, (int, float)) for c in p) for p in v),
+                        "outline of a polygon clot; edges on y = 0 become anchors"),
+        "points_file": Key(str, "", "a path to .npy/.csv/.txt rows x, y, kind",
+                           doc="user bead cloud (points shape)"),
+        "n_boundary": Key(int, 100, "an integer >= 8", lambda v: v >= 8,
+                          "boundary beads along the outline"),
+        "interior_spacing": Key(float, 2.0, "a number >= 0.5", lambda v: v >= 0.5,
+                                "minimum interior bead spacing / boundary bead spacing"),
+        "seed": Key(int, 0, "an integer >= 0", lambda v: v >= 0, "seed of the interior beads"),
+        "stiffness_factor": Key(float, 1e5, "a number > 0", _positive,
+                                "multiplies kappa* and eta* (thesis: 1e4 or 1e5)"),
+        "snap_ratio": Key(float, 3.0, "a number > 1", lambda v: v > 1 and math.isfinite(v),
+                          "a bond snaps for good at this stretch l / L0"),
+        "tension_only": Key(bool, False, "true or false", doc="bonds resist only stretch"),
+        "kernel": _choice("peskin4", "cosine4", "roma3", "hat2", "peskin6",
+                          doc="immersed-boundary delta kernel"),
+        "interpolation": _choice("delta", "bilinear",
+                                 doc="marker velocity: delta (adjoint of spreading) or "
+                                     "bilinear (thesis; explicit coupling only)"),
+        "coupling": _choice("implicit", "explicit",
+                            doc="implicit (stable, default) or explicit (the thesis's)"),
+    },
+    "units": {
+        "rho": Key(float, 1035.0, "a number > 0", _positive, "blood density, kg/m^3"),
+        "mu": Key(float, 1.4e-3, "a number > 0", _positive, "blood viscosity, Pa s"),
+        "D": Key(float, 6.3e-3, "a number > 0", _positive, "vessel diameter, m"),
+        "Q": Key(float, 6.0e-6, "a number > 0", _positive, "mean flow rate, m^3/s"),
+        "kappa": Key(float, 0.013, "a number > 0", _positive, "fibrin stiffness, N/m"),
+        "eta": Key(float, 4.6e-3, "a number > 0", _positive, "fibrin viscosity, N s/m"),
+    },
     "output": {
         "dir": Key(str, "", "a path (empty: results/<scene name>)"),
         "interval": Key(int, 0, "an integer >= 0", lambda v: v >= 0,
@@ -93,6 +133,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         "steps between progress lines (0: none)"),
     },
 }
+
+#: sections that switch a part of the model on by being present in a scene
+OPTIONAL_SECTIONS = ("clot",)
+
 
 def _nearest(word, choices):
     near = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.5)
@@ -133,6 +177,8 @@ def merge(scene, updates, where="scene"):
                 raise SceneError(f"{where}: unknown key {section}.{key}"
                                  f"{_nearest(key, SCHEMA[section])}")
             scene[section][key] = _coerce(section, key, value)
+        if section in OPTIONAL_SECTIONS and "enabled" not in table:
+            scene[section]["enabled"] = True
     return scene
 
 
@@ -195,7 +241,59 @@ def resolve(scene_name=None, overrides=()):
     for text in overrides:
         section, key, value = parse_override(text)
         merge(scene, {section: {key: value}}, where="command line")
+    validate(scene)
     return scene
+
+
+def boundary_spacing(clot):
+    """Arc length between boundary beads of a clot section (semi-ellipse or polygon)."""
+    if clot["shape"] == "semi_ellipse":
+        a, b = clot["a"], clot["b"]  # half of Ramanujan's ellipse perimeter
+        per = 0.5 * math.pi * (3 * (a + b) - math.sqrt((3 * a + b) * (a + 3 * b)))
+    elif clot["shape"] == "polygon":
+        V = clot["vertices"] + clot["vertices"][:1]
+        per = sum(math.dist(p, q) for p, q in zip(V[:-1], V[1:]))
+    else:
+        return None
+    return per / clot["n_boundary"]
+
+
+def validate(scene):
+    """Rules that involve several keys: the clot must fit the channel and the grid."""
+    d, c = scene["domain"], scene["clot"]
+    if not c["enabled"]:
+        return
+    h = max(d["lx"] / d["nx"], d["ly"] / d["ny"])
+    if c["shape"] == "semi_ellipse":
+        x0, x1, top = c["cx"] - c["a"], c["cx"] + c["a"], c["b"]
+    elif c["shape"] == "polygon":
+        if len(c["vertices"]) < 3:
+            raise SceneError("clot.vertices: a polygon needs at least 3 [x, y] vertices")
+        xs = [p[0] for p in c["vertices"]]
+        ys = [p[1] for p in c["vertices"]]
+        if min(ys) < 0:
+            raise SceneError(f"clot.vertices: y = {min(ys)} is below the wall y = 0")
+        x0, x1, top = min(xs), max(xs), max(ys)
+    else:
+        if not c["points_file"]:
+            raise SceneError("clot.points_file: the points shape needs a file of x, y, kind")
+        return
+    margin = 4 * h  # the delta kernel's support plus a cell, clear of inflow and outflow
+    if x0 < margin:
+        raise SceneError(f"clot: starts at x = {x0:g}, overlapping the inflow region; "
+                         f"must start at x >= {margin:g} (4 cells)")
+    if x1 > d["lx"] - margin:
+        raise SceneError(f"clot: ends at x = {x1:g}; must end at x <= {d['lx'] - margin:g} "
+                         f"(4 cells before the outflow)")
+    if top > d["ly"] - margin:
+        raise SceneError(f"clot: reaches y = {top:g}; must stay below y = "
+                         f"{d['ly'] - margin:g} (4 cells under the upper wall)")
+    ds = boundary_spacing(c)
+    if ds > h:
+        need = math.ceil(c["n_boundary"] * ds / h)
+        raise SceneError(f"clot.n_boundary = {c['n_boundary']}: boundary beads {ds:.3g} apart "
+                         f"on a grid of h = {h:.3g} let fluid leak through; need spacing "
+                         f"<= h, i.e. n_boundary >= {need}")
 
 
 def to_toml(scene):

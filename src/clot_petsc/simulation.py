@@ -1,10 +1,12 @@
 """Compose the parts a scene asks for and run the time loop.
 
 A flow-only scene builds the grid, the inflow and the stepper -- nothing else is imported
-or constructed (``clot_petsc.clot`` and ``clot_petsc.ib`` stay unimported).
+or constructed (``clot_petsc.clot`` and ``clot_petsc.ib`` stay unimported).  A scene with
+an enabled [clot] section adds the clot model (network, SNES, delta transfer, coupling).
 """
 from __future__ import annotations
 
+import csv
 import json
 import math
 import time
@@ -59,6 +61,19 @@ class Simulation:
                                rtol=scene["solver"]["rtol"])
         if fl["inflow"] in ("poiseuille", "uniform"):  # steady inflow: start developed
             self.grid.set_from_function(self.stepper.u, "u", lambda X, Y: self.inflow(0.0, Y))
+        self.clot = None
+        if scene["clot"]["enabled"]:
+            from .clot.build import build_clot  # only a clot scene imports the clot parts
+            self.clot, self.scales = build_clot(scene, self.grid)
+
+    def step(self):
+        """One time step of the flow and, if present, the clot."""
+        if self.clot is None:
+            self.stepper.step()
+            return
+        force = self.clot.force(self.stepper)
+        self.stepper.step(force=force, after_projection=self.clot.after_projection)
+        self.clot.finish(self.stepper)
 
     # ------------------------------------------------------------------ checks
     def check_health(self):
@@ -107,7 +122,7 @@ class Simulation:
         t0 = time.perf_counter()
         cfl = 0.0
         for n in range(1, steps + 1):
-            st.step()
+            self.step()
             if n % 10 == 0 or n == steps:
                 cfl = self.check_health()
             if every and n % every == 0:
@@ -115,22 +130,70 @@ class Simulation:
             if progress and (n % progress == 0 or n == steps):
                 el = time.perf_counter() - t0
                 rate = n / el if el > 0 else float("inf")
-                log.info(f"step {st.step_count:7d}  t = {st.t:.4f}  {rate:8.1f} steps/s  "
-                         f"ETA {(steps - n) / rate:6.1f} s  CFL {cfl:.3f}  "
-                         f"its u/v/p {st.iterations['u']}/{st.iterations['v']}/"
-                         f"{st.iterations['p']}")
+                extra = ""
+                if self.clot is not None:
+                    h = self.clot.history[-1]
+                    extra = (f"  t_phys {h['t_phys']:.4f} s  bonds {h['bonds_alive']}  "
+                             f"emboli {h['emboli'] + h['emboli_exited']}")
+                log.info(f"step {st.step_count:7d}  t = {st.t:.4f}{extra}  {rate:7.1f} "
+                         f"steps/s  ETA {(steps - n) / rate:6.1f} s  CFL {cfl:.3f}")
         wall = time.perf_counter() - t0
         self.write(out / "fields_final.h5")
         summary = {"steps": st.step_count, "t": st.t, "wall_seconds": wall,
                    "ranks": g.size, "solvers": self.solvers,
                    "max_divergence": float(g.comm.tompi4py().allreduce(
                        np.abs(st.divergence()).max(), op=MPI.MAX))}
+        if self.clot is not None:
+            summary["clot"] = self.clot_summary()
         if rank == 0:
+            if self.clot is not None:
+                self.write_clot_records(out)
             (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         return summary
 
+    # ------------------------------------------------------------------ clot results
+    def clot_summary(self):
+        """What happened to the clot: first snap, first embolus, emboli, in both times."""
+        c = self.clot
+        ev = c.events
+        first = {}
+        for kind, key in (("snap", "first_snap"), ("embolus", "first_embolus")):
+            hit = [e for e in ev if e["event"] == kind or
+                   (kind == "embolus" and e["event"] == "fragment" and e["embolus"])]
+            first[key] = ({"step": hit[0]["step"], "t": hit[0]["t"], "t_phys_s": hit[0]["t_phys"]}
+                          if hit else None)
+        h = c.history[-1] if c.history else {}
+        emb = [e for e in ev if e["event"] == "fragment" and e["embolus"]]
+        return dict(first, bonds_initial=int(c.net.n_bonds),
+                    bonds_alive=h.get("bonds_alive", int(c.net.n_bonds)),
+                    emboli_formed=len(emb), emboli_exited=c.emboli_exited,
+                    emboli_beads=[e["beads"] for e in emb],
+                    emboli_area=[e["area"] for e in emb],
+                    max_stretch=max((r["max_stretch"] for r in c.history), default=1.0),
+                    coupling=c.coupling, kappa_star=c.law.kappa, eta_star=c.law.eta,
+                    time_scale_s=self.scales.T)
+
+    def write_clot_records(self, out):
+        """diagnostics.csv (one row a step) and events.json, written then renamed."""
+        hist = self.clot.history
+        if hist:
+            tmp = out / "diagnostics.csv.tmp"
+            with open(tmp, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(hist[0].keys()))
+                w.writeheader()
+                w.writerows(hist)
+            tmp.replace(out / "diagnostics.csv")
+        tmp = out / "events.json.tmp"
+        tmp.write_text(json.dumps(self.clot.events, indent=1) + "\n")
+        tmp.replace(out / "events.json")
+
     def write(self, path):
         st = self.stepper
+        extra = None
+        if self.clot is not None:
+            n = self.clot.net
+            extra = {"beads": n.X, "bead_kind": n.kind, "bead_active": self.clot.active,
+                     "bonds": n.bonds, "bond_alive": n.alive, "bond_rest_length": n.L0}
         write_fields(path, self.grid, {"u": st.u, "v": st.v, "p": st.p},
                      attrs={"t": st.t, "step": st.step_count, "scene": to_toml(self.scene)},
-                     inflow=self.inflow, t=st.t)
+                     inflow=self.inflow, t=st.t, extra=extra)

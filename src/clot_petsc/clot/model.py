@@ -125,9 +125,16 @@ class ClotModel:
         else:
             Xt = self._X0 + dt * self._U0
             X1 = self._X0 + 0.5 * dt * (self._U0 + self._interp(stepper, Xt))
-        if not np.all(np.isfinite(X1)):
-            k = int(np.argwhere(~np.isfinite(X1).all(axis=1))[0, 0])
-            raise SimulationError(f"step {step}: boundary bead {mv[k]} position is not finite")
+        g = self.grid
+        outside = ~(np.isfinite(X1).all(axis=1) & (X1[:, 0] > -g.hx) &
+                    (X1[:, 0] < g.lx + g.hx) & (X1[:, 1] > -g.hy) & (X1[:, 1] < g.ly + g.hy))
+        if outside.any():
+            k = int(np.flatnonzero(outside)[0])
+            raise SimulationError(
+                f"step {step}: boundary bead {mv[k]} left the channel, at ({X1[k, 0]:.4g}, "
+                f"{X1[k, 1]:.4g}); the clot has blown up"
+                + (" (the explicit coupling is unstable for this eta*, dt and grid: use "
+                   "clot.coupling = 'implicit')" if self.coupling == "explicit" else ""))
         net.X[mv] = X1
         self.equilibrium.solve(self._l_now, step=step)
         self.lprev = self._l_now

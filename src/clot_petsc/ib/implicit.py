@@ -32,6 +32,7 @@ rank applies the columns it owns and marker-space vectors are summed over ranks.
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg as la
 import scipy.sparse as sp
 from mpi4py import MPI
 
@@ -119,14 +120,17 @@ class ImplicitForce:
         g = self.grid
         X = np.ascontiguousarray(X, dtype=float)
         self.n = n = len(X)
-        self.C = (dt * dt / (g.hx * g.hy)) * K
         if n == 0:
             return
+        if K is not self._K_at:
+            self.C = (dt * dt / (g.hx * g.hy)) * K
         if self.stale(X, K):
             self._build_J(X)
             self._build_N(stepper)
             self._N_at, self._K_at = X.copy(), K
             self.rebuilds += 1
+            # N and K (hence C) are both lagged together: factor I + N C once per rebuild
+            self._lu = la.lu_factor(np.eye(2 * n) + self.N @ self.C)
 
     def _build_N(self, stepper):
         """N = J P J^T, one projection per marker component.
@@ -163,6 +167,8 @@ class ImplicitForce:
         return z
 
     def correct(self, stepper):
+        # (N, K) are lagged: the markers have moved less than ``refresh`` cells since
+        # they were built; the dense factorisation of I + N C is reused until then.
         """u^{n+1} = u_p - P J^T C U with (I + N C) U = J u_p, in place.
 
         Returns
@@ -174,7 +180,7 @@ class ImplicitForce:
             return np.zeros((0, 2))
         u, v = stepper.u, stepper.v
         z = self.interpolate(u, v)
-        U = np.linalg.solve(np.eye(2 * self.n) + self.N @ self.C, z)
+        U = la.lu_solve(self._lu, z)
         self._spread_into(-(self.C @ U), self._du, self._dv)
         stepper.project_increment(self._du, self._dv)
         u.axpy(1.0, self._du)

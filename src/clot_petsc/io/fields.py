@@ -23,7 +23,7 @@ def _cell_centred(grid, U, V, u_in):
     return uc, vc
 
 
-def write_fields(path, grid, fields, attrs=None, inflow=None, t=0.0):
+def write_fields(path, grid, fields, attrs=None, inflow=None, t=0.0, extra=None):
     """Write named global vectors (``{'u': vec, ...}``) and attributes to ``path``.
 
     Parameters
@@ -35,6 +35,8 @@ def write_fields(path, grid, fields, attrs=None, inflow=None, t=0.0):
         Stored as file attributes (numbers and strings).
     inflow : callable, optional
         ``inflow(t, y)``; with it and fields 'u', 'v' the cell-centred velocity is added.
+    extra : dict of str -> ndarray, optional
+        Replicated arrays (the same on every rank, e.g. the clot's beads), written once.
     """
     path = str(path)
     tmp = path + ".tmp"
@@ -66,6 +68,14 @@ def write_fields(path, grid, fields, attrs=None, inflow=None, t=0.0):
             else:
                 f.create_dataset("u_cell", data=uc)
                 f.create_dataset("v_cell", data=vc)
+        for name, arr in (extra or {}).items():
+            arr = np.asarray(arr)
+            if parallel:  # collective create; one rank writes the replicated data
+                d = f.create_dataset(name, arr.shape, dtype=arr.dtype)
+                if comm.Get_rank() == 0:
+                    d[...] = arr
+            else:
+                f.create_dataset(name, data=arr)
         f.attrs["lx"], f.attrs["ly"] = grid.lx, grid.ly
         f.attrs["nx"], f.attrs["ny"] = grid.nx, grid.ny
         for k, v in (attrs or {}).items():

@@ -1,0 +1,135 @@
+"""The fluid-clot coupling: stability where the thesis's explicit scheme fails, agreement
+where both are stable, an elastic ring with a known end state, and model invariants."""
+import numpy as np
+import pytest
+
+from clot_petsc import scene as sc
+from clot_petsc.clot.model import ClotModel
+from clot_petsc.clot.network import BOUNDARY, Network
+from clot_petsc.errors import SimulationError
+from clot_petsc.fluid.inflow import SteadyProfile
+from clot_petsc.fluid.stepper import Stepper
+from clot_petsc.grid import MACGrid
+from clot_petsc.simulation import Simulation
+from clot_petsc.units import Scales
+
+
+def clot_sim(*overrides):
+    return Simulation(sc.resolve("clot_quick", list(overrides)))
+
+
+def run_steps(sim, n):
+    for _ in range(n):
+        sim.step()
+    return sim
+
+
+def test_explicit_coupling_blows_up_at_thesis_stiffness():
+    """Factor 1e5 (eta* ~ 950): MODEL.md section 8 predicts growth ~100x per step."""
+    sim = clot_sim("clot.coupling=explicit", "flow.inflow=poiseuille")
+    with pytest.raises(SimulationError):
+        run_steps(sim, 40)
+
+
+def test_implicit_coupling_stable_at_thesis_stiffness():
+    sim = run_steps(clot_sim("clot.coupling=implicit", "flow.inflow=poiseuille"), 60)
+    h = sim.clot.history
+    assert max(r["max_stretch"] for r in h) < 1.01
+    speeds = np.array([r["mean_boundary_speed"] for r in h])
+    # the impulsive start (Poiseuille through the clot) jolts the first steps, then the
+    # clot creeps slowly and does not accelerate
+    assert np.all(np.isfinite(speeds)) and speeds[5:].max() < 0.01
+    assert speeds[-1] <= 1.1 * speeds[len(speeds) // 2]
+
+
+def test_snes_residual_below_tolerance_every_step():
+    sim = run_steps(clot_sim("flow.inflow=poiseuille"), 30)
+    for r in sim.clot.history:
+        assert r["snes_residual"] <= r["snes_tolerance"], r
+
+
+def test_adhesion_balances_force_on_fluid():
+    """What the clot pushes on the fluid, the anchors take from the wall (implicit).
+
+    The fluid feels the linearised end-of-step force with a lagged stiffness; the anchors
+    the exact bond forces of the end-of-step state: they agree to the linearisation.
+    """
+    sim = run_steps(clot_sim("flow.inflow=poiseuille"), 20)
+    r = sim.clot.history[-1]
+    assert abs(r["force_x"]) > 0
+    assert r["adhesion_x"] == pytest.approx(-r["force_x"], rel=3e-2)
+    assert r["adhesion_y"] == pytest.approx(-r["force_y"], rel=5e-2, abs=1e-3)
+
+
+@pytest.mark.parametrize("factor", [1e2])
+def test_explicit_and_implicit_agree_where_both_stable(factor):
+    """At eta* ~ 1 both couplings are stable and must give the same clot motion."""
+    runs = {}
+    for coupling in ("explicit", "implicit"):
+        sim = run_steps(clot_sim(f"clot.coupling={coupling}", f"clot.stiffness_factor={factor}",
+                                 "flow.inflow=poiseuille"), 40)
+        runs[coupling] = sim.clot
+    a, b = runs["explicit"], runs["implicit"]
+    start = Simulation(sc.resolve("clot_quick")).clot.net.X
+    da, db = a.net.X - start, b.net.X - start
+    scale = np.abs(da).max()
+    assert scale > 1e-5
+    assert np.abs(da - db).max() < 0.1 * scale
+    fa = np.array([r["force_x"] for r in a.history])
+    fb = np.array([r["force_x"] for r in b.history])
+    assert np.abs(fa[-10:] - fb[-10:]).max() < 0.1 * np.abs(fa[-10:]).max()
+
+
+def ring_model(coupling, kappa, eta, n=80):
+    """An elliptic elastic ring (spring rest perimeter 90% of the equal-area circle)."""
+    g = MACGrid(2.0, 1.0, 64, 32)
+    st = Stepper(g, 10.0, 1e-3, SteadyProfile(lambda y: 0.0 * y, 0.0))  # quiet fluid
+    th = 2 * np.pi * (np.arange(n) + 0.5) / n
+    X = np.stack([1.0 + 0.2 * np.cos(th), 0.5 + 0.1 * np.sin(th)], axis=1)
+    bonds = np.sort(np.stack([np.arange(n), (np.arange(n) + 1) % n], axis=1), axis=1)
+    L0 = np.full(n, 0.9 * 2 * np.pi * np.sqrt(0.2 * 0.1) / n)
+    net = Network(X, np.full(n, BOUNDARY), bonds, L0, np.zeros((0, 3), int),
+                  np.zeros((0, 3), int))
+    return st, ClotModel(net, g, kappa, eta, 1e-3, Scales.from_reynolds(10.0),
+                         coupling=coupling)
+
+
+def polygon_area(X):
+    x, y = X[:, 0], X[:, 1]
+    return 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def roundness(X):
+    r = np.linalg.norm(X - X.mean(axis=0), axis=1)
+    return r.max() / r.min()
+
+
+@pytest.mark.parametrize("coupling", ["implicit", "explicit"])
+def test_elastic_ring_relaxes_to_circle_of_same_area(coupling):
+    st, cm = ring_model(coupling, kappa=50.0, eta=0.0)
+    a0 = polygon_area(cm.net.X)
+    shapes = []
+    for k in range(1600):
+        f = cm.force(st)
+        st.step(force=f, after_projection=cm.after_projection)
+        cm.finish(st)
+        if k % 400 == 399:
+            shapes.append(roundness(cm.net.X))
+    assert roundness(cm.net.X) < 1.05                   # from 2.0 to a circle
+    assert np.all(np.diff(shapes) < 0)                  # monotone relaxation
+    assert abs(polygon_area(cm.net.X) / a0 - 1) < 5e-3  # enclosed fluid is incompressible
+
+
+def test_ring_with_stiff_dashpot_explicit_blows_up_implicit_does_not():
+    st, cm = ring_model("explicit", kappa=50.0, eta=200.0)
+    with pytest.raises(SimulationError, match="left the channel|not finite|blown up"):
+        for _ in range(300):
+            f = cm.force(st)
+            st.step(force=f, after_projection=cm.after_projection)
+            cm.finish(st)
+    st, cm = ring_model("implicit", kappa=50.0, eta=200.0)
+    for _ in range(300):
+        f = cm.force(st)
+        st.step(force=f, after_projection=cm.after_projection)
+        cm.finish(st)
+    assert roundness(cm.net.X) < 2.0 and np.isfinite(cm.net.X).all()
