@@ -117,6 +117,23 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "coupling": _choice("implicit", "explicit",
                             doc="implicit (stable, default) or explicit (the thesis's)"),
     },
+    "obstacle": {
+        "enabled": Key(bool, False, "true or false",
+                       doc="a scene that has an [obstacle] section gets one unless false"),
+        "shape": _choice("circle", "polygon", doc="circle (cx, cy, radius) or polygon"),
+        "cx": Key(float, 1.5, "a number > 0", _positive, "circle centre x"),
+        "cy": Key(float, 0.5, "a number > 0", _positive, "circle centre y"),
+        "radius": Key(float, 0.1, "a number > 0", _positive, "circle radius"),
+        "vertices": Key(list, [], "a list of [x, y] pairs (polygon shape)",
+                        lambda v: all(isinstance(p, list) and len(p) == 2 and
+                                      all(isinstance(c, (int, float)) for c in p) for p in v),
+                        "outline of a polygon obstacle"),
+        "spacing": Key(float, 0.5, "a number in (0, 1]", lambda v: 0 < v <= 1,
+                       "marker spacing / grid spacing"),
+        "stiffness": Key(float, 1e4, "a number > 0", _positive, "tether constant"),
+        "kernel": _choice("peskin4", "cosine4", "roma3", "hat2", "peskin6",
+                          doc="immersed-boundary delta kernel"),
+    },
     "units": {
         "rho": Key(float, 1035.0, "a number > 0", _positive, "blood density, kg/m^3"),
         "mu": Key(float, 1.4e-3, "a number > 0", _positive, "blood viscosity, Pa s"),
@@ -135,7 +152,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
 }
 
 #: sections that switch a part of the model on by being present in a scene
-OPTIONAL_SECTIONS = ("clot",)
+OPTIONAL_SECTIONS = ("clot", "obstacle")
 
 
 def _nearest(word, choices):
@@ -259,7 +276,8 @@ def boundary_spacing(clot):
 
 
 def validate(scene):
-    """Rules that involve several keys: the clot must fit the channel and the grid."""
+    """Rules that involve several keys: bodies must fit the channel and the grid."""
+    _validate_obstacle(scene)
     d, c = scene["domain"], scene["clot"]
     if not c["enabled"]:
         return
@@ -318,3 +336,22 @@ def builtin_scenes():
         desc = read_file(p).get("scene", {}).get("description", "")
         out.append((p.stem, desc))
     return out
+
+
+def _validate_obstacle(scene):
+    d, o = scene["domain"], scene["obstacle"]
+    if not o["enabled"]:
+        return
+    h = max(d["lx"] / d["nx"], d["ly"] / d["ny"])
+    if o["shape"] == "circle":
+        x0, x1 = o["cx"] - o["radius"], o["cx"] + o["radius"]
+        y0, y1 = o["cy"] - o["radius"], o["cy"] + o["radius"]
+    else:
+        if len(o["vertices"]) < 3:
+            raise SceneError("obstacle.vertices: a polygon needs at least 3 [x, y] vertices")
+        x0, x1 = min(p[0] for p in o["vertices"]), max(p[0] for p in o["vertices"])
+        y0, y1 = min(p[1] for p in o["vertices"]), max(p[1] for p in o["vertices"])
+    m = 4 * h
+    if x0 < m or x1 > d["lx"] - m or y0 < m or y1 > d["ly"] - m:
+        raise SceneError(f"obstacle: spans x [{x0:g}, {x1:g}], y [{y0:g}, {y1:g}]; it must "
+                         f"stay 4 cells ({m:g}) inside the channel")

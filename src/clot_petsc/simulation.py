@@ -61,19 +61,42 @@ class Simulation:
                                rtol=scene["solver"]["rtol"])
         if fl["inflow"] in ("poiseuille", "uniform"):  # steady inflow: start developed
             self.grid.set_from_function(self.stepper.u, "u", lambda X, Y: self.inflow(0.0, Y))
-        self.clot = None
+        self.clot = self.obstacle = None
         if scene["clot"]["enabled"]:
             from .clot.build import build_clot  # only a clot scene imports the clot parts
             self.clot, self.scales = build_clot(scene, self.grid)
+        if scene["obstacle"]["enabled"]:
+            from .ib.obstacle import build_obstacle
+            self.obstacle = build_obstacle(scene, self.grid)
+        self.bodies = [b for b in (self.clot, self.obstacle) if b is not None]
+        self._fu_tmp = self._fv_tmp = None
 
     def step(self):
-        """One time step of the flow and, if present, the clot."""
-        if self.clot is None:
-            self.stepper.step()
+        """One time step of the flow and of the immersed bodies the scene has."""
+        st = self.stepper
+        if not self.bodies:
+            st.step()
             return
-        force = self.clot.force(self.stepper)
-        self.stepper.step(force=force, after_projection=self.clot.after_projection)
-        self.clot.finish(self.stepper)
+        fills = [b.force(st) for b in self.bodies]
+        if len(fills) == 1:
+            force = fills[0]
+        else:
+            if self._fu_tmp is None:
+                self._fu_tmp, self._fv_tmp = self.grid.create_vec(), self.grid.create_vec()
+
+            def force(t, fu, fv):  # sum of the bodies' spread forces
+                fills[0](t, fu, fv)
+                for f in fills[1:]:
+                    f(t, self._fu_tmp, self._fv_tmp)
+                    fu.axpy(1.0, self._fu_tmp)
+                    fv.axpy(1.0, self._fv_tmp)
+
+        def after(stp):
+            for b in self.bodies:
+                b.after_projection(stp)
+        st.step(force=force, after_projection=after)
+        for b in self.bodies:
+            b.finish(st)
 
     # ------------------------------------------------------------------ checks
     def check_health(self):
@@ -145,9 +168,15 @@ class Simulation:
                        np.abs(st.divergence()).max(), op=MPI.MAX))}
         if self.clot is not None:
             summary["clot"] = self.clot_summary()
+        if self.obstacle is not None and self.obstacle.history:
+            h = self.obstacle.history[-1]
+            summary["obstacle"] = {"drag": h["drag"], "lift": h["lift"],
+                                   "max_offset": h["max_offset"]}
         if rank == 0:
             if self.clot is not None:
                 self.write_clot_records(out)
+            if self.obstacle is not None and self.obstacle.history:
+                _write_csv(out / "obstacle.csv", self.obstacle.history)
             (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         return summary
 
@@ -175,14 +204,8 @@ class Simulation:
 
     def write_clot_records(self, out):
         """diagnostics.csv (one row a step) and events.json, written then renamed."""
-        hist = self.clot.history
-        if hist:
-            tmp = out / "diagnostics.csv.tmp"
-            with open(tmp, "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=list(hist[0].keys()))
-                w.writeheader()
-                w.writerows(hist)
-            tmp.replace(out / "diagnostics.csv")
+        if self.clot.history:
+            _write_csv(out / "diagnostics.csv", self.clot.history)
         tmp = out / "events.json.tmp"
         tmp.write_text(json.dumps(self.clot.events, indent=1) + "\n")
         tmp.replace(out / "events.json")
@@ -197,3 +220,13 @@ class Simulation:
         write_fields(path, self.grid, {"u": st.u, "v": st.v, "p": st.p},
                      attrs={"t": st.t, "step": st.step_count, "scene": to_toml(self.scene)},
                      inflow=self.inflow, t=st.t, extra=extra)
+
+
+def _write_csv(path, rows):
+    """A list of dicts as CSV, written then renamed (a kill leaves the old file or none)."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)

@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import SimulationError
 from ..ib.implicit import ImplicitForce
 from ..ib.transfer import Transfer
+from ..timing import phases
 from . import topology
 from .bonds import BondLaw
 from .equilibrium import Equilibrium
@@ -72,6 +73,10 @@ class ClotModel:
         self.history = []
         self.emboli_exited = 0
         self._labels_known = topology.fragments(network).n
+        #: wall seconds per phase of the marker work (also PETSc log stages)
+        self.timers = {}
+        self._ph = phases(self.timers, "clot forces", "clot implicit", "clot equilibrium",
+                          "clot topology")
 
     # ---------------------------------------------------------------- helpers
     def moving(self):
@@ -85,6 +90,10 @@ class ClotModel:
     # ---------------------------------------------------------------- the step
     def force(self, stepper):
         """Prepare this step; return the body-force callback for :meth:`Stepper.step`."""
+        with self._ph["clot forces"]:
+            return self._force(stepper)
+
+    def _force(self, stepper):
         net, dt = self.net, self.dt
         self._mv = mv = self.moving()
         self._X0 = net.X[mv].copy()
@@ -113,7 +122,8 @@ class ClotModel:
         """Implicit stiffness force on the projected velocity (implicit coupling)."""
         if self.implicit is None:
             return
-        self._U_end = U = self.implicit.correct(stepper)
+        with self._ph["clot implicit"]:
+            self._U_end = U = self.implicit.correct(stepper)
         self._F_applied = self._F_explicit - self.dt * (self._K @ U.ravel()).reshape(-1, 2)
 
     def finish(self, stepper):
@@ -136,8 +146,14 @@ class ClotModel:
                 + (" (the explicit coupling is unstable for this eta*, dt and grid: use "
                    "clot.coupling = 'implicit')" if self.coupling == "explicit" else ""))
         net.X[mv] = X1
-        self.equilibrium.solve(self._l_now, step=step)
+        with self._ph["clot equilibrium"]:
+            self.equilibrium.solve(self._l_now, step=step)
         self.lprev = self._l_now
+        with self._ph["clot topology"]:
+            self._topology(stepper, step, X1)
+
+    def _topology(self, stepper, step, X1):
+        net = self.net
         snapped = self.law.snap()
         t = stepper.t
         if snapped.size:

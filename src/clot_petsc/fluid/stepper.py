@@ -17,40 +17,17 @@ is a PETSc log stage, so ``-log_view`` shows where the time goes.  Nothing is bu
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
 from petsc4py import PETSc
 
 from .._advection import advection
 from ..errors import SceneError
+from ..timing import phases
 from . import operators as ops
 from .ghosts import fill_u, fill_v
 from .solvers import make_ksp, solve
 
 SCHEMES = ("chorin", "ab2cn")
-
-_STAGES = {}
-
-
-class _Phase:
-    """A PETSc log stage (for -log_view) that also accumulates wall time per phase."""
-
-    __slots__ = ("stage", "name", "timers", "_t")
-
-    def __init__(self, name, timers):
-        if name not in _STAGES:
-            _STAGES[name] = PETSc.Log.Stage(name)
-        self.stage, self.name, self.timers = _STAGES[name], name, timers
-
-    def __enter__(self):
-        self.stage.push()
-        self._t = time.perf_counter()
-
-    def __exit__(self, *exc):
-        self.timers[self.name] = self.timers.get(self.name, 0.0) + time.perf_counter() - self._t
-        self.stage.pop()
-
 
 class Stepper:
     """Advance u, v, p~ on a :class:`~clot_petsc.grid.MACGrid` by one time step.
@@ -112,8 +89,8 @@ class Stepper:
         self.iterations = {"u": 0, "v": 0, "p": 0}
         #: accumulated wall seconds per phase (same names as the PETSc log stages)
         self.timers = {}
-        self._phases = {n: _Phase(n, self.timers) for n in
-                        ("advection", "velocity solve", "pressure solve", "correction")}
+        self._phases = phases(self.timers, "advection", "velocity solve", "pressure solve",
+                              "correction")
 
     # ------------------------------------------------------------------ helpers
     def local_velocity(self, t=None):
