@@ -161,3 +161,20 @@ def test_flow_only_scene_builds_no_clot_machinery():
     import sys
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert p.returncode == 0, p.stdout + p.stderr
+
+
+def test_plot_remakes_figures_from_saved_results(tmp_path):
+    out = tmp_path / "r"
+    p = run_cli(["run", "clot_quick", "time.steps=30", "output.snapshots=[10,20]",
+                 "output.plots=false", "--out", out, "--quiet"])
+    assert p.returncode == 0, p.stderr
+    assert not list(out.glob("*.png"))
+    p = run_cli(["plot", out])
+    assert p.returncode == 0, p.stderr
+    for name in ("snapshots.png", "boundary_speed.png", "bonds_emboli.png"):
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    assert sorted(q.name for q in out.glob("fields_0*.h5")) == ["fields_000010.h5",
+                                                                "fields_000020.h5"]
+    p = run_cli(["plot", tmp_path])
+    assert p.returncode == 2 and "not a results directory" in p.stderr

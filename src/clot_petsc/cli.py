@@ -15,7 +15,7 @@ import sys
 
 from .errors import SceneError, SimulationError
 
-VERBS = ("run", "check", "scenes", "info")
+VERBS = ("run", "check", "plot", "scenes", "info")
 
 
 def split_petsc_args(tokens):
@@ -58,6 +58,8 @@ def build_parser():
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     c = sub.add_parser("check", help="validate a scene and print it resolved; runs nothing")
     c.usage = "python -m clot_petsc check [SCENE] [key=value ...]"
+    pl = sub.add_parser("plot", help="remake every figure of a results directory")
+    pl.add_argument("run_dir")
     sub.add_parser("scenes", help="list the built-in scenes")
     sub.add_parser("info", help="versions of PETSc, petsc4py, MPI, hypre, h5py; ranks")
     return p
@@ -130,6 +132,16 @@ def _dispatch(args, rank):
         return 0
     if args.verb == "info":
         return _info(rank)
+    if args.verb == "plot":
+        from pathlib import Path
+        if not (Path(args.run_dir) / "scene.toml").exists():
+            raise SceneError(f"plot: {args.run_dir} is not a results directory "
+                             "(no scene.toml)")
+        if rank == 0:
+            from .io.plots import make_all
+            for path in make_all(args.run_dir):
+                print(path)
+        return 0
     scene = sc.resolve(args.scene or DEFAULT_SCENE, args.overrides)
     if args.verb == "check":
         from .checks import report

@@ -141,6 +141,7 @@ class Simulation:
             (out / "scene.toml").write_text(to_toml(self.scene))
         g.comm.tompi4py().Barrier()
         every = self.scene["output"]["interval"]
+        snapshots = set(self.scene["output"]["snapshots"])
         progress = self.scene["output"]["progress"]
         t0 = time.perf_counter()
         cfl = 0.0
@@ -148,7 +149,7 @@ class Simulation:
             self.step()
             if n % 10 == 0 or n == steps:
                 cfl = self.check_health()
-            if every and n % every == 0:
+            if (every and n % every == 0) or st.step_count in snapshots:
                 self.write(out / f"fields_{st.step_count:06d}.h5")
             if progress and (n % progress == 0 or n == steps):
                 el = time.perf_counter() - t0
@@ -178,6 +179,9 @@ class Simulation:
             if self.obstacle is not None and self.obstacle.history:
                 _write_csv(out / "obstacle.csv", self.obstacle.history)
             (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            if self.scene["output"]["plots"]:
+                from .io.plots import make_all
+                make_all(out)
         return summary
 
     # ------------------------------------------------------------------ clot results
