@@ -1,0 +1,91 @@
+"""Marker-work benchmarks: delta spreading/interpolation of many markers, and the
+per-phase profile of the thesis clot step (marker work against the fluid step).
+
+    .venv/bin/python bench/markers.py          # writes docs/benchmarks/markers.md
+    run/mpiexec -n 2 .venv/bin/python bench/markers.py --clot-only --ranks-label 2
+
+Spreading and interpolation: N random markers in the 250 x 50 channel (away from the
+walls), Peskin 4-point, one rank; median of repeated calls.  Clot step: the default
+scene (thesis Re 346, factor 1e5, implicit coupling) for 300 steps after 20 warm-up
+steps; the fluid phases are the stepper's timers, the marker phases the clot model's.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def bench_transfer(n, reps=5):
+    from clot_petsc.fluid.ghosts import fill_u, fill_v  # noqa: F401 (ghosts: zero is fine)
+    from clot_petsc.grid import MACGrid
+    from clot_petsc.ib.transfer import Transfer
+    g = MACGrid(5.0, 1.0, 250, 50)
+    tr = Transfer(g, "peskin4")
+    rng = np.random.default_rng(0)
+    X = np.column_stack([rng.uniform(0.2, 4.8, n), rng.uniform(0.1, 0.9, n)])
+    F = rng.standard_normal((n, 2))
+    fu, fv = g.create_vec(), g.create_vec()
+    UL = np.ascontiguousarray(rng.standard_normal(g.ghosted.shape))
+    VL = np.ascontiguousarray(rng.standard_normal(g.ghosted.shape))
+    ts, ti = [], []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        tr.spread(X, F, fu, fv)
+        t1 = time.perf_counter()
+        tr.interpolate(UL, VL, X)
+        t2 = time.perf_counter()
+        ts.append(t1 - t0)
+        ti.append(t2 - t1)
+    return statistics.median(ts) * 1e3, statistics.median(ti) * 1e3
+
+
+def bench_clot(steps=300, warm=20):
+    from clot_petsc import scene as sc
+    from clot_petsc.simulation import Simulation
+    sim = Simulation(sc.resolve("thesis_re346_f1e5"))
+    for _ in range(warm):
+        sim.step()
+    sim.stepper.timers.clear()
+    sim.clot.timers.clear()
+    sim.grid.comm.tompi4py().Barrier()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sim.step()
+    wall = (time.perf_counter() - t0) / steps * 1e3
+    fluid = {k: v / steps * 1e3 for k, v in sim.stepper.timers.items()}
+    clot = {k: v / steps * 1e3 for k, v in sim.clot.timers.items()}
+    # the IB correction's extra projection is counted in 'clot implicit' (it calls the
+    # pressure solver); report it separately from the fluid step proper
+    return dict(ms_per_step=wall, fluid=fluid, clot=clot, ranks=sim.grid.size,
+                beads=int(sim.clot.net.n_beads), boundary=int(len(sim.clot.moving())),
+                rebuilds=int(sim.clot.implicit.rebuilds))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--clot-only", action="store_true")
+    ap.add_argument("--ranks-label", default="1")
+    a = ap.parse_args()
+    from mpi4py import MPI
+    rank = MPI.COMM_WORLD.Get_rank()
+    res = {}
+    if not a.clot_only:
+        res["transfer"] = {n: bench_transfer(n) for n in (1000, 10000, 100000)}
+    res["clot"] = bench_clot()
+    if rank != 0:
+        return
+    out = ROOT / "docs" / "benchmarks" / f"markers_{a.ranks_label}rank.json"
+    out.write_text(json.dumps(res, indent=1) + "\n")
+    print(json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    main()
