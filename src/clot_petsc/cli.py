@@ -56,6 +56,9 @@ def build_parser():
     r.usage = "python -m clot_petsc run [SCENE] [key=value ...] [--out DIR] [--quiet] [-petsc_option ...]"
     r.add_argument("--out", default=None, help="results directory (default: output.dir)")
     r.add_argument("--quiet", action="store_true", help="no progress lines")
+    r.add_argument("--restart", metavar="RUN_DIR", default=None,
+                   help="continue the run in RUN_DIR from its checkpoint")
+    r.add_argument("--stop-after", type=int, default=None, help=argparse.SUPPRESS)
     c = sub.add_parser("check", help="validate a scene and print it resolved; runs nothing")
     c.usage = "python -m clot_petsc check [SCENE] [key=value ...]"
     pl = sub.add_parser("plot", help="remake every figure of a results directory")
@@ -142,6 +145,8 @@ def _dispatch(args, rank):
             for path in make_all(args.run_dir):
                 print(path)
         return 0
+    if args.verb == "run" and args.restart:
+        return _restart(args, rank)
     scene = sc.resolve(args.scene or DEFAULT_SCENE, args.overrides)
     if args.verb == "check":
         from .checks import report
@@ -156,8 +161,52 @@ def _dispatch(args, rank):
     except ValueError as exc:
         raise SceneError(str(exc)) from None
     out = args.out or scene["output"]["dir"] or f"results/{scene['scene']['name']}"
-    summary = sim.run(out)
-    if rank == 0 and not args.quiet:
+    summary = sim.run(out, stop_after=args.stop_after)
+    return _report(summary, out, rank, args.quiet)
+
+
+#: what a restart may change: how far to go and what to write
+RESTART_MAY_CHANGE = ("time.steps", "output.")
+
+
+def _restart(args, rank):
+    """``run --restart RUN_DIR``: the saved scene, its checkpoint, on to the end."""
+    from pathlib import Path
+
+    from . import scene as sc
+    from .io import console
+    from .simulation import Simulation
+    run_dir = Path(args.restart)
+    saved, ckpt = run_dir / "scene.toml", run_dir / "checkpoint.h5"
+    if not saved.exists() or not ckpt.exists():
+        missing = "scene.toml" if not saved.exists() else "checkpoint.h5"
+        raise SceneError(f"restart: {run_dir} has no {missing}; it is not a run that can "
+                         "be continued")
+    for o in args.overrides:
+        key = o.split("=", 1)[0]
+        if not key.startswith(RESTART_MAY_CHANGE):
+            raise SceneError(f"restart: {key} cannot change on a restart; allowed: "
+                             "time.steps and output.*")
+    scene = sc.resolve(str(saved), args.overrides)
+    if args.scene is not None:
+        other = sc.resolve(args.scene, args.overrides)
+        diff = [f"{s}.{k}" for s in scene for k in scene[s]
+                if s not in ("output", "scene") and (s, k) != ("time", "steps")
+                and scene[s][k] != other[s][k]]
+        if diff:
+            raise SceneError(f"restart: {run_dir} is a run of another scene "
+                             f"(differs in {', '.join(diff[:4])})")
+    console.setup(rank, quiet=args.quiet)
+    sim = Simulation(scene)
+    sim.restore(ckpt)
+    summary = sim.run(run_dir, stop_after=args.stop_after)
+    return _report(summary, run_dir, rank, args.quiet)
+
+
+def _report(summary, out, rank, quiet):
+    if summary.get("interrupted"):
+        return 128 + summary["interrupted"]
+    if rank == 0 and not quiet:
         print(f"clot_petsc: {summary['steps']} steps to t = {summary['t']:.4f} in "
               f"{summary['wall_seconds']:.2f} s on {summary['ranks']} rank(s); "
               f"max |div u| = {summary['max_divergence']:.2e}; results in {out}/")

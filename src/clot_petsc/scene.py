@@ -151,6 +151,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          lambda v: all(isinstance(k, int) and k > 0 for k in v),
                          "extra steps with field output (the thesis's snapshot steps)"),
         "plots": Key(bool, True, "true or false", doc="make the figures at the end of a run"),
+        "checkpoint": Key(int, 1000, "an integer >= 0", lambda v: v >= 0,
+                          "steps between checkpoints (0: only on SIGTERM/SIGINT)"),
         "progress": Key(int, 100, "an integer >= 0", lambda v: v >= 0,
                         "steps between progress lines (0: none)"),
     },

@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import signal
 import time
 from pathlib import Path
 
@@ -129,31 +130,91 @@ class Simulation:
                                   f"has blown up; reduce time.dt")
         return cfl
 
+    # ------------------------------------------------------------------ checkpoints
+    def _components(self):
+        comps = {"fluid": (self.stepper.state(), self.stepper.GRID_STATE)}
+        if self.clot is not None:
+            comps["clot"] = (self.clot.state(), ())
+        if self.obstacle is not None:
+            comps["obstacle"] = (self.obstacle.state(), ())
+        return comps
+
+    def save_checkpoint(self, out):
+        from .io.checkpoint import save
+        save(Path(out) / "checkpoint.h5", self.grid, self._components(), to_toml(self.scene))
+
+    def restore(self, path):
+        """Continue from a checkpoint written by :meth:`save_checkpoint`."""
+        from .io.checkpoint import load
+        _, comps = load(path, self.grid)
+        self.stepper.set_state(comps["fluid"])
+        if self.clot is not None:
+            self.clot.set_state(comps["clot"], self.stepper)
+        if self.obstacle is not None:
+            self.obstacle.set_state(comps["obstacle"], self.stepper)
+
     # ------------------------------------------------------------------ loop
-    def run(self, outdir, steps=None):
-        """Advance ``steps`` (default: the scene's) and write results into ``outdir``."""
-        st, g = self.stepper, self.grid
+    def run(self, outdir, steps=None, stop_after=None):
+        """Advance to step ``steps`` (default: the scene's) and write results into ``outdir``.
+
+        A run that already holds a restored state continues from its step.  SIGTERM or
+        SIGINT (on any rank) ends the run at the end of the current step, on every rank
+        alike, after writing a checkpoint; ``stop_after`` does the same after that many
+        steps (for tests).  Returns the summary dict, with ``interrupted`` set if stopped.
+        """
+        g = self.grid
         steps = self.scene["time"]["steps"] if steps is None else steps
         out = Path(outdir)
         rank = g.rank
+        comm = g.comm.tompi4py()
         if rank == 0:
             out.mkdir(parents=True, exist_ok=True)
             (out / "scene.toml").write_text(to_toml(self.scene))
-        g.comm.tompi4py().Barrier()
+        comm.Barrier()
+        caught = []
+        old = {sig: signal.signal(sig, lambda signum, frame: caught.append(signum))
+               for sig in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            return self._loop(out, steps, stop_after, caught)
+        finally:
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
+
+    def _loop(self, out, steps, stop_after, caught):
+        st, g = self.stepper, self.grid
+        rank = g.rank
+        comm = g.comm.tompi4py()
+        ckpt = self.scene["output"]["checkpoint"]
+        first = st.step_count
         every = self.scene["output"]["interval"]
         snapshots = set(self.scene["output"]["snapshots"])
         progress = self.scene["output"]["progress"]
         t0 = time.perf_counter()
         cfl = 0.0
-        for n in range(1, steps + 1):
+        interrupted = None
+        for n in range(first + 1, steps + 1):
             self.step()
+            # a signal may reach the ranks at different steps: agree before acting on it
+            sig = caught[-1] if caught else 0
+            if comm.Get_size() > 1:
+                sig = comm.allreduce(sig, op=MPI.MAX)
+            if stop_after is not None and n - first >= stop_after:
+                sig = sig or signal.SIGTERM
+            if sig:
+                self.save_checkpoint(out)
+                interrupted = int(sig)
+                log.warning(f"clot_petsc: stopped by signal {sig} after step {st.step_count}; "
+                            f"checkpoint written; continue with: run --restart {out}")
+                break
+            if ckpt and n % ckpt == 0 and n < steps:
+                self.save_checkpoint(out)
             if n % 10 == 0 or n == steps:
                 cfl = self.check_health()
             if (every and n % every == 0) or st.step_count in snapshots:
                 self.write(out / f"fields_{st.step_count:06d}.h5")
             if progress and (n % progress == 0 or n == steps):
                 el = time.perf_counter() - t0
-                rate = n / el if el > 0 else float("inf")
+                rate = (n - first) / el if el > 0 else float("inf")
                 extra = ""
                 if self.clot is not None:
                     h = self.clot.history[-1]
@@ -162,8 +223,10 @@ class Simulation:
                 log.info(f"step {st.step_count:7d}  t = {st.t:.4f}{extra}  {rate:7.1f} "
                          f"steps/s  ETA {(steps - n) / rate:6.1f} s  CFL {cfl:.3f}")
         wall = time.perf_counter() - t0
-        self.write(out / "fields_final.h5")
+        if interrupted is None:
+            self.write(out / "fields_final.h5")
         summary = {"steps": st.step_count, "t": st.t, "wall_seconds": wall,
+                   "interrupted": interrupted, "restarted_from": first or None,
                    "ranks": g.size, "solvers": self.solvers,
                    "max_divergence": float(g.comm.tompi4py().allreduce(
                        np.abs(st.divergence()).max(), op=MPI.MAX))}
@@ -179,7 +242,7 @@ class Simulation:
             if self.obstacle is not None and self.obstacle.history:
                 _write_csv(out / "obstacle.csv", self.obstacle.history)
             (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-            if self.scene["output"]["plots"]:
+            if self.scene["output"]["plots"] and interrupted is None:
                 from .io.plots import make_all
                 make_all(out)
         return summary

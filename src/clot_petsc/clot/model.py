@@ -78,6 +78,38 @@ class ClotModel:
         self._ph = phases(self.timers, "clot forces", "clot implicit", "clot equilibrium",
                           "clot topology")
 
+    # ---------------------------------------------------------------- checkpoints
+    def state(self):
+        """The evolving state, and where the lagged K_eff and N were built (so that a
+        restart rebuilds them identically and continues bit for bit)."""
+        n = self.net
+        st = {"X": n.X, "kind": n.kind, "alive": n.alive, "active": self.active,
+              "lprev": self.lprev, "events": self.events, "history": self.history,
+              "emboli_exited": self.emboli_exited, "labels_known": self._labels_known}
+        if self.implicit is not None and self.implicit._N_at is not None:
+            Xk, kk, ak, mk = self._K_built
+            st.update(K_X=Xk, K_kind=kk, K_alive=ak, K_moving=mk, N_at=self.implicit._N_at)
+        return st
+
+    def set_state(self, st, stepper):
+        n = self.net
+        n.X[...] = st["X"]
+        n.kind[...] = st["kind"]
+        n.alive[...] = st["alive"].astype(bool)
+        self.active[...] = st["active"].astype(bool)
+        self.lprev = np.array(st["lprev"])
+        self.events, self.history = list(st["events"]), list(st["history"])
+        self.emboli_exited, self._labels_known = int(st["emboli_exited"]), int(st["labels_known"])
+        if "N_at" in st:
+            cur = (n.X.copy(), n.kind.copy(), n.alive.copy())
+            n.X[...], n.kind[...], n.alive[...] = st["K_X"], st["K_kind"], st["K_alive"]
+            mk = np.array(st["K_moving"], dtype=np.int64)
+            self.response.update(n.X, n.alive, mk)
+            self._K_built = (n.X.copy(), n.kind.copy(), n.alive.copy(), mk)
+            n.X[...], n.kind[...], n.alive[...] = cur
+            self.implicit.prepare(np.array(st["N_at"]), self.response.K, self.dt, stepper)
+            self._topology_changed = False
+
     # ---------------------------------------------------------------- helpers
     def moving(self):
         """Indices of the beads that move with the fluid and spread force."""
@@ -104,6 +136,7 @@ class ClotModel:
             F = self.law.forces(net.X, l_now)          # spring part: l = lprev
             if self._topology_changed or self.implicit.stale(self._X0):
                 self.response.update(net.X, net.alive, mv)
+                self._K_built = (net.X.copy(), net.kind.copy(), net.alive.copy(), mv.copy())
                 self._topology_changed = False
             K = self.response.K
             self.implicit.prepare(self._X0, K, dt, stepper)

@@ -128,6 +128,29 @@ class Stepper:
         return arr
 
     # ------------------------------------------------------------------ the step
+    # ------------------------------------------------------------------ checkpoints
+    GRID_STATE = ("grid_u", "grid_v", "grid_p", "grid_phi", "grid_phi2", "grid_Nu_old",
+                  "grid_Nv_old")
+
+    def state(self):
+        """Everything needed to continue exactly (see clot_petsc.io.checkpoint)."""
+        g = self.grid
+        return {"t": self.t, "step_count": self.step_count,
+                "grid_u": g.owned_array(self.u), "grid_v": g.owned_array(self.v),
+                "grid_p": g.owned_array(self.p), "grid_phi": g.owned_array(self._phi),
+                "grid_phi2": g.owned_array(self._phi2),
+                "grid_Nu_old": self._Nu_old, "grid_Nv_old": self._Nv_old}
+
+    def set_state(self, st):
+        g = self.grid
+        self.t, self.step_count = float(st["t"]), int(st["step_count"])
+        for key, vec in (("grid_u", self.u), ("grid_v", self.v), ("grid_p", self.p),
+                         ("grid_phi", self._phi), ("grid_phi2", self._phi2)):
+            g.owned_array(vec)[...] = st[key]
+            g.modified(vec)
+        self._Nu_old = st.get("grid_Nu_old")
+        self._Nv_old = st.get("grid_Nv_old")
+
     def project_increment(self, du, dv, add_pressure=True):
         """Make a velocity increment divergence-free, in place (homogeneous BCs).
 

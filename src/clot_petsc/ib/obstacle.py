@@ -62,6 +62,18 @@ class TetheredBody:
         self.timers = {}
         self._ph = phases(self.timers, "obstacle")
 
+    def state(self):
+        st = {"X": self.X, "history": self.history}
+        if self.implicit._N_at is not None:
+            st["N_at"] = self.implicit._N_at
+        return st
+
+    def set_state(self, st, stepper):
+        self.X = np.array(st["X"])
+        self.history = list(st["history"])
+        if "N_at" in st:
+            self.implicit.prepare(np.array(st["N_at"]), self.K, self.dt, stepper)
+
     def force(self, stepper):
         """Spread the known part of the tether force; return the stepper's callback."""
         with self._ph["obstacle"]:
