@@ -1,0 +1,72 @@
+"""Checkpoint and restart: interrupted runs continue to exactly the uninterrupted result."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import ROOT, run_cli
+
+
+def same_results(a, b):
+    with h5py.File(a / "fields_final.h5") as fa, h5py.File(b / "fields_final.h5") as fb:
+        for k in ("u", "v", "p", "beads", "bond_alive"):
+            assert np.array_equal(fa[k][...], fb[k][...]), k
+    assert (a / "diagnostics.csv").read_text() == (b / "diagnostics.csv").read_text()
+    assert (a / "events.json").read_text() == (b / "events.json").read_text()
+
+
+@pytest.mark.parametrize("ranks", [None, 2])
+def test_stop_and_restart_equals_uninterrupted(tmp_path, ranks):
+    args = ["run", "clot_quick", "time.steps=40", "output.plots=false", "--quiet"]
+    full, part = tmp_path / "full", tmp_path / "part"
+    p = run_cli(args + ["--out", full], n=ranks)
+    assert p.returncode == 0, p.stderr
+    p = run_cli(args + ["--out", part, "--stop-after", "17"], n=ranks)
+    assert p.returncode == 128 + signal.SIGTERM, p.stderr
+    assert (part / "checkpoint.h5").exists() and not (part / "fields_final.h5").exists()
+    p = run_cli(["run", "--restart", part, "--quiet"], n=ranks)
+    assert p.returncode == 0, p.stderr
+    same_results(full, part)
+
+
+@pytest.mark.mpi
+def test_sigterm_mid_run_then_restart(tmp_path):
+    """A real SIGTERM to mpiexec on 2 ranks, at an arbitrary moment."""
+    args = ["run", "clot_quick", "time.steps=400", "output.plots=false",
+            "output.checkpoint=50", "--quiet"]
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert run_cli(args + ["--out", full], n=2).returncode == 0
+    cmd = [str(ROOT / "run" / "mpiexec"), "-n", "2", sys.executable, "-m", "clot_petsc"] \
+        + args + ["--out", str(part)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=dict(os.environ))
+    deadline = time.time() + 60
+    while not (part / "checkpoint.h5").exists() and time.time() < deadline:
+        time.sleep(0.05)  # wait until the run is well under way
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode != 0
+    assert not (part / "fields_final.h5").exists(), "the run finished before the signal"
+    p = run_cli(["run", "--restart", part, "--quiet"], n=2)
+    assert p.returncode == 0, p.stderr
+    same_results(full, part)
+
+
+def test_restart_refusals(tmp_path):
+    out = tmp_path / "r"
+    p = run_cli(["run", "clot_quick", "time.steps=20", "--out", out, "--quiet",
+                 "--stop-after", "5", "output.plots=false"])
+    assert p.returncode == 128 + signal.SIGTERM
+    p = run_cli(["run", "channel_quick", "--restart", out])
+    assert p.returncode == 2 and "another scene" in p.stderr
+    p = run_cli(["run", "--restart", out, "flow.Re=5"])
+    assert p.returncode == 2 and "cannot change on a restart" in p.stderr
+    p = run_cli(["run", "--restart", tmp_path])
+    assert p.returncode == 2 and "not a run that can be continued" in p.stderr
+    p = run_cli(["run", "--restart", out, "time.steps=30", "--quiet"])
+    assert p.returncode == 0, p.stderr
