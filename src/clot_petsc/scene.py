@@ -48,6 +48,13 @@ def _choice(*names, doc=""):
                lambda v: v in names, doc)
 
 
+def _vertices(doc):
+    """A polygon outline: a list of [x, y] number pairs."""
+    return Key(list, [], "a list of [x, y] pairs (polygon shape)",
+               lambda v: all(isinstance(p, list) and len(p) == 2 and
+                             all(isinstance(c, (int, float)) for c in p) for p in v), doc)
+
+
 SCHEMA: dict[str, dict[str, Key]] = {
     "scene": {
         "name": Key(str, "unnamed", "a string", doc="short name, used for the results folder"),
@@ -93,10 +100,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "cx": Key(float, 1.0, "a number > 0", _positive, "centre of the base on the wall"),
         "a": Key(float, 0.25, "a number > 0", _positive, "half-length of the base"),
         "b": Key(float, 0.25, "a number > 0", _positive, "height"),
-        "vertices": Key(list, [], "a list of [x, y] pairs (polygon shape)",
-                        lambda v: all(isinstance(p, list) and len(p) == 2 and
-                                      all(isinstance(c, (int, float)) for c in p) for p in v),
-                        "outline of a polygon clot; edges on y = 0 become anchors"),
+        "vertices": _vertices("outline of a polygon clot; edges on y = 0 become anchors"),
         "points_file": Key(str, "", "a path to .npy/.csv/.txt rows x, y, kind",
                            doc="user bead cloud (points shape)"),
         "n_boundary": Key(int, 100, "an integer >= 8", lambda v: v >= 8,
@@ -124,10 +128,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "cx": Key(float, 1.5, "a number > 0", _positive, "circle centre x"),
         "cy": Key(float, 0.5, "a number > 0", _positive, "circle centre y"),
         "radius": Key(float, 0.1, "a number > 0", _positive, "circle radius"),
-        "vertices": Key(list, [], "a list of [x, y] pairs (polygon shape)",
-                        lambda v: all(isinstance(p, list) and len(p) == 2 and
-                                      all(isinstance(c, (int, float)) for c in p) for p in v),
-                        "outline of a polygon obstacle"),
+        "vertices": _vertices("outline of a polygon obstacle"),
         "spacing": Key(float, 0.5, "a number in (0, 1]", lambda v: 0 < v <= 1,
                        "marker spacing / grid spacing"),
         "stiffness": Key(float, 1e4, "a number > 0", _positive, "tether constant"),

@@ -192,8 +192,15 @@ class Simulation:
         t0 = time.perf_counter()
         cfl = 0.0
         interrupted = None
+        warned_spacing = False
         for n in range(first + 1, steps + 1):
             self.step()
+            if self.clot is not None and not warned_spacing and self.clot.history and \
+                    self.clot.history[-1]["spacing_ratio"] > 1.0:
+                warned_spacing = True
+                log.warning(f"clot_petsc: step {n}: boundary beads are "
+                            f"{self.clot.history[-1]['spacing_ratio']:.2f} grid cells apart "
+                            "somewhere; fluid leaks through a boundary sparser than 1 cell")
             # a signal may reach the ranks at different steps: agree before acting on it
             sig = caught[-1] if caught else 0
             if comm.Get_size() > 1:

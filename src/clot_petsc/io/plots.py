@@ -65,6 +65,13 @@ def snapshots(run_dir, out=None):
     return out
 
 
+def _save(fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def boundary_speed(run_dir):
     p = Path(run_dir) / "diagnostics.csv"
     if not p.exists():
@@ -78,11 +85,7 @@ def boundary_speed(run_dir):
     b.set_xlabel("physical time (s)")
     for ax in (a, b):
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    out = Path(run_dir) / "boundary_speed.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, Path(run_dir) / "boundary_speed.png")
 
 
 def bonds_emboli(run_dir):
@@ -97,11 +100,7 @@ def bonds_emboli(run_dir):
     b = a.twinx()
     b.step(d["t_phys"], d["emboli"] + d["emboli_exited"], "C3", where="post")
     b.set_ylabel("emboli (formed)", color="C3")
-    fig.tight_layout()
-    out = Path(run_dir) / "bonds_emboli.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, Path(run_dir) / "bonds_emboli.png")
 
 
 def obstacle(run_dir):
@@ -114,11 +113,7 @@ def obstacle(run_dir):
     a.plot(d["t"], d["lift"], label="lift")
     a.set_xlabel("t")
     a.legend()
-    fig.tight_layout()
-    out = Path(run_dir) / "obstacle.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, Path(run_dir) / "obstacle.png")
 
 
 def make_all(run_dir):
