@@ -73,6 +73,7 @@ class ClotModel:
         self.history = []
         self.emboli_exited = 0
         self._labels_known = topology.fragments(network).n
+        self._frags = None
         #: wall seconds per phase of the marker work (also PETSc log stages)
         self.timers = {}
         self._ph = phases(self.timers, "clot forces", "clot implicit", "clot equilibrium",
@@ -193,7 +194,12 @@ class ClotModel:
             self._topology_changed = True
             changed = topology.update_kinds(net)
             self._event(step, t, "snap", bonds=snapped.tolist(), kind_changes=int(changed.size))
-        frags = topology.fragments(net)
+        if snapped.size or self._frags is None:
+            # labels, anchoring and the boundary edges change only when bonds snap
+            self._frags = topology.fragments(net)
+            self._bedges = topology.boundary_edges(net)
+            self._tri_alive = topology.surviving_triangles(net)
+        frags = self._frags
         if snapped.size and frags.n > self._labels_known:
             for f in range(frags.n):
                 self._event(step, t, "fragment", beads=int(frags.count[f]),
@@ -215,6 +221,7 @@ class ClotModel:
                 self.net.alive[touching] = False
                 self.emboli_exited += 1
                 self._topology_changed = True
+                self._frags = None
                 self._event(step, t, "embolus_exit", beads=int(beads.size),
                             area=float(frags.area[f]))
 
@@ -226,10 +233,15 @@ class ClotModel:
         net, g = self.net, self.grid
         speed = np.linalg.norm((X1 - self._X0) / self.dt, axis=1)
         F_full = self.law.forces(net.X, self.lprev)
-        stretch = self.law.stretch()[net.alive]
-        e = topology.boundary_edges(net)
-        spacing = (net.lengths()[e].max() / min(g.hx, g.hy)) if np.any(e) else 0.0
+        lengths = net.lengths()
+        stretch = (lengths / net.L0)[net.alive]
+        e = self._bedges
+        spacing = (lengths[e].max() / min(g.hx, g.hy)) if np.any(e) else 0.0
         present = np.bincount(frags.labels[self.active], minlength=frags.n) > 0
+        # areas move with the beads: sum the surviving triangles of anchored fragments
+        tri = self._tri_alive
+        anchored_tri = frags.anchored[frags.labels[net.triangles[tri, 0]]]
+        area = float(topology.triangle_areas(net)[tri][anchored_tri].sum())
         Fs = self._F_applied.sum(axis=0)
         self.history.append(dict(
             step=int(step), t=float(t), t_phys=float(self.scales.physical_time(t)),
@@ -242,7 +254,7 @@ class ClotModel:
             force_x=float(Fs[0]), force_y=float(Fs[1]),
             adhesion_x=float(F_full[net.kind == ANCHOR, 0].sum()),
             adhesion_y=float(F_full[net.kind == ANCHOR, 1].sum()),
-            area=float(frags.area[frags.anchored].sum()),
+            area=area,
             spacing_ratio=float(spacing),
             snes_iterations=int(self.equilibrium.iterations),
             snes_residual=float(self.equilibrium.residual_norm),
