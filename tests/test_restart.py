@@ -37,7 +37,7 @@ def test_stop_and_restart_equals_uninterrupted(tmp_path, ranks):
 @pytest.mark.mpi
 def test_sigterm_mid_run_then_restart(tmp_path):
     """A real SIGTERM to mpiexec on 2 ranks, at an arbitrary moment."""
-    args = ["run", "clot_quick", "time.steps=400", "output.plots=false",
+    args = ["run", "clot_quick", "time.steps=2000", "output.plots=false",
             "output.checkpoint=50", "--quiet"]
     full, part = tmp_path / "full", tmp_path / "part"
     assert run_cli(args + ["--out", full], n=2).returncode == 0
