@@ -1,8 +1,9 @@
 """Marker-work benchmarks: delta spreading/interpolation of many markers, and the
 per-phase profile of the thesis clot step (marker work against the fluid step).
 
-    .venv/bin/python bench/markers.py          # writes docs/benchmarks/markers.md
+    .venv/bin/python bench/markers.py                    # -> docs/benchmarks/markers_1rank.json
     run/mpiexec -n 2 .venv/bin/python bench/markers.py --clot-only --ranks-label 2
+    .venv/bin/python bench/markers.py --report           # both JSONs -> markers.md
 
 Spreading and interpolation: N random markers in the 250 x 50 channel (away from the
 walls), Peskin 4-point, one rank; median of repeated calls.  Clot step: the default
@@ -24,7 +25,6 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def bench_transfer(n, reps=5):
-    from clot_petsc.fluid.ghosts import fill_u, fill_v  # noqa: F401 (ghosts: zero is fine)
     from clot_petsc.grid import MACGrid
     from clot_petsc.ib.transfer import Transfer
     g = MACGrid(5.0, 1.0, 250, 50)
@@ -69,11 +69,48 @@ def bench_clot(steps=300, warm=20):
                 rebuilds=int(sim.clot.implicit.rebuilds))
 
 
+def report():
+    """docs/benchmarks/markers.md from the 1- and 2-rank JSON results."""
+    B = ROOT / "docs" / "benchmarks"
+    d1 = json.loads((B / "markers_1rank.json").read_text())
+    d2 = json.loads((B / "markers_2rank.json").read_text())
+    L = ["# Marker work: spreading, interpolation, and the clot step", "",
+         f"Made by `bench/markers.py` (see its docstring for the three commands) on "
+         f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, 2-core Xeon, PETSc 3.18.  Raw "
+         "numbers: `markers_1rank.json`, `markers_2rank.json`.", "",
+         "## Spreading and interpolating N markers (Peskin 4-point, 250 x 50 grid, 1 rank)",
+         "", "| markers | spread ms | interpolate ms |", "|---|---|---|"]
+    for n, (sp_ms, in_ms) in d1["transfer"].items():
+        L.append(f"| {int(n):,} | {sp_ms:.3g} | {in_ms:.3g} |")
+    L += ["", "## The thesis clot step (Re 346, factor 1e5, implicit coupling; "
+          "ms per step, mean over 300 steps)", "", "| phase | 1 rank | 2 ranks |",
+          "|---|---|---|"]
+    c1, c2 = d1["clot"], d2["clot"]
+    for group in ("fluid", "clot"):
+        for k in c1[group]:
+            L.append(f"| {k} | {c1[group][k]:.3f} | {c2[group][k]:.3f} |")
+    f1, f2 = sum(c1["fluid"].values()), sum(c2["fluid"].values())
+    m1, m2 = sum(c1["clot"].values()), sum(c2["clot"].values())
+    L += [f"| **fluid phases** | {f1:.3f} | {f2:.3f} |",
+          f"| **marker phases** | {m1:.3f} | {m2:.3f} |",
+          f"| **whole step (wall)** | {c1['ms_per_step']:.3f} | {c2['ms_per_step']:.3f} |", "",
+          f"Network: {c1['beads']} beads, {c1['boundary']} on the boundary.  'advection' "
+          "includes spreading the explicit force; 'clot implicit' includes one extra "
+          "pressure solve (projecting the implicit force's correction).", "",
+          f"Marker work / fluid step: {100 * m1 / f1:.0f} % on 1 rank (target 25 %).  "
+          f"10,000 steps on 2 ranks: {c2['ms_per_step'] * 10:.0f} s from this profile "
+          "(target 20 s)."]
+    (B / "markers.md").write_text("\n".join(L) + "\n")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--clot-only", action="store_true")
     ap.add_argument("--ranks-label", default="1")
+    ap.add_argument("--report", action="store_true")
     a = ap.parse_args()
+    if a.report:
+        return report()
     from mpi4py import MPI
     rank = MPI.COMM_WORLD.Get_rank()
     res = {}
