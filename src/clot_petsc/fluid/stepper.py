@@ -78,11 +78,10 @@ class Stepper:
         self._Nu_old = self._Nv_old = None
         self._uloc, self._vloc = g.da.createLocalVec(), g.da.createLocalVec()
         o = g.owned
-        J, I = g.owned_indices()
-        self._wu = ops.u_weight(g.nx)[I]
         yu_ghost = (np.arange(g.ghosted.ys, g.ghosted.ye) + 0.5) * g.hy
-        self._inflow_ghosted = inflow.bind(yu_ghost)  # u_in at the ghosted rows
-        self._inflow_owned = inflow.bind(yu_ghost[o.ys - g.ghosted.ys:o.ye - g.ghosted.ys])
+        self._inflow_at = inflow.bind(yu_ghost)  # u_in at the ghosted rows
+        self._owned_rows = slice(o.ys - g.ghosted.ys, o.ye - g.ghosted.ys)
+        self._inflow_cache = {}
         self._vdummy = (o.ye - o.ys - 1) if o.ye == g.ny else -1
         self.t = 0.0
         self.step_count = 0
@@ -93,6 +92,19 @@ class Stepper:
                               "correction")
 
     # ------------------------------------------------------------------ helpers
+    def _inflow_ghosted(self, t):
+        """u_in(t) at the ghosted rows; each step needs t^n and t^{n+1}, and the next
+        step's t^n is this one's t^{n+1}, so the last two times are kept."""
+        val = self._inflow_cache.get(t)
+        if val is None:
+            if len(self._inflow_cache) >= 2:
+                self._inflow_cache.pop(min(self._inflow_cache))
+            val = self._inflow_cache[t] = self._inflow_at(t)
+        return val
+
+    def _inflow_owned(self, t):
+        return self._inflow_ghosted(t)[self._owned_rows]
+
     def local_velocity(self, t=None):
         """Ghosted local u, v arrays with every ghost filled (boundary data at ``t``)."""
         g = self.grid
@@ -219,7 +231,8 @@ class Stepper:
             c1 = self.theta * dt / self.Re
             if g.owned.xs == 0:
                 ru[:, 0] += c1 * self._inflow_owned(t1) / g.hx ** 2
-            ru *= self._wu
+            if g.owned.xe == g.nx:  # the symmetrising weight of the outflow row
+                ru[:, -1] *= 0.5
             if self._vdummy >= 0:
                 rv[self._vdummy] = 0.0
             g.modified(self._ru, self._rv)
