@@ -178,3 +178,39 @@ def test_plot_remakes_figures_from_saved_results(tmp_path):
                                                                 "fields_000020.h5"]
     p = run_cli(["plot", tmp_path])
     assert p.returncode == 2 and "not a results directory" in p.stderr
+
+
+def test_xdmf_points_at_existing_datasets(tmp_path):
+    """results.xdmf: one time per saved file; every HDF reference resolves with its shape."""
+    import xml.etree.ElementTree as ET
+    out = tmp_path / "r"
+    p = run_cli(["run", "clot_quick", "time.steps=25", "output.snapshots=[10,20]",
+                 "output.plots=false", "--out", out, "--quiet"])
+    assert p.returncode == 0, p.stderr
+    root = ET.parse(out / "results.xdmf").getroot()
+    times = [float(t.get("Value")) for t in root.iter("Time")]
+    assert times == pytest.approx([0.010, 0.020, 0.025])
+    refs = [d for d in root.iter("DataItem") if d.get("Format") == "HDF"]
+    assert len(refs) >= 3 * 5
+    for d in refs:
+        fname, dset = d.text.strip().split(":")
+        with h5py.File(out / fname) as f:
+            dims = tuple(int(x) for x in d.get("Dimensions").split())
+            assert f[dset].shape == dims, (fname, dset)
+    polylines = [t for t in root.iter("Topology") if t.get("TopologyType") == "Polyline"]
+    assert len(polylines) == 3 and int(polylines[0].get("NumberOfElements")) > 100
+
+
+@pytest.mark.mpi
+def test_error_on_one_rank_stops_all_ranks(tmp_path):
+    """An exception on rank 1 alone must end the job, not leave rank 0 waiting forever."""
+    import os
+    import subprocess
+    import sys
+    from conftest import ROOT
+    env = dict(os.environ, CLOT_PETSC_FAULT="1:5")
+    cmd = [str(ROOT / "run" / "mpiexec"), "-n", "2", sys.executable, "-m", "clot_petsc", "run",
+           "clot_quick", "time.steps=2000", "--quiet", "--out", str(tmp_path / "r")]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env, cwd=ROOT)
+    assert p.returncode != 0
+    assert "injected fault on rank 1 at step 5" in p.stderr

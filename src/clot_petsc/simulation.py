@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import signal
 import time
 from pathlib import Path
@@ -193,7 +194,13 @@ class Simulation:
         cfl = 0.0
         interrupted = None
         warned_spacing = False
+        # test hook: CLOT_PETSC_FAULT="RANK:STEP" raises on that rank alone, to check that
+        # an error on one rank stops the whole job (tests/test_cli.py)
+        fault = os.environ.get("CLOT_PETSC_FAULT")
+        fault = tuple(int(x) for x in fault.split(":")) if fault else None
         for n in range(first + 1, steps + 1):
+            if fault is not None and fault == (rank, n):
+                raise RuntimeError(f"injected fault on rank {rank} at step {n}")
             self.step()
             if self.clot is not None and not warned_spacing and self.clot.history and \
                     self.clot.history[-1]["spacing_ratio"] > 1.0:
@@ -249,6 +256,8 @@ class Simulation:
             if self.obstacle is not None and self.obstacle.history:
                 _write_csv(out / "obstacle.csv", self.obstacle.history)
             (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            from .io.xdmf import write_xdmf
+            write_xdmf(out)
             if self.scene["output"]["plots"] and interrupted is None:
                 from .io.plots import make_all
                 make_all(out)

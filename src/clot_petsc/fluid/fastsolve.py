@@ -111,7 +111,8 @@ class FastTransformPC:
         if comm is None:
             return bhat
         ks = self._kstart
-        send = np.concatenate([bhat[ks[q]:ks[q + 1]].ravel() for q in range(comm.Get_size())])
+        # rank q gets modes ks[q]:ks[q+1], consecutive rows of bhat: no packing needed
+        send = bhat.ravel()
         scounts = [(ks[q + 1] - ks[q]) * bhat.shape[1] for q in range(comm.Get_size())]
         rcounts = [self._nmodes * (xe - xs) for xs, xe in self._xr]
         recv = np.empty(sum(rcounts))
