@@ -214,3 +214,18 @@ def test_error_on_one_rank_stops_all_ranks(tmp_path):
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env, cwd=ROOT)
     assert p.returncode != 0
     assert "injected fault on rank 1 at step 5" in p.stderr
+
+
+@pytest.mark.mpi
+def test_blow_up_stops_with_diagnostic_and_keeps_checkpoint(tmp_path):
+    """The thesis's explicit coupling at factor 1e5: stop, say where, exit non-zero."""
+    out = tmp_path / "r"
+    p = run_cli(["run", "clot_quick", "clot.coupling=explicit", "flow.inflow=poiseuille",
+                 "time.steps=200", "output.checkpoint=1", "--out", out, "--quiet"], n=2)
+    assert p.returncode == 1
+    msg = [ln for ln in p.stderr.splitlines() if "run stopped" in ln]
+    assert len(msg) == 1 and "step" in msg[0]
+    assert "left the channel" in msg[0] or "equilibrium failed" in msg[0]
+    assert (out / "checkpoint.h5").exists() and not (out / "fields_final.h5").exists()
+    assert "stopped" in (out / "summary.json").read_text()
+    assert (out / "diagnostics.csv").exists()

@@ -15,7 +15,7 @@ import sys
 
 from .errors import SceneError, SimulationError
 
-VERBS = ("run", "check", "plot", "scenes", "info")
+VERBS = ("run", "check", "sweep", "plot", "scenes", "info")
 
 
 def split_petsc_args(tokens):
@@ -61,6 +61,12 @@ def build_parser():
     r.add_argument("--stop-after", type=int, default=None, help=argparse.SUPPRESS)
     c = sub.add_parser("check", help="validate a scene and print it resolved; runs nothing")
     c.usage = "python -m clot_petsc check [SCENE] [key=value ...]"
+    sw = sub.add_parser("sweep", help="run many scenes or a grid of values as one job")
+    sw.usage = ("python -m clot_petsc sweep SCENE [SCENE|PATTERN ...] [--vary key=a,b ...] "
+                "[key=value ...] [--out DIR]")
+    sw.add_argument("--vary", action="append", default=[], metavar="KEY=A,B,...")
+    sw.add_argument("--out", default="results/sweep")
+    sw.add_argument("--quiet", action="store_true")
     pl = sub.add_parser("plot", help="remake every figure of a results directory")
     pl.add_argument("run_dir")
     sub.add_parser("scenes", help="list the built-in scenes")
@@ -103,7 +109,14 @@ def main(argv=None):
     from mpi4py import MPI
     rank = MPI.COMM_WORLD.Get_rank()
     try:
-        if args.verb in ("run", "check"):
+        if args.verb == "sweep":
+            args.scenes = [t for t in extra if "=" not in t and not t.startswith("--")]
+            args.overrides = [t for t in extra if "=" in t]
+            bad = [t for t in extra if t.startswith("--")]
+            if bad or not args.scenes:
+                raise SceneError(f"sweep: {'unknown option ' + bad[0] if bad else 'no scene'}"
+                                 "; see `python -m clot_petsc sweep --help`")
+        elif args.verb in ("run", "check"):
             _positionals(args, extra)
         elif extra:
             raise SceneError(f"{args.verb}: unexpected arguments {' '.join(extra)}")
@@ -144,6 +157,13 @@ def _dispatch(args, rank):
             from .io.plots import make_all
             for path in make_all(args.run_dir):
                 print(path)
+        return 0
+    if args.verb == "sweep":
+        from .sweep import run_sweep
+        console.setup(rank, quiet=args.quiet)
+        rows = run_sweep(args.scenes, args.vary, args.overrides, args.out, rank)
+        if rank == 0 and not args.quiet:
+            print(f"clot_petsc: sweep of {len(rows)} cases; table and figures in {args.out}/")
         return 0
     if args.verb == "run" and args.restart:
         return _restart(args, rank)

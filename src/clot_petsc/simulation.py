@@ -170,13 +170,22 @@ class Simulation:
         comm = g.comm.tompi4py()
         if rank == 0:
             out.mkdir(parents=True, exist_ok=True)
-            (out / "scene.toml").write_text(to_toml(self.scene))
+            _write_text(out / "scene.toml", to_toml(self.scene))
         comm.Barrier()
         caught = []
         old = {sig: signal.signal(sig, lambda signum, frame: caught.append(signum))
                for sig in (signal.SIGTERM, signal.SIGINT)}
         try:
             return self._loop(out, steps, stop_after, caught)
+        except SimulationError as exc:
+            # keep what led up to the blow-up: the records so far and why it stopped
+            if rank == 0:
+                if self.clot is not None:
+                    self.write_clot_records(out)
+                _write_text(out / "summary.json", json.dumps(
+                    {"steps": self.stepper.step_count, "t": self.stepper.t,
+                     "stopped": str(exc)}, indent=2) + "\n")
+            raise
         finally:
             for sig, handler in old.items():
                 signal.signal(sig, handler)
@@ -255,7 +264,7 @@ class Simulation:
                 self.write_clot_records(out)
             if self.obstacle is not None and self.obstacle.history:
                 _write_csv(out / "obstacle.csv", self.obstacle.history)
-            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            _write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
             from .io.xdmf import write_xdmf
             write_xdmf(out)
             if self.scene["output"]["plots"] and interrupted is None:
@@ -289,9 +298,7 @@ class Simulation:
         """diagnostics.csv (one row a step) and events.json, written then renamed."""
         if self.clot.history:
             _write_csv(out / "diagnostics.csv", self.clot.history)
-        tmp = out / "events.json.tmp"
-        tmp.write_text(json.dumps(self.clot.events, indent=1) + "\n")
-        tmp.replace(out / "events.json")
+        _write_text(out / "events.json", json.dumps(self.clot.events, indent=1) + "\n")
 
     def write(self, path):
         st = self.stepper
@@ -312,4 +319,11 @@ def _write_csv(path, rows):
         w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
         w.writeheader()
         w.writerows(rows)
+    tmp.replace(path)
+
+
+def _write_text(path, text):
+    """Write then rename: a kill leaves the old file or the new one, never half of one."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
     tmp.replace(path)

@@ -120,3 +120,43 @@ def make_all(run_dir):
     """Every figure the run's files allow; returns the paths written."""
     made = [f(run_dir) for f in (snapshots, boundary_speed, bonds_emboli, obstacle)]
     return [m for m in made if m is not None]
+
+
+def sweep_figures(out, rows):
+    """Side-by-side final states (Re across, stiffness down, where they vary) and the
+    boundary-speed curves of every case of a sweep."""
+    out = Path(out)
+    Res = sorted({r["Re"] for r in rows})
+    facs = sorted({r["factor"] for r in rows if r["factor"] != ""}) or [""]
+    fig, axes = plt.subplots(len(facs), len(Res), figsize=(3.6 * len(Res), 1.3 * len(facs) + 0.8),
+                             squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for r in rows:
+        ax = axes[facs.index(r["factor"]) if r["factor"] in facs else 0][Res.index(r["Re"])]
+        f = out / r["case"] / "fields_final.h5"
+        ax.set_title(f"Re {r['Re']:g}" + (f", factor {r['factor']:g}" if r["factor"] != ""
+                                           else ""), fontsize=8)
+        if not f.exists():
+            ax.text(0.5, 0.5, "stopped:\n" + r["stopped"][:60], ha="center", va="center",
+                    fontsize=6, wrap=True, transform=ax.transAxes)
+            continue
+        d, a = read_fields(f)
+        ax.imshow(np.hypot(d["u_cell"], d["v_cell"]), origin="lower",
+                  extent=(0, a["lx"], 0, a["ly"]), cmap="viridis", aspect="equal")
+        if "beads" in d:
+            X, act = d["beads"], d["bead_active"].astype(bool)
+            ax.plot(X[act, 0], X[act, 1], ".", color="r", ms=0.6)
+    fig.tight_layout()
+    _save(fig, out / "sweep_panels.png")
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    for r in rows:
+        p = out / r["case"] / "diagnostics.csv"
+        if p.exists():
+            d = _read_csv(p)
+            ax.semilogy(d["t_phys"], d["mean_boundary_speed"], label=r["case"], lw=0.8)
+    ax.set_xlabel("physical time (s)")
+    ax.set_ylabel("mean boundary-bead speed")
+    if ax.lines:
+        ax.legend(fontsize=6)
+    _save(fig, out / "sweep_speed.png")
