@@ -176,6 +176,8 @@ def test_plot_remakes_figures_from_saved_results(tmp_path):
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
     assert sorted(q.name for q in out.glob("fields_0*.h5")) == ["fields_000010.h5",
                                                                 "fields_000020.h5"]
+    p = run_cli(["plot", out, "--gif"])
+    assert p.returncode == 0 and (out / "clot.gif").read_bytes()[:6] == b"GIF89a"
     p = run_cli(["plot", tmp_path])
     assert p.returncode == 2 and "not a results directory" in p.stderr
 

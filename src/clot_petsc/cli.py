@@ -69,6 +69,7 @@ def build_parser():
     sw.add_argument("--quiet", action="store_true")
     pl = sub.add_parser("plot", help="remake every figure of a results directory")
     pl.add_argument("run_dir")
+    pl.add_argument("--gif", action="store_true", help="also an animation clot.gif")
     sub.add_parser("scenes", help="list the built-in scenes")
     sub.add_parser("info", help="versions of PETSc, petsc4py, MPI, hypre, h5py; ranks")
     return p
@@ -154,9 +155,13 @@ def _dispatch(args, rank):
             raise SceneError(f"plot: {args.run_dir} is not a results directory "
                              "(no scene.toml)")
         if rank == 0:
-            from .io.plots import make_all
-            for path in make_all(args.run_dir):
-                print(path)
+            from .io.plots import animation, make_all
+            made = make_all(args.run_dir)
+            if args.gif:
+                made.append(animation(args.run_dir))
+            for path in made:
+                if path is not None:
+                    print(path)
         return 0
     if args.verb == "sweep":
         from .sweep import run_sweep

@@ -160,3 +160,35 @@ def sweep_figures(out, rows):
     if ax.lines:
         ax.legend(fontsize=6)
     _save(fig, out / "sweep_speed.png")
+
+
+def animation(run_dir, fps=4):
+    """``clot.gif``: the clot over |u| through every saved field step (Pillow writer)."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+    files = sorted(glob.glob(str(Path(run_dir) / "fields_[0-9]*.h5")))
+    if len(files) < 2:
+        return None
+    data = [read_fields(p) for p in files]
+    vmax = max(float(np.hypot(d["u_cell"], d["v_cell"]).max()) for d, _ in data) or 1.0
+    d0, a0 = data[0]
+    fig, ax = plt.subplots(figsize=(7, 1.9))
+    im = ax.imshow(np.hypot(d0["u_cell"], d0["v_cell"]), origin="lower",
+                   extent=(0, a0["lx"], 0, a0["ly"]), cmap="viridis", vmin=0, vmax=vmax)
+    dots, = ax.plot([], [], ".", color="r", ms=1.0)
+    title = ax.set_title("")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+    def frame(k):
+        d, a = data[k]
+        im.set_data(np.hypot(d["u_cell"], d["v_cell"]))
+        if "beads" in d:
+            X, act = d["beads"], d["bead_active"].astype(bool)
+            dots.set_data(X[act, 0], X[act, 1])
+        title.set_text(f"step {int(a['step'])}, t = {a['t']:.3g}")
+        return im, dots, title
+    anim = FuncAnimation(fig, frame, frames=len(data), blit=False)
+    out = Path(run_dir) / "clot.gif"
+    anim.save(out, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return out
