@@ -231,3 +231,23 @@ def test_blow_up_stops_with_diagnostic_and_keeps_checkpoint(tmp_path):
     assert (out / "checkpoint.h5").exists() and not (out / "fields_final.h5").exists()
     assert "stopped" in (out / "summary.json").read_text()
     assert (out / "diagnostics.csv").exists()
+
+
+def test_step_beyond_predicted_limit_is_refused(tmp_path):
+    out = tmp_path / "r"
+    p = run_cli(["run", "channel_quick", "time.dt=0.1", "--out", out])
+    assert p.returncode == 2 and not out.exists()
+    assert "advective CFL 1.80 > 1" in p.stderr and "dt <= 0.0556" in p.stderr
+    p = run_cli(["run", "channel_quick", "time.dt=0.1", "time.check_stability=false",
+                 "time.steps=3", "--out", out, "--quiet"])
+    assert p.returncode == 0, p.stderr
+
+
+def test_explicit_coupling_beyond_limit_warned_with_numbers(tmp_path):
+    p = run_cli(["check", "clot_quick", "clot.coupling=explicit"])
+    assert p.returncode == 0 and "-> UNSTABLE" in p.stdout
+    p = run_cli(["check", "clot_quick", "clot.coupling=explicit", "clot.stiffness_factor=10"])
+    assert "-> UNSTABLE" not in p.stdout
+    p = run_cli(["run", "clot_quick", "clot.coupling=explicit", "time.steps=1",
+                 "--out", tmp_path / "r", "--quiet"])
+    assert "beyond its predicted limit" in p.stderr

@@ -180,6 +180,8 @@ def _dispatch(args, rank):
             print(text)
         return 0
     console.setup(rank, quiet=args.quiet)
+    from .checks import enforce
+    enforce(scene, console.log.warning)
     from .simulation import Simulation
     try:
         sim = Simulation(scene)

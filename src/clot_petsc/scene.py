@@ -81,6 +81,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "time": {
         "dt": Key(float, 1e-3, "a number > 0", _positive, "time step"),
         "steps": Key(int, 1000, "an integer >= 0", lambda v: v >= 0, "number of steps"),
+        "check_stability": Key(bool, True, "true or false",
+                               doc="refuse a dt beyond the advective limit (see `check`)"),
         "scheme": _choice("chorin", "ab2cn",
                           doc="chorin: thesis, 1st order; ab2cn: AB2/Crank-Nicolson, 2nd order"),
     },

@@ -80,7 +80,10 @@ def run_sweep(scenes, vary, overrides, outdir, rank):
     """Run every case not yet finished; then tabulate and plot (rank 0)."""
     from .simulation import Simulation
     out = Path(outdir)
+    from .checks import enforce
     todo = cases(scenes, vary, overrides)  # all validated before anything runs
+    for _, scene in todo:
+        enforce(scene, log.warning)
     rows = []
     for name, scene in todo:
         d = out / name
