@@ -37,3 +37,20 @@ def test_sweep_runs_tabulates_and_resumes(tmp_path, ranks):
     p = run_cli(args, n=ranks)                # resubmitted: the finished case is kept
     assert p.returncode == 0, p.stderr
     assert done.stat().st_mtime_ns == stamp
+
+
+def test_sweep_as_array_tasks_then_collect(tmp_path):
+    """What a job array does: one case per task, then --collect tabulates them all."""
+    out = tmp_path / "sw"
+    base = ["sweep", "clot_quick", "--vary", "flow.Re=100,346", "time.steps=10",
+            "--out", out, "--quiet"]
+    for k in (1, 0):
+        p = run_cli(base + ["--case", str(k)])
+        assert p.returncode == 0, p.stderr
+    assert not (out / "sweep.csv").exists()       # array tasks tabulate nothing
+    p = run_cli(base + ["--case", "2"])
+    assert p.returncode == 2 and "cases 0..1" in p.stderr
+    p = run_cli(base + ["--collect"])
+    assert p.returncode == 0, p.stderr
+    rows = list(csv.DictReader(open(out / "sweep.csv")))
+    assert [r["Re"] for r in rows] == ["100.0", "346.0"] and all(r["steps"] == "10" for r in rows)

@@ -15,7 +15,7 @@ import sys
 
 from .errors import SceneError, SimulationError
 
-VERBS = ("run", "check", "sweep", "plot", "scenes", "info")
+VERBS = ("run", "check", "sweep", "jobscript", "plot", "scenes", "info")
 
 
 def split_petsc_args(tokens):
@@ -67,6 +67,22 @@ def build_parser():
     sw.add_argument("--vary", action="append", default=[], metavar="KEY=A,B,...")
     sw.add_argument("--out", default="results/sweep")
     sw.add_argument("--quiet", action="store_true")
+    sw.add_argument("--case", type=int, default=None, help="run only case K (job arrays)")
+    sw.add_argument("--collect", action="store_true",
+                    help="run nothing; tabulate and plot the finished cases")
+    js = sub.add_parser("jobscript", help="print a Slurm or PBS job script for a run or sweep")
+    js.usage = ("python -m clot_petsc jobscript --scheduler slurm|pbs --ranks N --time HH:MM:SS "
+                "--out DIR SCENE [key=value ...] | --sweep SCENE [SCENE ...] [--vary k=a,b]")
+    js.add_argument("--scheduler", required=True)
+    js.add_argument("--ranks", type=int, required=True)
+    js.add_argument("--time", required=True)
+    js.add_argument("--out", required=True)
+    js.add_argument("--job-name", default="clot_petsc")
+    js.add_argument("--workdir", default=".")
+    js.add_argument("--sweep", action="store_true", help="a job array over sweep cases")
+    js.add_argument("--vary", action="append", default=[])
+    js.add_argument("--directive", action="append", default=[],
+                    help="an extra #SBATCH/#PBS line, e.g. '#SBATCH --account=abc'")
     pl = sub.add_parser("plot", help="remake every figure of a results directory")
     pl.add_argument("run_dir")
     pl.add_argument("--gif", action="store_true", help="also an animation clot.gif")
@@ -110,7 +126,7 @@ def main(argv=None):
     from mpi4py import MPI
     rank = MPI.COMM_WORLD.Get_rank()
     try:
-        if args.verb == "sweep":
+        if args.verb in ("sweep", "jobscript"):
             args.scenes = [t for t in extra if "=" not in t and not t.startswith("--")]
             args.overrides = [t for t in extra if "=" in t]
             bad = [t for t in extra if t.startswith("--")]
@@ -163,10 +179,22 @@ def _dispatch(args, rank):
                 if path is not None:
                     print(path)
         return 0
+    if args.verb == "jobscript":
+        from .jobs.render import render
+        text = render(args.scheduler, args.ranks, args.time, args.out,
+                      scene=None if args.sweep else args.scenes[0], overrides=args.overrides,
+                      sweep=args.scenes if args.sweep else None, vary=args.vary,
+                      job_name=args.job_name, workdir=args.workdir, directives=args.directive)
+        if not args.sweep and len(args.scenes) > 1:
+            raise SceneError("jobscript: one scene for a run; use --sweep for several")
+        if rank == 0:
+            print(text, end="")
+        return 0
     if args.verb == "sweep":
         from .sweep import run_sweep
         console.setup(rank, quiet=args.quiet)
-        rows = run_sweep(args.scenes, args.vary, args.overrides, args.out, rank)
+        rows = run_sweep(args.scenes, args.vary, args.overrides, args.out, rank,
+                         only=args.case, collect=args.collect)
         if rank == 0 and not args.quiet:
             print(f"clot_petsc: sweep of {len(rows)} cases; table and figures in {args.out}/")
         return 0

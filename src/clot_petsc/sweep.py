@@ -76,16 +76,30 @@ def finished(case_dir):
     return d if not d.get("interrupted") else None
 
 
-def run_sweep(scenes, vary, overrides, outdir, rank):
-    """Run every case not yet finished; then tabulate and plot (rank 0)."""
+def run_sweep(scenes, vary, overrides, outdir, rank, only=None, collect=False):
+    """Run every case not yet finished; then tabulate and plot (rank 0).
+
+    ``only`` runs just that case index (one task of a job array) and tabulates nothing;
+    ``collect`` runs nothing and tabulates what has finished.
+    """
     from .simulation import Simulation
     out = Path(outdir)
     from .checks import enforce
     todo = cases(scenes, vary, overrides)  # all validated before anything runs
     for _, scene in todo:
         enforce(scene, log.warning)
+    if only is not None:
+        if not 0 <= only < len(todo):
+            raise SceneError(f"sweep --case {only}: the sweep has cases 0..{len(todo) - 1}")
+        todo = [todo[only]]
     rows = []
     for name, scene in todo:
+        if collect:
+            done = finished(out / name)
+            if done is None and (out / name / "stopped.txt").exists():
+                done = {"stopped": (out / name / "stopped.txt").read_text().strip()}
+            rows.append(_row(name, scene, done or {"stopped": "not run yet"}))
+            continue
         d = out / name
         done = finished(d)
         if done is not None:
@@ -101,7 +115,7 @@ def run_sweep(scenes, vary, overrides, outdir, rank):
                     d.mkdir(parents=True, exist_ok=True)
                     (d / "stopped.txt").write_text(str(exc) + "\n")
         rows.append(_row(name, scene, done))
-    if rank == 0:
+    if rank == 0 and only is None:
         out.mkdir(parents=True, exist_ok=True)
         _write_table(out, rows)
         from .io.plots import sweep_figures

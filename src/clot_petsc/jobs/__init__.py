@@ -1,0 +1,1 @@
+"""HPC job scripts (Slurm, PBS) rendered from templates by ``python -m clot_petsc jobscript``."""
