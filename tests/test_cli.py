@@ -127,6 +127,13 @@ def test_clot_straddling_ranks_same_on_two_ranks_as_one(tmp_path):
         for k in ("u", "v", "p"):
             scale = np.abs(a[k][...]).max()
             assert np.allclose(a[k][...], b[k][...], rtol=0, atol=1e-9 * scale), k
+        # the diagnostics time series and event log are in the HDF5 file too
+        cols = [c.decode() for c in b["diagnostics_columns"][...]]
+        assert b["diagnostics"].shape == (25, len(cols)) and cols[0] == "step"
+        keep = [k for k, c in enumerate(cols) if c != "snes_residual"]  # below tolerance: noise
+        assert np.allclose(a["diagnostics"][:, keep], b["diagnostics"][:, keep], rtol=1e-8,
+                           atol=1e-12)
+        assert bytes(b["events_json"][...]).decode().startswith("[")
     d1 = (tmp_path / "one" / "diagnostics.csv").read_text().splitlines()
     d2 = (tmp_path / "two" / "diagnostics.csv").read_text().splitlines()
     assert len(d1) == len(d2) == 26

@@ -304,9 +304,15 @@ class Simulation:
         st = self.stepper
         extra = None
         if self.clot is not None:
-            n = self.clot.net
-            extra = {"beads": n.X, "bead_kind": n.kind, "bead_active": self.clot.active,
+            n, c = self.clot.net, self.clot
+            extra = {"beads": n.X, "bead_kind": n.kind, "bead_active": c.active,
                      "bonds": n.bonds, "bond_alive": n.alive, "bond_rest_length": n.L0}
+            if c.history:  # the diagnostics time series so far, one column per quantity
+                cols = list(c.history[0])
+                extra["diagnostics"] = np.array([[r[k] for k in cols] for r in c.history],
+                                                dtype=float)
+                extra["diagnostics_columns"] = np.array(cols, dtype="S")
+            extra["events_json"] = np.frombuffer(json.dumps(c.events).encode(), dtype=np.uint8)
         write_fields(path, self.grid, {"u": st.u, "v": st.v, "p": st.p},
                      attrs={"t": st.t, "step": st.step_count, "scene": to_toml(self.scene)},
                      inflow=self.inflow, t=st.t, extra=extra)
