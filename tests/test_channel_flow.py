@@ -116,3 +116,12 @@ def test_solver_families_agree():
         if ref is None:
             ref = u
         assert np.abs(u - ref).max() < 1e-8
+
+
+@pytest.mark.parametrize("Re,fraction", [(100, 0.615), (346, 0.227), (360, 0.219),
+                                         (444, 0.179)])
+def test_startup_fraction_quoted_in_docs(Re, fraction):
+    """docs/thesis_study.md: after the thesis's 10,000 steps (t = 10) the start-up flow has
+    reached this fraction of its steady centreline speed."""
+    s = make_inflow("startup_poiseuille", Re, 1.0)
+    assert s(10.0, 0.5) / s(1e9, 0.5) == pytest.approx(fraction, abs=1e-3)
