@@ -76,7 +76,7 @@ def bond_stretch(const double[:, ::1] X, const int64_t[:, ::1] bonds,
 def bond_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
                 const double[::1] L0, const double[::1] lprev, const uint8_t[::1] alive,
                 double kappa, double eta, double dt, bint tension_only,
-                double[:, ::1] F, double[::1] T):
+                double[:, ::1] F, double[::1] T, const double[::1] scale=None):
     """Accumulate the Kelvin-Voigt forces of the alive bonds into ``F``.
 
     Parameters
@@ -97,6 +97,8 @@ def bond_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
         Per-bead forces, *added to* (zero it first for a fresh sum).
     T : (m,) float64
         Output: the bracket applied by each bond (0 for dead bonds).
+    scale : (m,) float64, optional
+        Per-bond factor on kappa and eta (the integrity of a bond under lysis).
 
     Raises
     ------
@@ -108,6 +110,9 @@ def bond_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
     cdef double rx, ry, l, t, eta_dt
     if alive.shape[0] != m or T.shape[0] != m or F.shape[0] != X.shape[0] or F.shape[1] != 2:
         raise ValueError("bond_forces: alive/T must be (m,) and F (n, 2)")
+    cdef bint scaled = scale is not None
+    if scaled and scale.shape[0] != m:
+        raise ValueError("bond_forces: scale must be (m,)")
     if not dt > 0.0:
         raise ValueError(f"bond_forces: dt must be positive, got {dt}")
     eta_dt = eta / dt
@@ -125,6 +130,8 @@ def bond_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
                 bad = k
                 break
             t = _bracket(l, L0[k], lprev[k], kappa, eta_dt, tension_only)
+            if scaled:
+                t = t * scale[k]
             T[k] = t
             t = t / l
             F[i, 0] += t * rx
@@ -138,7 +145,7 @@ def bond_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
 def bond_jacobian(const double[:, ::1] X, const int64_t[:, ::1] bonds,
                   const double[::1] L0, const double[::1] lprev, const uint8_t[::1] alive,
                   double kappa, double eta, double dt, bint tension_only,
-                  double[:, :, ::1] K):
+                  double[:, :, ::1] K, const double[::1] scale=None):
     """Write the 2x2 block K = dF_on_i / dX_j of every bond into ``K`` (m, 2, 2).
 
     Dead bonds, and bonds clipped by ``tension_only``, get K = 0.  Arguments as in
@@ -149,6 +156,10 @@ def bond_jacobian(const double[:, ::1] X, const int64_t[:, ::1] bonds,
     cdef double rx, ry, l, t, eta_dt, ex, ey, a, b
     if alive.shape[0] != m or K.shape[0] != m or K.shape[1] != 2 or K.shape[2] != 2:
         raise ValueError("bond_jacobian: alive must be (m,) and K (m, 2, 2)")
+    cdef bint scaled = scale is not None
+    cdef double sk = 1.0
+    if scaled and scale.shape[0] != m:
+        raise ValueError("bond_jacobian: scale must be (m,)")
     if not dt > 0.0:
         raise ValueError(f"bond_jacobian: dt must be positive, got {dt}")
     eta_dt = eta / dt
@@ -173,8 +184,10 @@ def bond_jacobian(const double[:, ::1] X, const int64_t[:, ::1] bonds,
                 continue
             ex = rx / l
             ey = ry / l
-            a = kappa + eta_dt        # dT/dl: along the bond
-            b = t / l                 # geometric stiffness: across the bond
+            if scaled:
+                sk = scale[k]
+            a = sk * (kappa + eta_dt)   # dT/dl: along the bond
+            b = sk * t / l              # geometric stiffness: across the bond
             K[k, 0, 0] = a * ex * ex + b * (1.0 - ex * ex)
             K[k, 0, 1] = (a - b) * ex * ey
             K[k, 1, 0] = (a - b) * ex * ey

@@ -70,3 +70,15 @@ def test_restart_refusals(tmp_path):
     assert p.returncode == 2 and "not a run that can be continued" in p.stderr
     p = run_cli(["run", "--restart", out, "time.steps=30", "--quiet"])
     assert p.returncode == 0, p.stderr
+
+
+def test_restart_with_lysis_equals_uninterrupted(tmp_path):
+    args = ["run", "clot_quick", "time.steps=40", "output.plots=false", "--quiet",
+            "lysis.rate_per_s=3000", "flow.inflow=poiseuille"]
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert run_cli(args + ["--out", full]).returncode == 0
+    assert run_cli(args + ["--out", part, "--stop-after", "23"]).returncode == 143
+    p = run_cli(["run", "--restart", part, "--quiet"])
+    assert p.returncode == 0, p.stderr
+    same_results(full, part)
+    assert '"lysed"' in (full / "events.json").read_text()

@@ -137,6 +137,16 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "kernel": _choice("peskin4", "cosine4", "roma3", "hat2", "peskin6",
                           doc="immersed-boundary delta kernel"),
     },
+    "lysis": {
+        "enabled": Key(bool, False, "true or false",
+                       doc="a scene that has a [lysis] section degrades its bonds"),
+        "rate_per_s": Key(float, 1.0 / 600.0, "a number >= 0", lambda v: v >= 0,
+                          "degradation rate of an exposed bond, 1/s (physical)"),
+        "stretch_factor": Key(float, 1.0, "a number >= 0", lambda v: v >= 0,
+                              "faster degradation of stretched bonds: x (1 + c strain)"),
+        "interior_fraction": Key(float, 0.0, "a number in [0, 1]", lambda v: 0 <= v <= 1,
+                                 "relative rate of bonds not at the clot surface"),
+    },
     "units": {
         "rho": Key(float, 1035.0, "a number > 0", _positive, "blood density, kg/m^3"),
         "mu": Key(float, 1.4e-3, "a number > 0", _positive, "blood viscosity, Pa s"),
@@ -162,7 +172,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
 }
 
 #: sections that switch a part of the model on by being present in a scene
-OPTIONAL_SECTIONS = ("clot", "obstacle")
+OPTIONAL_SECTIONS = ("clot", "obstacle", "lysis")
 
 
 def _nearest(word, choices):
@@ -288,6 +298,8 @@ def boundary_spacing(clot):
 def validate(scene):
     """Rules that involve several keys: bodies must fit the channel and the grid."""
     _validate_obstacle(scene)
+    if scene["lysis"]["enabled"] and not scene["clot"]["enabled"]:
+        raise SceneError("lysis: a [lysis] section needs a clot ([clot] section)")
     d, c = scene["domain"], scene["clot"]
     if not c["enabled"]:
         return

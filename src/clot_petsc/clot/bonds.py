@@ -51,6 +51,8 @@ class BondLaw:
         self.dt = float(dt)
         self.tension_only = bool(tension_only)
         self.snap_ratio = float(snap_ratio)
+        #: per-bond factor on kappa and eta (1 = intact); lysis lowers it; None = all 1
+        self.scale = None
 
     def __repr__(self):
         return (f"BondLaw(kappa={self.kappa:g}, eta={self.eta:g}, dt={self.dt:g}, "
@@ -107,7 +109,7 @@ class BondLaw:
         F = np.zeros_like(X)
         T = np.empty(net.n_bonds)
         _bonds.bond_forces(X, net.bonds, net.L0, self._lprev(lprev), net.alive.view(np.uint8),
-                           self.kappa, self.eta, self.dt, self.tension_only, F, T)
+                           self.kappa, self.eta, self.dt, self.tension_only, F, T, self.scale)
         return (F, T) if return_tension else F
 
     def jacobian_blocks(self, X, lprev):
@@ -120,7 +122,7 @@ class BondLaw:
         K = np.empty((net.n_bonds, 2, 2))
         _bonds.bond_jacobian(X, net.bonds, net.L0, self._lprev(lprev),
                              net.alive.view(np.uint8), self.kappa, self.eta, self.dt,
-                             self.tension_only, K)
+                             self.tension_only, K, self.scale)
         return K
 
     def snap(self, X=None):

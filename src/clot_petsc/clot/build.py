@@ -36,4 +36,9 @@ def build_clot(scene, grid):
                       scene["time"]["dt"], scales, coupling=c["coupling"], kernel=c["kernel"],
                       interpolation=c["interpolation"], tension_only=c["tension_only"],
                       snap_ratio=c["snap_ratio"])
+    ly = scene["lysis"]
+    if ly["enabled"]:
+        from .lysis import Lysis
+        model.lysis = Lysis(model.law, ly["rate_per_s"], ly["stretch_factor"],
+                            ly["interior_fraction"], scales.T)
     return model, scales

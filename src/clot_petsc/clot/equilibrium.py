@@ -182,7 +182,8 @@ class Equilibrium:
         T = np.empty(len(self.active))
         law = self.law
         _bonds.bond_forces(self._Xw, self._bonds, self._L0, self._lprev, self._ones,
-                           law.kappa, law.eta, law.dt, law.tension_only, F, T)
+                           law.kappa, law.eta, law.dt, law.tension_only, F, T,
+                           None if law.scale is None else law.scale[self.active])
         f.setArray(F[self.free].ravel())
 
     def _jacobian(self, snes, x, J, P):
@@ -190,7 +191,8 @@ class Equilibrium:
         K = np.empty((len(self.active), 2, 2))
         law = self.law
         _bonds.bond_jacobian(self._Xw, self._bonds, self._L0, self._lprev, self._ones,
-                             law.kappa, law.eta, law.dt, law.tension_only, K)
+                             law.kappa, law.eta, law.dt, law.tension_only, K,
+                             None if law.scale is None else law.scale[self.active])
         vals = _SIGN[:, None, None, None] * K.transpose(1, 2, 0)[None]
         data = np.bincount(self._pos, weights=vals[self._mask], minlength=self._nnz)
         if law.tension_only:

@@ -66,6 +66,8 @@ class ClotModel:
         self.transfer = Transfer(grid, kernel=kernel, interpolation=interpolation)
         self.implicit = ImplicitForce(grid, kernel) if coupling == "implicit" else None
         self.response = BoundaryResponse(network, kappa + eta / dt)
+        self.lysis = None  # optional bond degradation (clot_petsc.clot.lysis)
+        self._scale_built = None
         self._topology_changed = True
         self.active = np.ones(network.n_beads, dtype=bool)   # False once an embolus left
         self.lprev = network.lengths()                         # bond lengths at step n-1
@@ -87,6 +89,10 @@ class ClotModel:
         st = {"X": n.X, "kind": n.kind, "alive": n.alive, "active": self.active,
               "lprev": self.lprev, "events": self.events, "history": self.history,
               "emboli_exited": self.emboli_exited, "labels_known": self._labels_known}
+        if self.lysis is not None:
+            st["scale"] = self.law.scale
+            if self._scale_built is not None:
+                st["scale_built"] = self._scale_built
         if self.implicit is not None and self.implicit._N_at is not None:
             Xk, kk, ak, mk = self._K_built
             st.update(K_X=Xk, K_kind=kk, K_alive=ak, K_moving=mk, N_at=self.implicit._N_at)
@@ -101,7 +107,13 @@ class ClotModel:
         self.lprev = np.array(st["lprev"])
         self.events, self.history = list(st["events"]), list(st["history"])
         self.emboli_exited, self._labels_known = int(st["emboli_exited"]), int(st["labels_known"])
+        if "scale" in st:
+            self.law.scale[...] = st["scale"]
         if "N_at" in st:
+            base = self.law.kappa + self.law.eta / self.dt
+            if "scale_built" in st:
+                self._scale_built = np.array(st["scale_built"])
+                self.response.kmat = base * self._scale_built
             cur = (n.X.copy(), n.kind.copy(), n.alive.copy())
             n.X[...], n.kind[...], n.alive[...] = st["K_X"], st["K_kind"], st["K_alive"]
             mk = np.array(st["K_moving"], dtype=np.int64)
@@ -115,6 +127,12 @@ class ClotModel:
     def moving(self):
         """Indices of the beads that move with the fluid and spread force."""
         return np.flatnonzero((self.net.kind == BOUNDARY) & self.active)
+
+    def _lysis_drift(self):
+        """Rebuild the condensed stiffness once lysis has weakened a bond by 5 %."""
+        if self.lysis is None or self._scale_built is None:
+            return False
+        return float(np.abs(self.law.scale - self._scale_built).max()) > 0.05
 
     def _interp(self, stepper, X):
         UL, VL = stepper.local_velocity()
@@ -135,7 +153,10 @@ class ClotModel:
         l_now = net.lengths()
         if self.coupling == "implicit":
             F = self.law.forces(net.X, l_now)          # spring part: l = lprev
-            if self._topology_changed or self.implicit.stale(self._X0):
+            if self._topology_changed or self.implicit.stale(self._X0) or self._lysis_drift():
+                base = self.law.kappa + self.law.eta / dt
+                self.response.kmat = base if self.law.scale is None else base * self.law.scale
+                self._scale_built = None if self.law.scale is None else self.law.scale.copy()
                 self.response.update(net.X, net.alive, mv)
                 self._K_built = (net.X.copy(), net.kind.copy(), net.alive.copy(), mv.copy())
                 self._topology_changed = False
@@ -191,9 +212,15 @@ class ClotModel:
         snapped = self.law.snap()
         t = stepper.t
         if snapped.size:
+            self._event(step, t, "snap", bonds=snapped.tolist())
+        if self.lysis is not None:
+            lysed = self.lysis.step(self.dt)
+            if lysed.size:
+                self._event(step, t, "lysed", bonds=lysed.tolist())
+                snapped = np.union1d(snapped, lysed)   # both remove bonds for good
+        if snapped.size:
             self._topology_changed = True
-            changed = topology.update_kinds(net)
-            self._event(step, t, "snap", bonds=snapped.tolist(), kind_changes=int(changed.size))
+            topology.update_kinds(net)
         if snapped.size or self._frags is None:
             # labels, anchoring and the boundary edges change only when bonds snap
             self._frags = topology.fragments(net)
