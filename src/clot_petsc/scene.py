@@ -147,6 +147,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "interior_fraction": Key(float, 0.0, "a number in [0, 1]", lambda v: 0 <= v <= 1,
                                  "relative rate of bonds not at the clot surface"),
     },
+    "brownian": {
+        "enabled": Key(bool, False, "true or false",
+                       doc="a scene that has a [brownian] section kicks its boundary beads"),
+        "temperature_K": Key(float, 310.0, "a number > 0", _positive, "absolute temperature"),
+        "bead_radius_m": Key(float, 3.5e-6, "a number > 0", _positive,
+                             "radius of a bead (a blood cell), m"),
+        "seed": Key(int, 0, "an integer >= 0", lambda v: v >= 0, "seed of the random forces"),
+    },
     "units": {
         "rho": Key(float, 1035.0, "a number > 0", _positive, "blood density, kg/m^3"),
         "mu": Key(float, 1.4e-3, "a number > 0", _positive, "blood viscosity, Pa s"),
@@ -172,7 +180,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
 }
 
 #: sections that switch a part of the model on by being present in a scene
-OPTIONAL_SECTIONS = ("clot", "obstacle", "lysis")
+OPTIONAL_SECTIONS = ("clot", "obstacle", "lysis", "brownian")
 
 
 def _nearest(word, choices):
@@ -298,8 +306,9 @@ def boundary_spacing(clot):
 def validate(scene):
     """Rules that involve several keys: bodies must fit the channel and the grid."""
     _validate_obstacle(scene)
-    if scene["lysis"]["enabled"] and not scene["clot"]["enabled"]:
-        raise SceneError("lysis: a [lysis] section needs a clot ([clot] section)")
+    for part in ("lysis", "brownian"):
+        if scene[part]["enabled"] and not scene["clot"]["enabled"]:
+            raise SceneError(f"{part}: a [{part}] section needs a clot ([clot] section)")
     d, c = scene["domain"], scene["clot"]
     if not c["enabled"]:
         return

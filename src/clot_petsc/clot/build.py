@@ -41,4 +41,9 @@ def build_clot(scene, grid):
         from .lysis import Lysis
         model.lysis = Lysis(model.law, ly["rate_per_s"], ly["stretch_factor"],
                             ly["interior_fraction"], scales.T)
+    br = scene["brownian"]
+    if br["enabled"]:
+        from .brownian import Brownian
+        model.brownian = Brownian(br["temperature_K"], br["bead_radius_m"], u["mu"], scales,
+                                  scene["time"]["dt"], seed=br["seed"])
     return model, scales

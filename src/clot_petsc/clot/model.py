@@ -67,6 +67,7 @@ class ClotModel:
         self.implicit = ImplicitForce(grid, kernel) if coupling == "implicit" else None
         self.response = BoundaryResponse(network, kappa + eta / dt)
         self.lysis = None  # optional bond degradation (clot_petsc.clot.lysis)
+        self.brownian = None  # optional random forces (clot_petsc.clot.brownian)
         self._scale_built = None
         self._topology_changed = True
         self.active = np.ones(network.n_beads, dtype=bool)   # False once an embolus left
@@ -89,6 +90,8 @@ class ClotModel:
         st = {"X": n.X, "kind": n.kind, "alive": n.alive, "active": self.active,
               "lprev": self.lprev, "events": self.events, "history": self.history,
               "emboli_exited": self.emboli_exited, "labels_known": self._labels_known}
+        if self.brownian is not None:
+            st["rng"] = self.brownian.state()
         if self.lysis is not None:
             st["scale"] = self.law.scale
             if self._scale_built is not None:
@@ -109,6 +112,8 @@ class ClotModel:
         self.emboli_exited, self._labels_known = int(st["emboli_exited"]), int(st["labels_known"])
         if "scale" in st:
             self.law.scale[...] = st["scale"]
+        if "rng" in st:
+            self.brownian.set_state(st["rng"])
         if "N_at" in st:
             base = self.law.kappa + self.law.eta / self.dt
             if "scale_built" in st:
@@ -166,6 +171,8 @@ class ClotModel:
         else:
             F = self.law.forces(net.X, self.lprev)     # thesis: dashpot of the last step
             self._F_explicit = F[mv]
+        if self.brownian is not None:
+            self._F_explicit = self._F_explicit + self.brownian.sample(len(mv))
         self._F_applied = self._F_explicit
         self._l_now = l_now
 
