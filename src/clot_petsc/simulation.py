@@ -123,6 +123,16 @@ class Simulation:
                                       f"y={(j + 0.5) * g.hy:.4g}")
             local[name] = (m, i, j)
         umax, vmax = local["u"][0], local["v"][0]
+        # a driven channel holds at most about the energy of its steady Poiseuille flow,
+        # 0.6 lx ly U^2 (x (1 + A2/A1)^2 when pulsatile); far beyond it is garbage
+        ke = 0.5 * (st.u.norm() ** 2 + st.v.norm() ** 2) * g.hx * g.hy
+        fl = self.scene["flow"]
+        ke_ref = 0.6 * g.lx * g.ly * (fl["mean_speed"] * (1 + fl["pulse_amplitude"])) ** 2
+        self.kinetic_energy = ke
+        if ke > 10.0 * ke_ref:
+            raise SimulationError(f"step {st.step_count}: kinetic energy {ke:.3g} exceeds 10x "
+                                  f"that of the steady driven flow ({ke_ref:.3g}); the run has "
+                                  "blown up; reduce time.dt")
         cfl = st.dt * (umax / g.hx + vmax / g.hy)
         if cfl > 5.0:
             m, i, j = max(local.values())
