@@ -15,7 +15,7 @@ import sys
 
 from .errors import SceneError, SimulationError
 
-VERBS = ("run", "check", "sweep", "jobscript", "plot", "scenes", "info")
+VERBS = ("run", "check", "sweep", "jobscript", "plot", "bench", "scenes", "info")
 
 
 def split_petsc_args(tokens):
@@ -86,6 +86,9 @@ def build_parser():
     pl = sub.add_parser("plot", help="remake every figure of a results directory")
     pl.add_argument("run_dir")
     pl.add_argument("--gif", action="store_true", help="also an animation clot.gif")
+    b = sub.add_parser("bench", help="run a benchmark that writes docs/benchmarks/ (trade)")
+    b.add_argument("name", choices=["trade"])
+    b.add_argument("--quick", action="store_true")
     sub.add_parser("scenes", help="list the built-in scenes")
     sub.add_parser("info", help="versions of PETSc, petsc4py, MPI, hypre, h5py; ranks")
     return p
@@ -165,6 +168,11 @@ def _dispatch(args, rank):
         return 0
     if args.verb == "info":
         return _info(rank)
+    if args.verb == "bench":
+        from .bench.trade import main as trade
+        console.setup(rank, quiet=True)
+        trade(["--quick"] if args.quick else [])
+        return 0
     if args.verb == "plot":
         from pathlib import Path
         if not (Path(args.run_dir) / "scene.toml").exists():

@@ -40,6 +40,9 @@ def classify(scene_name, overrides, steps):
                 sim.check_health()
     except SimulationError as exc:
         return "stopped", {"why": str(exc), "step": sim.stepper.step_count}
+    except Exception as exc:  # anything else is a failure to report, not a diagnostic
+        return "garbage", {"why": f"unexpected {type(exc).__name__}: {exc}",
+                           "step": sim.stepper.step_count}
     st, g = sim.stepper, sim.grid
     div = float(sim.grid.comm.tompi4py().allreduce(np.abs(st.divergence()).max(),
                                                    op=_max()))

@@ -141,7 +141,15 @@ class ClotModel:
 
     def _interp(self, stepper, X):
         UL, VL = stepper.local_velocity()
-        return self.transfer.interpolate(UL, VL, X)
+        try:
+            return self.transfer.interpolate(UL, VL, X)
+        except ValueError as exc:  # a marker beyond the grid: the clot has blown up
+            raise SimulationError(f"step {stepper.step_count}: {exc}; the clot has blown up"
+                                  + self._hint()) from None
+
+    def _hint(self):
+        return (" (the explicit coupling is unstable for this eta*, dt and grid: use "
+                "clot.coupling = 'implicit')" if self.coupling == "explicit" else "")
 
     # ---------------------------------------------------------------- the step
     def force(self, stepper):
@@ -177,7 +185,11 @@ class ClotModel:
         self._l_now = l_now
 
         def fill(t, fu, fv):
-            self.transfer.spread(self._X0, self._F_explicit, fu, fv)
+            try:
+                self.transfer.spread(self._X0, self._F_explicit, fu, fv)
+            except ValueError as exc:
+                raise SimulationError(f"step {stepper.step_count}: {exc}; the clot has blown "
+                                      "up" + self._hint()) from None
         return fill
 
     def after_projection(self, stepper):
@@ -204,9 +216,7 @@ class ClotModel:
             k = int(np.flatnonzero(outside)[0])
             raise SimulationError(
                 f"step {step}: boundary bead {mv[k]} left the channel, at ({X1[k, 0]:.4g}, "
-                f"{X1[k, 1]:.4g}); the clot has blown up"
-                + (" (the explicit coupling is unstable for this eta*, dt and grid: use "
-                   "clot.coupling = 'implicit')" if self.coupling == "explicit" else ""))
+                f"{X1[k, 1]:.4g}); the clot has blown up" + self._hint())
         net.X[mv] = X1
         with self._ph["clot equilibrium"]:
             self.equilibrium.solve(self._l_now, step=step)

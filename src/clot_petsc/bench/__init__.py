@@ -1,0 +1,1 @@
+"""Measurements that write tables into docs/benchmarks (``python -m clot_petsc bench NAME``)."""
