@@ -4,7 +4,7 @@ Three problems with a known or reference answer:
 
 1. start-up Poiseuille (exact series): grid (ny 8..64, nx = 5 ny), scheme (chorin,
    ab2cn), dt, solver family; error = max |u - exact| at t = 0.5, Re = 10;
-2. flow past a tethered cylinder (Re 100, developed inflow): drag at t = 1 against the
+2. flow past a tethered cylinder (Re 100, developed inflow): drag at t = 3 against the
    finest-grid run, for grids and delta kernels;
 3. the thesis clot made soft enough to snap (Re 346, stiffness factor 1): time of first
    snap and the mean boundary-bead speed curve against the finest-grid run, for grids.
@@ -76,8 +76,8 @@ def main(argv=None):
         add("poiseuille", f"ab2cn ny={32 if not a.quick else 16} dt=0.005 {solver}", w, e,
             "max|u-exact|")
     # 2. tethered cylinder: drag against the finest grid
-    grids = ((50, 10), (100, 20)) if a.quick else ((50, 10), (100, 20), (200, 40), (400, 80))
-    steps = 200 if a.quick else 1000
+    grids = ((100, 20), (200, 40)) if a.quick else ((100, 20), (200, 40), (400, 80))
+    steps = 200 if a.quick else 3000  # t = 3: past the impulsive start (interior fluid)
     drags = {}
     for nx, ny in grids:
         for kern in (("peskin4",) if (nx, ny) == grids[-1] or a.quick else
