@@ -35,7 +35,7 @@ def build_clot(scene, grid):
     model = ClotModel(build_network(c), grid, scales.kappa_star(f), scales.eta_star(f),
                       scene["time"]["dt"], scales, coupling=c["coupling"], kernel=c["kernel"],
                       interpolation=c["interpolation"], tension_only=c["tension_only"],
-                      snap_ratio=c["snap_ratio"])
+                      snap_ratio=c["snap_ratio"], jacobian_lag=c["jacobian_lag"])
     ly = scene["lysis"]
     if ly["enabled"]:
         from .lysis import Lysis

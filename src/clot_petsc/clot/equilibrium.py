@@ -85,8 +85,14 @@ class Equilibrium:
         Tolerances in use (after options).
     """
 
-    def __init__(self, law, prefix="clot_"):
+    def __init__(self, law, prefix="clot_", lag=1):
         self.law = law
+        #: Newton iterations a factorised Jacobian is reused for, across time steps (a
+        #: chord method: the beads move little per step).  A solve that fails with a reused
+        #: Jacobian is repeated once with a fresh one.  The reuse state is part of
+        #: :meth:`state`, so restarts stay bit-for-bit.
+        self.lag = int(lag)
+        self._age, self._jac_at = 0, None
         self.network = law.network
         self.prefix = prefix
         self.snes = None
@@ -106,6 +112,7 @@ class Equilibrium:
     def _build(self):
         """(Re)create index maps, Jacobian pattern, Vecs and SNES for the current topology."""
         self.destroy()
+        self._jac_at = None
         net = self.network
         self._key = (net.alive.copy(), net.kind.copy())
         degree = np.bincount(net.bonds[net.alive].ravel(), minlength=net.n_beads)
@@ -162,6 +169,26 @@ class Equilibrium:
         self.rtol, self.atol = snes.getTolerances()[:2]
         self.snes = snes
 
+    def state(self):
+        """Where the reused Jacobian was assembled and how often it has been used."""
+        if self._jac_at is None or self.lag <= 1:
+            return {}
+        st = {"jac_X": self._jac_at[0], "jac_lprev": self._jac_at[1], "jac_age": self._age}
+        if self._jac_at[2] is not None:
+            st["jac_scale"] = self._jac_at[2]
+        return st
+
+    def set_state(self, st):
+        """Rebuild the solver for the current network and reassemble the saved Jacobian."""
+        if "jac_X" not in st:
+            return
+        self._build()
+        if self.N:
+            scale = np.array(st["jac_scale"]) if "jac_scale" in st else None
+            self._assemble(np.array(st["jac_X"]), np.array(st["jac_lprev"]), self.J, self.J,
+                           scale)
+            self._age = int(st["jac_age"])
+
     def destroy(self):
         """Free the PETSc objects (rebuilt on the next solve)."""
         for name in ("snes", "J", "x", "r"):
@@ -187,12 +214,22 @@ class Equilibrium:
         f.setArray(F[self.free].ravel())
 
     def _jacobian(self, snes, x, J, P):
+        if self._jac_at is not None and self._age < self.lag:
+            self._age += 1   # keep the factorised matrix: PETSc does not refactor it
+            return
         self._set_positions(x)
-        K = np.empty((len(self.active), 2, 2))
+        self._assemble(self._Xw, self._lprev, J, P)
+
+    def _assemble(self, Xw, lprev, J, P, scale=None):
         law = self.law
-        _bonds.bond_jacobian(self._Xw, self._bonds, self._L0, self._lprev, self._ones,
-                             law.kappa, law.eta, law.dt, law.tension_only, K,
-                             None if law.scale is None else law.scale[self.active])
+        if scale is None and law.scale is not None:
+            scale = law.scale[self.active]
+        # everything the matrix depends on, so that a restart can assemble it again
+        self._jac_at = (Xw.copy(), lprev.copy(), None if scale is None else scale.copy())
+        self._age = 1
+        K = np.empty((len(self.active), 2, 2))
+        _bonds.bond_jacobian(Xw, self._bonds, self._L0, lprev, self._ones,
+                             law.kappa, law.eta, law.dt, law.tension_only, K, scale)
         vals = _SIGN[:, None, None, None] * K.transpose(1, 2, 0)[None]
         data = np.bincount(self._pos, weights=vals[self._mask], minlength=self._nnz)
         if law.tension_only:
@@ -236,9 +273,16 @@ class Equilibrium:
             return 0
         self._lprev = np.ascontiguousarray(lprev[self.active])
         self._Xw = np.array(net.X, dtype=np.float64, order="C")
-        self.x.setArray(self._Xw[self.free].ravel())
+        start = self._Xw[self.free].ravel().copy()
+        self.x.setArray(start)
         try:
             self.snes.solve(None, self.x)
+            if self.snes.getConvergedReason() < 0 and self.lag > 1:
+                # the reused Jacobian was too stale: once more with a fresh one
+                self._jac_at = None
+                self._Xw[self.free] = start.reshape(-1, 2)
+                self.x.setArray(start)
+                self.snes.solve(None, self.x)
         except (ValueError, PETSc.Error) as exc:
             raise SimulationError(f"clot equilibrium failed at step {step}: {exc}") from exc
         reason = self.snes.getConvergedReason()

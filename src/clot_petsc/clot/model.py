@@ -55,14 +55,15 @@ class ClotModel:
     """
 
     def __init__(self, network, grid, kappa, eta, dt, scales, coupling="implicit",
-                 kernel="peskin4", interpolation="delta", tension_only=False, snap_ratio=3.0):
+                 kernel="peskin4", interpolation="delta", tension_only=False, snap_ratio=3.0,
+                 jacobian_lag=1):
         if coupling not in COUPLINGS:
             raise ValueError(f"clot.coupling must be one of {COUPLINGS}")
         self.net, self.grid, self.dt, self.scales = network, grid, float(dt), scales
         self.coupling = coupling
         self.law = BondLaw(network, kappa, eta, dt, tension_only=tension_only,
                            snap_ratio=snap_ratio)
-        self.equilibrium = Equilibrium(self.law)
+        self.equilibrium = Equilibrium(self.law, lag=jacobian_lag)
         self.transfer = Transfer(grid, kernel=kernel, interpolation=interpolation)
         self.implicit = ImplicitForce(grid, kernel) if coupling == "implicit" else None
         self.response = BoundaryResponse(network, kappa + eta / dt)
@@ -90,6 +91,7 @@ class ClotModel:
         st = {"X": n.X, "kind": n.kind, "alive": n.alive, "active": self.active,
               "lprev": self.lprev, "events": self.events, "history": self.history,
               "emboli_exited": self.emboli_exited, "labels_known": self._labels_known}
+        st.update({f"eq_{k}": v for k, v in self.equilibrium.state().items()})
         if self.brownian is not None:
             st["rng"] = self.brownian.state()
         if self.lysis is not None:
@@ -112,6 +114,7 @@ class ClotModel:
         self.emboli_exited, self._labels_known = int(st["emboli_exited"]), int(st["labels_known"])
         if "scale" in st:
             self.law.scale[...] = st["scale"]
+        self.equilibrium.set_state({k[3:]: v for k, v in st.items() if k.startswith("eq_")})
         if "rng" in st:
             self.brownian.set_state(st["rng"])
         if "N_at" in st:
