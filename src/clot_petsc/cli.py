@@ -21,7 +21,6 @@ VERBS = ("run", "check", "sweep", "jobscript", "plot", "bench", "scenes", "info"
 def split_petsc_args(tokens):
     """Separate PETSc options (``-opt [value]``) from our own arguments."""
     ours, petsc = [], []
-    it = iter(range(len(tokens)))
     i = 0
     while i < len(tokens):
         tok = tokens[i]
@@ -36,7 +35,6 @@ def split_petsc_args(tokens):
         else:
             ours.append(tok)
         i += 1
-    del it
     return ours, petsc
 
 

@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
-from petsc4py import PETSc
 
 from .errors import SimulationError
 from .fluid.inflow import make_inflow

@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .network import ANCHOR, BOUNDARY, INTERIOR
+from .network import INTERIOR
 
 
 def material_stiffness(net, X, kmat, active_bonds):

@@ -18,7 +18,6 @@ is a PETSc log stage, so ``-log_view`` shows where the time goes.  Nothing is bu
 from __future__ import annotations
 
 import numpy as np
-from petsc4py import PETSc
 
 from .._advection import advection
 from ..errors import SceneError
@@ -170,7 +169,6 @@ class Stepper:
         the main projection.  The pressure increment is added to p~ if ``add_pressure``
         (not for the probes that measure the markers' mobility).
         """
-        g = self.grid
         d = self._rp
         self.Du.mult(du, d)
         self.Dv.multAdd(dv, d, d)

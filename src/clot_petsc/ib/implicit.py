@@ -138,7 +138,7 @@ class ImplicitForce:
         A loop over marker components, each iteration a full distributed pressure solve:
         the Python overhead is negligible beside the solve.
         """
-        g, n = self.grid, self.n
+        n = self.n
         N = np.empty((2 * n, 2 * n))
         e = np.zeros(2 * n)
         for k in range(2 * n):

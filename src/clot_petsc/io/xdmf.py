@@ -18,7 +18,7 @@ import h5py
 def _grid(fname, attrs, f):
     nx, ny = int(attrs["nx"]), int(attrs["ny"])
     hx, hy = attrs["lx"] / nx, attrs["ly"] / ny
-    out = [f'      <Grid Name="fluid" GridType="Uniform">',
+    out = ['      <Grid Name="fluid" GridType="Uniform">',
            f'        <Topology TopologyType="2DCoRectMesh" Dimensions="{ny + 1} {nx + 1}"/>',
            '        <Geometry GeometryType="ORIGIN_DXDY">',
            '          <DataItem Dimensions="2" Format="XML">0 0</DataItem>',
