@@ -91,7 +91,8 @@ class Equilibrium:
         #: chord method: the beads move little per step).  A solve that fails with a reused
         #: Jacobian is repeated once with a fresh one.  The reuse state is part of
         #: :meth:`state`, so restarts stay bit-for-bit.
-        self.lag = int(lag)
+        # tension-only bonds switch on and off: their Jacobian is not smooth enough to reuse
+        self.lag = 1 if law.tension_only else int(lag)
         self._age, self._jac_at = 0, None
         self.network = law.network
         self.prefix = prefix
@@ -278,11 +279,14 @@ class Equilibrium:
         try:
             self.snes.solve(None, self.x)
             if self.snes.getConvergedReason() < 0 and self.lag > 1:
-                # the reused Jacobian was too stale: once more with a fresh one
-                self._jac_at = None
+                # the reused Jacobian was too stale: once more with full Newton
+                lag, self.lag, self._jac_at = self.lag, 1, None
                 self._Xw[self.free] = start.reshape(-1, 2)
                 self.x.setArray(start)
-                self.snes.solve(None, self.x)
+                try:
+                    self.snes.solve(None, self.x)
+                finally:
+                    self.lag = lag
         except (ValueError, PETSc.Error) as exc:
             raise SimulationError(f"clot equilibrium failed at step {step}: {exc}") from exc
         reason = self.snes.getConvergedReason()
