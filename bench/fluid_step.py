@@ -442,7 +442,6 @@ REPEAT_BEGIN, REPEAT_END = "<!-- repeat-check begin -->", "<!-- repeat-check end
 
 def markdown(results, info, command, started, total_s, load0, load1, logview_note):
     w = results[0]
-    sizes = sorted({(r["nx"], r["ny"]) for r in results})
     md = [
         "# Fluid step benchmark (flow only, no clot)",
         "",

@@ -126,13 +126,14 @@ def main():
                                    for v in r.values()) + " |")
     L += ["", f"Weak scaling (cells per rank fixed at 200,000): 1414x283 on 2 ranks takes "
           f"{weak:.2f}x the time of 1000x200 on 1 rank (ideal 1.00)."]
+    big = res[(2000, 400, 1)]
+    ph = {k: v for k, v in big["phases"].items() if k.startswith("clot")}
+    top = max(ph, key=ph.get)
     L += ["", "Reading: the fluid phases scale (they are distributed); the marker phases do not "
           "(the network is replicated by design, so every rank gets identical clot results: "
-          "see the last column) and grow with the bead count: at 2000x400 the interior SNES "
-          "(an LU of ~15k unknowns per Newton iteration) dominates the step.  Faster there: "
-          "`-clot_pc_factor_mat_solver_type mumps` (about 20 % on one rank), a lagged "
-          "Jacobian (`-clot_snes_lag_jacobian 20 -clot_snes_lag_jacobian_persists`), and, "
-          "next, distributing the network by fragment or by a domain split."]
+          "see the last column) and grow with the bead count.  At 2000x400 on one rank the "
+          f"largest marker phase is '{top}', {ph[top]:.0f} of {big['median_ms']:.0f} ms per "
+          "step.  Next: distribute the network (by fragment or by a domain split)."]
     (ROOT / "docs" / "benchmarks" / "scaling.md").write_text("\n".join(L) + "\n")
     print("\n".join(L))
 

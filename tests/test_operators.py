@@ -9,6 +9,13 @@ from clot_petsc.fluid.solvers import make_ksp
 from clot_petsc.grid import MACGrid
 
 
+def field_operator(grid, name):
+    """The u and v Helmholtz operators (as the stepper builds them) and -Lap_p."""
+    return {"u": lambda: ops.laplacian_u(grid, 1.0, -0.3, weighted=True),
+            "v": lambda: ops.laplacian_v(grid, 1.0, -0.3, dummy_diag=1.0),
+            "p": lambda: ops.neg_laplacian_p(grid)}[name]()
+
+
 @pytest.fixture(params=[(5.0, 1.0, 40, 8), (2.0, 1.0, 12, 20)])
 def grid(request):
     return MACGrid(*request.param)  # square and non-square cells
@@ -27,10 +34,7 @@ def test_pressure_operator_is_minus_div_grad(grid):
 
 @pytest.mark.parametrize("name", ["u", "v", "p"])
 def test_operators_symmetric(grid, name):
-    op = {"u": ops.laplacian_u(grid, 1.0, -0.01, weighted=True),
-          "v": ops.laplacian_v(grid, 1.0, -0.01, dummy_diag=1.0),
-          "p": ops.neg_laplacian_p(grid)}[name]
-    A = ops.assemble(grid, op)
+    A = ops.assemble(grid, field_operator(grid, name))
     At = A.transpose(PETSc.Mat())
     At.axpy(-1.0, A)
     assert At.norm() < 1e-13 * A.norm()
@@ -51,9 +55,7 @@ def test_laplacian_exact_on_quadratics():
 
 @pytest.mark.parametrize("name", ["u", "v", "p"])
 def test_fast_transform_inverts_assembled_operator(grid, name):
-    op = {"u": ops.laplacian_u(grid, 1.0, -0.3, weighted=True),
-          "v": ops.laplacian_v(grid, 1.0, -0.3, dummy_diag=1.0),
-          "p": ops.neg_laplacian_p(grid)}[name]
+    op = field_operator(grid, name)
     A = ops.assemble(grid, op)
     ksp = make_ksp(grid, A, op, f"test{name}_", "fft")
     b, x, r = grid.create_vec(), grid.create_vec(), grid.create_vec()

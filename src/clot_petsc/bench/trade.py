@@ -113,6 +113,12 @@ def main(argv=None):
             add("soft clot", f"{nx}x{ny}", w, abs(sn - snref) / snref,
                 "rel. error of the first-snap time")
     write(rows, a, runs, cgrids)
+    lines = ["## Soft clot: step of the first snap", "", "| grid | first snap (step) |",
+             "|---|---|"]
+    for (nx, ny), r in runs.items():
+        lines.append(f"| {nx}x{ny} | {r[2] if r[2] is not None else f'none in {csteps} steps'} |")
+    with open(ROOT / "docs" / "benchmarks" / "trade.md", "a") as f:
+        f.write("\n".join(lines) + "\n")
 
 
 def pareto(points):

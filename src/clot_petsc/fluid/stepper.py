@@ -138,7 +138,6 @@ class Stepper:
             arr[:, 0] -= self._inflow_owned(t) / g.hx
         return arr
 
-    # ------------------------------------------------------------------ the step
     # ------------------------------------------------------------------ checkpoints
     GRID_STATE = ("grid_u", "grid_v", "grid_p", "grid_phi", "grid_phi2", "grid_Nu_old",
                   "grid_Nv_old")
@@ -183,6 +182,7 @@ class Stepper:
             self.p.axpy(1.0, self._phi2)
         return self._phi2
 
+    # ------------------------------------------------------------------ the step
     def step(self, force=None, after_projection=None):
         """Advance one step.
 

@@ -10,7 +10,7 @@ with K symmetric positive semi-definite (the network's material stiffness, see
 clot_petsc.clot.stiffness).  F0 is spread as an ordinary explicit body force.  The
 implicit part acts on the *projected* velocity u_p, because a dashpot applied before
 the projection is undone by it (markers pinned in u** are set moving again by the
-pressure; measured: 50x).  With P the discrete projection and C = dt^2 K / (hx hy)
+pressure).  With P the discrete projection and C = dt^2 K / (hx hy)
 (``J^T / (hx hy)`` is the spreading operator, the adjoint of ``J``):
 
     u^{n+1} = u_p - P J^T C U,    (I + N C) U = J u_p,    N = J P J^T.
@@ -122,9 +122,8 @@ class ImplicitForce:
         self.n = n = len(X)
         if n == 0:
             return
-        if K is not self._K_at:
+        if self.stale(X, K):  # also true whenever K is a new matrix
             self.C = (dt * dt / (g.hx * g.hy)) * K
-        if self.stale(X, K):
             self._build_J(X)
             self._build_N(stepper)
             self._N_at, self._K_at = X.copy(), K
@@ -167,9 +166,10 @@ class ImplicitForce:
         return z
 
     def correct(self, stepper):
-        # (N, K) are lagged: the markers have moved less than ``refresh`` cells since
-        # they were built; the dense factorisation of I + N C is reused until then.
         """u^{n+1} = u_p - P J^T C U with (I + N C) U = J u_p, in place.
+
+        N and K are lagged (the markers have moved less than ``refresh`` cells since they
+        were built), so the factorisation of I + N C made in :meth:`prepare` is reused.
 
         Returns
         -------
