@@ -105,6 +105,10 @@ class ImplicitForce:
         Jv = delta_matrix(X, g, "v", self.kernel)
         self.Ju_loc = Ju[:, self._owned_cols].tocsr()
         self.Jv_loc = Jv[:, self._owned_cols].tocsr()
+        # the spreading operators, transposed once per rebuild: a transpose made inside
+        # every product re-validates a new sparse matrix each step
+        self.JuT_loc = self.Ju_loc.T.tocsr()
+        self.JvT_loc = self.Jv_loc.T.tocsr()
 
     def stale(self, X, K=None):
         """Whether N must be rebuilt for markers X (moved too far, or a new set)."""
@@ -150,8 +154,8 @@ class ImplicitForce:
 
     def _spread_into(self, G, du, dv):
         g = self.grid
-        g.owned_array(du)[...] = (self.Ju_loc.T @ G[0::2]).reshape(g.owned.shape)
-        g.owned_array(dv)[...] = (self.Jv_loc.T @ G[1::2]).reshape(g.owned.shape)
+        g.owned_array(du)[...] = (self.JuT_loc @ G[0::2]).reshape(g.owned.shape)
+        g.owned_array(dv)[...] = (self.JvT_loc @ G[1::2]).reshape(g.owned.shape)
         g.zero_dummy_v(dv)
         g.modified(du, dv)
 
@@ -180,7 +184,7 @@ class ImplicitForce:
             return np.zeros((0, 2))
         u, v = stepper.u, stepper.v
         z = self.interpolate(u, v)
-        U = la.lu_solve(self._lu, z)
+        U = la.lu_solve(self._lu, z, check_finite=False)
         self._spread_into(-(self.C @ U), self._du, self._dv)
         stepper.project_increment(self._du, self._dv)
         u.axpy(1.0, self._du)
