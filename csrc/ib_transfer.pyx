@@ -319,3 +319,73 @@ def interpolate_bilinear(const double[:, ::1] UL, const double[:, ::1] VL,
     (whatever kernel spreads the force).  Arguments as for :func:`interpolate`.
     """
     interp(UL, VL, X, out, gxs, gys, hx, hy, HAT2, "interpolate_bilinear")
+
+
+def locate(const double[:, ::1] X, double hx, double hy, Py_ssize_t nx, Py_ssize_t ny,
+           Py_ssize_t width, double half, Py_ssize_t npts, Py_ssize_t xs, Py_ssize_t xe,
+           Py_ssize_t ys, Py_ssize_t ye, unsigned char[::1] owned):
+    """Check every marker's support and mark the markers this rank owns, in one pass.
+
+    The support test is the one of ``Transfer._check_inside``: for the u and v faces
+    (shifted by 1 and 1/2 cells) the first stencil index ``floor(s - half) + 1`` and the
+    last must lie within ``width`` ghost points of the global index range.  The owner
+    is the rank whose owned cells contain ``clip(floor(x / h), 0, n - 1)``.  Why here:
+    the numpy version is a dozen array expressions per call, each with its own
+    temporaries, which cost more than the spreading itself for a few hundred markers.
+
+    Parameters
+    ----------
+    X : (n, 2) float64
+    hx, hy : float
+    nx, ny : int
+        Global cells.
+    width : int
+        Ghost width of the local arrays.
+    half : float
+        Half-width of the kernel support in cells.
+    npts : int
+        Stencil points per direction.
+    xs, xe, ys, ye : int
+        This rank's owned cell range.
+    owned : (n,) uint8, output
+        1 where this rank owns the marker.
+
+    Returns
+    -------
+    (int, int, int)
+        (number of markers whose support leaves the grid or whose position is not
+        finite, the first such marker or -1, 0 for x / 1 for y: the direction of the
+        first failure, or 2 when a position is not finite).
+    """
+    cdef Py_ssize_t k, n = X.shape[0], bad = 0, first = -1, c, nn, m
+    cdef int which = -1, dim
+    cdef double s, h, lo, shift
+    cdef double ix, iy
+    if X.shape[1] != 2 or owned.shape[0] != n:
+        raise ValueError("locate: X must be (n, 2) and owned (n,)")
+    for k in range(n):
+        if not (fabs(X[k, 0]) < SMAX * hx and fabs(X[k, 1]) < SMAX * hy):
+            bad += 1
+            if first < 0:
+                first, which = k, 2
+            owned[k] = 0
+            continue
+        dim = -1
+        for c in range(2):
+            h = hx if c == 0 else hy
+            nn = nx if c == 0 else ny
+            for m in range(2):  # u and v faces: shifted by 1 and 1/2 cells
+                shift = 1.0 if m == 0 else 0.5
+                lo = floor(X[k, c] / h - shift - half) + 1.0
+                if lo < -width or lo + (npts - 1) > nn - 1 + width:
+                    dim = c
+        if dim >= 0:
+            bad += 1
+            if first < 0:
+                first, which = k, dim
+        ix = floor(X[k, 0] / hx)
+        iy = floor(X[k, 1] / hy)
+        ix = 0.0 if ix < 0.0 else (nx - 1.0 if ix > nx - 1.0 else ix)
+        iy = 0.0 if iy < 0.0 else (ny - 1.0 if iy > ny - 1.0 else iy)
+        owned[k] = 1 if (ix >= xs and ix < xe and iy >= ys and iy < ye) else 0
+    return bad, first, which

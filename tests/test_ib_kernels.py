@@ -305,3 +305,26 @@ def test_python_check_agrees_with_kernel_bounds(grid, name):
             continue
         _ib_transfer.spread(row[None, :], np.ones((1, 2)), np.zeros(gh.shape),
                             np.zeros(gh.shape), gh.xs, gh.ys, grid.hx, grid.hy, k.kid)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fast_locate_matches_reference_checks(grid, name):
+    # the one-pass C check (_locate) accepts exactly the markers the numpy reference
+    # (_check_inside) accepts, and gives the same owner mask (owned_mask)
+    k = KERNELS[name]
+    rng = np.random.default_rng(3)
+    X = np.column_stack([rng.uniform(-5 * grid.hx, grid.lx + 5 * grid.hx, 400),
+                         rng.uniform(-5 * grid.hy, grid.ly + 5 * grid.hy, 400)])
+    tr = Transfer(grid, kernel=name)
+    for row in X:
+        row = row[None, :]
+        try:
+            tr._check_inside(row, k.support, k.npoints)
+            ok = True
+        except ValueError:
+            ok = False
+        if ok:
+            assert np.array_equal(tr._locate(row, k.support, k.npoints), tr.owned_mask(row))
+        else:
+            with pytest.raises(ValueError, match="too close"):
+                tr._locate(row, k.support, k.npoints)

@@ -33,6 +33,7 @@ import numpy as np
 from matplotlib.path import Path
 from scipy.spatial import Delaunay, cKDTree
 
+from .. import _bonds
 from ..errors import SceneError
 
 INTERIOR, BOUNDARY, ANCHOR = 0, 1, 2
@@ -90,8 +91,12 @@ class Network:
 
     def lengths(self, X=None):
         """Length of every bond (alive or not) at positions ``X`` (default: current)."""
-        X = self.X if X is None else X
-        return np.linalg.norm(X[self.bonds[:, 1]] - X[self.bonds[:, 0]], axis=1)
+        X = np.ascontiguousarray(self.X if X is None else X, dtype=np.float64)
+        out = np.empty(len(self.bonds))
+        # the C loop: numpy's gather-subtract-norm costs ~50 us per call at 1e3 bonds,
+        # and the clot step needs the lengths every step
+        _bonds.bond_lengths(X, np.ascontiguousarray(self.bonds, dtype=np.int64), out)
+        return out
 
     def counts(self):
         """Number of beads of each kind and of alive bonds, as a dict."""

@@ -128,12 +128,11 @@ class Transfer:
             A marker's support leaves the ghosted grid (raised on every rank alike,
             before any communication, because the check uses the replicated X).
         """
-        X = _markers(X)
+        X = _markers(X, check=False)
         F = _markers(F, "F")
         if F.shape != X.shape:
             raise ValueError(f"spread: F has shape {F.shape}, X has {X.shape}")
-        self._check_inside(X, self.kernel.support, self.kernel.npoints)
-        m = self.owned_mask(X)
+        m = self._locate(X, self.kernel.support, self.kernel.npoints)
         g, gh = self.grid, self.grid.ghosted
         self._fu_loc.set(0.0)
         self._fv_loc.set(0.0)
@@ -166,7 +165,7 @@ class Transfer:
         (n, 2) ndarray
             Marker velocities, identical on every rank (collective over ``grid.comm``).
         """
-        X = _markers(X)
+        X = _markers(X, check=False)
         shape = self.grid.ghosted.shape
         UL = np.ascontiguousarray(UL, dtype=np.float64)
         VL = np.ascontiguousarray(VL, dtype=np.float64)
@@ -174,10 +173,9 @@ class Transfer:
             raise ValueError(f"interpolate: UL {UL.shape} and VL {VL.shape} must both be "
                              f"the ghosted shape {shape}")
         if self.interpolation == "delta":
-            self._check_inside(X, self.kernel.support, self.kernel.npoints)
+            m = self._locate(X, self.kernel.support, self.kernel.npoints)
         else:
-            self._check_inside(X, 1.0, 2)
-        m = self.owned_mask(X)
+            m = self._locate(X, 1.0, 2)
         g, gh = self.grid, self.grid.ghosted
         Xm = X[m]
         om = np.empty_like(Xm)
@@ -193,6 +191,25 @@ class Transfer:
         return out
 
     # ------------------------------------------------------------------ checks
+    def _locate(self, X, half, npts):
+        """The owned-marker mask, after checking every support (one C pass).
+
+        Same arithmetic as :meth:`_check_inside` and :meth:`owned_mask` (the reference
+        versions, kept for the tests), done by ``_ib_transfer.locate``.
+        """
+        g, o = self.grid, self.grid.owned
+        m = np.empty(len(X), dtype=np.uint8)
+        bad, k, which = _ib_transfer.locate(X, g.hx, g.hy, g.nx, g.ny, STENCIL_WIDTH, half,
+                                            npts, o.xs, o.xe, o.ys, o.ye, m)
+        if bad:
+            if which == 2:
+                raise ValueError("X has non-finite values (markers blew up?)")
+            raise ValueError(
+                f"{bad} marker(s) too close to or beyond the grid edge in "
+                f"{'xy'[which]} for a support of {half} cells, first: marker {k} at "
+                f"({X[k, 0]!r}, {X[k, 1]!r})")
+        return m.view(bool)
+
     def _check_inside(self, X, half, npts):
         """Raise ValueError if a marker's support leaves the ghosted global index range.
 
@@ -213,11 +230,14 @@ class Transfer:
                         f"({X[k, 0]!r}, {X[k, 1]!r})")
 
 
-def _markers(A, name="X"):
-    """A C-contiguous float64 (n, 2) copy-if-needed of a marker array; finite values."""
+def _markers(A, name="X", check=True):
+    """A C-contiguous float64 (n, 2) copy-if-needed of a marker array; finite values.
+
+    ``check=False`` leaves the finiteness test to :meth:`Transfer._locate`.
+    """
     A = np.ascontiguousarray(A, dtype=np.float64)
     if A.ndim != 2 or A.shape[1] != 2:
         raise ValueError(f"{name} must have shape (n, 2), got {A.shape}")
-    if not np.isfinite(A).all():
+    if check and not np.isfinite(A).all():
         raise ValueError(f"{name} has non-finite values (markers blew up?)")
     return A
