@@ -194,3 +194,64 @@ def bond_jacobian(const double[:, ::1] X, const int64_t[:, ::1] bonds,
             K[k, 1, 1] = a * ey * ey + b * (1.0 - ey * ey)
     if bad >= 0:
         raise ValueError(f"bond_jacobian: bond {bad} has zero length (beads coincide)")
+
+
+def interior_residual(const double[::1] x, double[::1] r, double[:, ::1] Xw,
+                      const int64_t[::1] free, const int64_t[:, ::1] bonds,
+                      const double[::1] L0, const double[::1] lprev, double kappa, double eta,
+                      double dt, bint tension_only, double[:, ::1] Fw,
+                      const double[::1] scale=None):
+    """The SNES residual of the interior equilibrium in one pass: r = F(Xw)[free].
+
+    Scatters the unknowns ``x`` (2 nf,) into the work positions ``Xw[free]``, sums the
+    Kelvin-Voigt forces of ``bonds`` (all taken as alive: the caller passes the bonds
+    that touch an unknown) into the zeroed work array ``Fw`` (n, 2), and gathers the
+    net force on the free beads into ``r`` (2 nf,).  Why one kernel: SNES calls the
+    residual two or three times per time step, and the numpy scatter / zero / gather
+    around :func:`bond_forces` cost several times the force loop itself.
+    Raises ValueError on a zero-length bond, like :func:`bond_forces`.
+    """
+    cdef Py_ssize_t nf = free.shape[0], m = bonds.shape[0], n = Xw.shape[0], q, k, i, j
+    cdef Py_ssize_t bad = -1
+    cdef double rx, ry, l, t, eta_dt
+    cdef bint scaled = scale is not None
+    if (x.shape[0] != 2 * nf or r.shape[0] != 2 * nf or Fw.shape[0] != n or Fw.shape[1] != 2
+            or Xw.shape[1] != 2 or bonds.shape[1] != 2 or L0.shape[0] != m
+            or lprev.shape[0] != m or (scaled and scale.shape[0] != m)):
+        raise ValueError("interior_residual: inconsistent shapes")
+    if not dt > 0.0:
+        raise ValueError(f"interior_residual: dt must be positive, got {dt}")
+    for q in range(nf):
+        if free[q] < 0 or free[q] >= n:
+            raise ValueError("interior_residual: free index out of range")
+    for k in range(m):
+        if bonds[k, 0] < 0 or bonds[k, 0] >= n or bonds[k, 1] < 0 or bonds[k, 1] >= n:
+            raise ValueError("interior_residual: bond index out of range")
+    eta_dt = eta / dt
+    with nogil:
+        for q in range(nf):
+            Xw[free[q], 0] = x[2 * q]
+            Xw[free[q], 1] = x[2 * q + 1]
+        Fw[:, :] = 0.0
+        for k in range(m):
+            i = bonds[k, 0]
+            j = bonds[k, 1]
+            rx = Xw[j, 0] - Xw[i, 0]
+            ry = Xw[j, 1] - Xw[i, 1]
+            l = sqrt(rx * rx + ry * ry)
+            if l == 0.0:
+                bad = k
+                break
+            t = _bracket(l, L0[k], lprev[k], kappa, eta_dt, tension_only)
+            if scaled:
+                t = t * scale[k]
+            t = t / l
+            Fw[i, 0] += t * rx
+            Fw[i, 1] += t * ry
+            Fw[j, 0] -= t * rx
+            Fw[j, 1] -= t * ry
+        for q in range(nf):
+            r[2 * q] = Fw[free[q], 0]
+            r[2 * q + 1] = Fw[free[q], 1]
+    if bad >= 0:
+        raise ValueError(f"interior_residual: bond {bad} has zero length (beads coincide)")

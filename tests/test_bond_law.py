@@ -124,3 +124,28 @@ def test_kernel_errors():
         snap = args.pop("snap_ratio", 3.0)
         with pytest.raises(SceneError):
             BondLaw(net, snap_ratio=snap, **args)
+
+
+@pytest.mark.parametrize("tension_only,scaled", [(False, False), (True, False), (False, True)])
+def test_interior_residual_kernel_matches_bond_forces(tension_only, scaled):
+    # the one-pass SNES residual equals scatter -> bond_forces -> gather, bit for bit
+    net = semi_ellipse(0.0, 0.3, 0.2, n_boundary=20, n_interior=15, seed=3)
+    rng = np.random.default_rng(1)
+    free = np.flatnonzero(net.kind == 0)
+    x = (net.X[free] + 0.01 * rng.standard_normal((len(free), 2))).ravel()
+    lprev = net.L0 * rng.uniform(0.9, 1.1, net.n_bonds)
+    scale = rng.uniform(0.5, 1.0, net.n_bonds) if scaled else None
+    Xref = net.X.copy()
+    Xref[free] = x.reshape(-1, 2)
+    Fref = np.zeros_like(Xref)
+    _bonds.bond_forces(Xref, net.bonds, net.L0, lprev, np.ones(net.n_bonds, np.uint8),
+                       1.3, 0.2, 1e-2, tension_only, Fref, np.empty(net.n_bonds), scale)
+    Xw, Fw, r = net.X.copy(), np.empty_like(net.X), np.empty(x.size)
+    _bonds.interior_residual(x, r, Xw, free, net.bonds, net.L0, lprev, 1.3, 0.2, 1e-2,
+                             tension_only, Fw, scale)
+    assert np.abs(r).max() > 1e-3
+    assert np.array_equal(r, Fref[free].ravel())
+    assert np.array_equal(Xw, Xref)
+    with pytest.raises(ValueError, match="shapes"):
+        _bonds.interior_residual(x[:-2], r, Xw, free, net.bonds, net.L0, lprev, 1.3, 0.2,
+                                 1e-2, tension_only, Fw, scale)

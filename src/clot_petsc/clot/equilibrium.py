@@ -205,14 +205,13 @@ class Equilibrium:
         self._Xw[self.free] = x.getArray(readonly=True).reshape(-1, 2)
 
     def _residual(self, snes, x, f):
-        self._set_positions(x)
-        F = np.zeros_like(self._Xw)
-        T = np.empty(len(self.active))
+        # one C pass: scatter x into the work positions, sum the bond forces, gather the
+        # free beads' net force into f (see _bonds.interior_residual)
         law = self.law
-        _bonds.bond_forces(self._Xw, self._bonds, self._L0, self._lprev, self._ones,
-                           law.kappa, law.eta, law.dt, law.tension_only, F, T,
-                           None if law.scale is None else law.scale[self.active])
-        f.setArray(F[self.free].ravel())
+        _bonds.interior_residual(x.getArray(readonly=True), f.getArray(), self._Xw,
+                                 self.free, self._bonds, self._L0, self._lprev, law.kappa,
+                                 law.eta, law.dt, law.tension_only, self._Fw, self._scale_act)
+        f.stateIncrease()  # written through the array view: drop any cached norm
 
     def _jacobian(self, snes, x, J, P):
         if self._jac_at is not None and self._age < self.lag:
@@ -274,6 +273,9 @@ class Equilibrium:
             return 0
         self._lprev = np.ascontiguousarray(lprev[self.active])
         self._Xw = np.array(net.X, dtype=np.float64, order="C")
+        self._Fw = np.empty_like(self._Xw)
+        self._scale_act = (None if self.law.scale is None
+                           else np.ascontiguousarray(self.law.scale[self.active]))
         start = self._Xw[self.free].ravel().copy()
         self.x.setArray(start)
         try:

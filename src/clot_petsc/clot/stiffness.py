@@ -79,6 +79,8 @@ class BoundaryResponse:
             Sii = (Sii + sp.diags(np.where(diag > 0, 0.0, 1.0))).tocsc()
             self.lu = spla.splu(Sii)
             self.Sib = Sr[:, bi].tocsr()
+            self.SibT = self.Sib.T.tocsr()  # made once: a transpose per step costs more
+                                             # than the product
             # S_bi S_ii^{-1} S_ib with S_ii^{-1} S_ib dense (nb columns)
             Sbb = Sbb - (self.Sib.T @ self.lu.solve(self.Sib.toarray()))
         self.K = 0.5 * (Sbb + Sbb.T)
@@ -89,7 +91,7 @@ class BoundaryResponse:
         """F0 = F_b - S_bi S_ii^{-1} F_i for bead forces F (n, 2)."""
         Fb = F[self.moving].ravel()
         if self.lu is not None:
-            Fb = Fb - self.Sib.T @ self.lu.solve(F[self.interior].ravel())
+            Fb -= self.SibT @ self.lu.solve(F[self.interior].ravel())
         return Fb.reshape(-1, 2)
 
 
