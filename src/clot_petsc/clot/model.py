@@ -200,8 +200,12 @@ class ClotModel:
         if self.implicit is None:
             return
         with self._ph["clot implicit"]:
-            self._U_end = U = self.implicit.correct(stepper)
-        self._F_applied = self._F_explicit - self.dt * (self._K @ U.ravel()).reshape(-1, 2)
+            self._U_end = self.implicit.correct(stepper)
+        # the force the fluid got: F0 - dt K U with the U the marker-space solve used
+        # (C = dt^2 K / (hx hy), so dt K U = C U hx hy / dt)
+        g = self.grid
+        self._F_applied = self._F_explicit - (g.hx * g.hy / self.dt) * \
+            self.implicit.CU.reshape(-1, 2)
 
     def finish(self, stepper):
         """Move the beads, re-equilibrate, snap, re-detect, label; record diagnostics."""

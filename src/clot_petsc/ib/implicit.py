@@ -132,8 +132,10 @@ class ImplicitForce:
             self._build_N(stepper)
             self._N_at, self._K_at = X.copy(), K
             self.rebuilds += 1
-            # N and K (hence C) are both lagged together: factor I + N C once per rebuild
-            self._lu = la.lu_factor(np.eye(2 * n) + self.N @ self.C)
+            # N and K (hence C) are both lagged together, so the whole marker-space map
+            # z -> C U = C (I + N C)^{-1} z is one dense matrix per rebuild: one product per
+            # step instead of a triangular solve and a product
+            self._CA = la.solve((np.eye(2 * n) + self.N @ self.C).T, self.C.T).T
 
     def _build_N(self, stepper):
         """N = J P J^T, one projection per marker component.
@@ -173,7 +175,8 @@ class ImplicitForce:
         """u^{n+1} = u_p - P J^T C U with (I + N C) U = J u_p, in place.
 
         N and K are lagged (the markers have moved less than ``refresh`` cells since they
-        were built), so the factorisation of I + N C made in :meth:`prepare` is reused.
+        were built), so the map C (I + N C)^{-1} made in :meth:`prepare` is reused; this
+        step's C U is kept as ``self.CU`` (the implicit force is -C U hx hy / dt^2).
 
         Returns
         -------
@@ -184,8 +187,9 @@ class ImplicitForce:
             return np.zeros((0, 2))
         u, v = stepper.u, stepper.v
         z = self.interpolate(u, v)
-        U = la.lu_solve(self._lu, z, check_finite=False)
-        self._spread_into(-(self.C @ U), self._du, self._dv)
+        #: C U of this step, U the end-of-step marker velocity the force assumed
+        self.CU = self._CA @ z
+        self._spread_into(-self.CU, self._du, self._dv)
         stepper.project_increment(self._du, self._dv)
         u.axpy(1.0, self._du)
         v.axpy(1.0, self._dv)
