@@ -78,6 +78,7 @@ class ClotModel:
         self.emboli_exited = 0
         self._labels_known = topology.fragments(network).n
         self._frags = None
+        self._topo_version = 0   # counts rebuilds of the labels (keys the record cache)
         #: wall seconds per phase of the marker work (also PETSc log stages)
         self.timers = {}
         self._ph = phases(self.timers, "clot forces", "clot implicit", "clot equilibrium",
@@ -248,6 +249,7 @@ class ClotModel:
         if snapped.size or self._frags is None:
             # labels, anchoring and the boundary edges change only when bonds snap
             self._frags = topology.fragments(net)
+            self._topo_version += 1
             self._bedges = topology.boundary_edges(net)
             self._tri_alive = topology.surviving_triangles(net)
         frags = self._frags
@@ -280,34 +282,59 @@ class ClotModel:
         self.events.append(dict(step=int(step), t=float(t),
                                 t_phys=float(self.scales.physical_time(t)), event=kind, **data))
 
+    def _record_cache(self, frags):
+        """What the diagnostics need that changes only with the topology.
+
+        Rebuilt when the fragment labels are new (a snap) or an embolus left; in between
+        every step reuses it, so that the per-step record is a few array passes.
+        """
+        key = (self._topo_version, self.emboli_exited)
+        if getattr(self, "_rec_key", None) == key:
+            return self._rec
+        net = self.net
+        present = np.bincount(frags.labels[self.active], minlength=frags.n) > 0
+        # areas move with the beads: the surviving triangles of anchored fragments
+        tri = np.flatnonzero(self._tri_alive)
+        tri = tri[frags.anchored[frags.labels[net.triangles[tri, 0]]]]
+        self._rec = dict(
+            fragments=int(np.count_nonzero(present)),
+            emboli=int(np.count_nonzero(present & frags.embolus)),
+            anchors=np.flatnonzero(net.kind == ANCHOR),
+            triangles=np.ascontiguousarray(net.triangles[tri]),
+            stretch_bonds=np.flatnonzero(net.alive),
+            edges=np.flatnonzero(self._bedges))
+        self._rec_key = key
+        return self._rec
+
     def _record(self, step, t, X1, frags):
-        net, g = self.net, self.grid
-        speed = np.linalg.norm((X1 - self._X0) / self.dt, axis=1)
+        net, g, dt = self.net, self.grid, self.dt
+        c = self._record_cache(frags)
+        d = X1 - self._X0
+        speed = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2) / dt
         F_full = self.law.forces(net.X, self.lprev)
         lengths = net.lengths()
-        stretch = (lengths / net.L0)[net.alive]
-        e = self._bedges
-        spacing = (lengths[e].max() / min(g.hx, g.hy)) if np.any(e) else 0.0
-        present = np.bincount(frags.labels[self.active], minlength=frags.n) > 0
-        # areas move with the beads: sum the surviving triangles of anchored fragments
-        tri = self._tri_alive
-        anchored_tri = frags.anchored[frags.labels[net.triangles[tri, 0]]]
-        area = float(topology.triangle_areas(net)[tri][anchored_tri].sum())
+        sb, e = c["stretch_bonds"], c["edges"]
+        stretch = float((lengths[sb] / net.L0[sb]).max()) if sb.size else 0.0
+        spacing = float(lengths[e].max() / min(g.hx, g.hy)) if e.size else 0.0
+        P = net.X[c["triangles"]]
+        area = 0.5 * float(np.sum((P[:, 1, 0] - P[:, 0, 0]) * (P[:, 2, 1] - P[:, 0, 1])
+                                  - (P[:, 1, 1] - P[:, 0, 1]) * (P[:, 2, 0] - P[:, 0, 0])))
         Fs = self._F_applied.sum(axis=0)
+        Fa = F_full[c["anchors"]].sum(axis=0)
+        eq = self.equilibrium
         self.history.append(dict(
             step=int(step), t=float(t), t_phys=float(self.scales.physical_time(t)),
             mean_boundary_speed=float(speed.mean()) if speed.size else 0.0,
-            bonds_alive=int(np.count_nonzero(net.alive)),
-            fragments=int(np.count_nonzero(present)),
-            emboli=int(np.count_nonzero(present & frags.embolus)),
+            bonds_alive=int(sb.size),
+            fragments=c["fragments"],
+            emboli=c["emboli"],
             emboli_exited=int(self.emboli_exited),
-            max_stretch=float(stretch.max()) if stretch.size else 0.0,
+            max_stretch=stretch,
             force_x=float(Fs[0]), force_y=float(Fs[1]),
-            adhesion_x=float(F_full[net.kind == ANCHOR, 0].sum()),
-            adhesion_y=float(F_full[net.kind == ANCHOR, 1].sum()),
+            adhesion_x=float(Fa[0]), adhesion_y=float(Fa[1]),
             area=area,
-            spacing_ratio=float(spacing),
-            snes_iterations=int(self.equilibrium.iterations),
-            snes_residual=float(self.equilibrium.residual_norm),
-            snes_tolerance=float(self.equilibrium.tolerance),
+            spacing_ratio=spacing,
+            snes_iterations=int(eq.iterations),
+            snes_residual=float(eq.residual_norm),
+            snes_tolerance=float(eq.tolerance),
         ))
