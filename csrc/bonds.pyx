@@ -1,5 +1,6 @@
 # cython: language_level=3
-"""Kelvin-Voigt bond forces, their Jacobian blocks and stretches (MODEL.md section 3).
+"""Kelvin-Voigt bond forces, their Jacobian blocks and stretches (MODEL.md section 3);
+the per-step network passes built on them (equilibrium residual, snapping, clot area).
 
 For a bond (i, j) with r = X[j] - X[i], l = |r|, rest length L0 and previous length lprev,
 
@@ -255,3 +256,48 @@ def interior_residual(const double[::1] x, double[::1] r, double[:, ::1] Xw,
             r[2 * q + 1] = Fw[free[q], 1]
     if bad >= 0:
         raise ValueError(f"interior_residual: bond {bad} has zero length (beads coincide)")
+
+
+def snap_bonds(const double[:, ::1] X, const int64_t[:, ::1] bonds, const double[::1] L0,
+               uint8_t[::1] alive, double ratio, int64_t[::1] snapped):
+    """Kill every alive bond with l / L0 >= ratio; write their indices, return how many.
+
+    ``snapped`` must hold m entries; the first (returned count) are the bonds killed, in
+    increasing order.  Same test as ``BondLaw.snap`` (stretch >= ratio), without its
+    temporaries (the test runs every step).
+    """
+    cdef Py_ssize_t m = _check(X, bonds, L0, alive.shape[0]), k, i, j, c = 0
+    cdef double rx, ry
+    if snapped.shape[0] < m:
+        raise ValueError("snap_bonds: snapped must hold one entry per bond")
+    with nogil:
+        for k in range(m):
+            if not alive[k]:
+                continue
+            i = bonds[k, 0]
+            j = bonds[k, 1]
+            rx = X[j, 0] - X[i, 0]
+            ry = X[j, 1] - X[i, 1]
+            if sqrt(rx * rx + ry * ry) / L0[k] >= ratio:
+                alive[k] = 0
+                snapped[c] = k
+                c += 1
+    return c
+
+
+def triangle_area_sum(const double[:, ::1] X, const int64_t[:, ::1] tri):
+    """Sum of the signed areas of the triangles ``tri`` (k, 3) at positions X.
+
+    The clot-area diagnostic, every step: a gather of (k, 3, 2) corners and six array
+    expressions in numpy cost ~50 us for the thesis clot; this is one loop.
+    """
+    cdef Py_ssize_t k, a, b, c, n = X.shape[0]
+    cdef double s = 0.0
+    if tri.shape[1] != 3 or X.shape[1] != 2:
+        raise ValueError("triangle_area_sum: X must be (n, 2) and tri (k, 3)")
+    for k in range(tri.shape[0]):
+        a, b, c = tri[k, 0], tri[k, 1], tri[k, 2]
+        if a < 0 or a >= n or b < 0 or b >= n or c < 0 or c >= n:
+            raise ValueError(f"triangle_area_sum: triangle {k} indexes a bead out of range")
+        s += (X[b, 0] - X[a, 0]) * (X[c, 1] - X[a, 1]) - (X[b, 1] - X[a, 1]) * (X[c, 0] - X[a, 0])
+    return 0.5 * s

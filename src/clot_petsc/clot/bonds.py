@@ -134,6 +134,7 @@ class BondLaw:
             Indices of the bonds that snapped in this call (in increasing order).
         """
         net = self.network
-        snapped = np.flatnonzero(net.alive & (self.stretch(X) >= self.snap_ratio))
-        net.alive[snapped] = False
-        return snapped
+        out = np.empty(net.n_bonds, dtype=np.int64)
+        k = _bonds.snap_bonds(self._X(X), net.bonds, net.L0, net.alive.view(np.uint8),
+                              self.snap_ratio, out)
+        return out[:k].copy()

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import _bonds
 from ..errors import SimulationError
 from ..ib.implicit import ImplicitForce
 from ..ib.transfer import Transfer
@@ -300,7 +301,7 @@ class ClotModel:
             fragments=int(np.count_nonzero(present)),
             emboli=int(np.count_nonzero(present & frags.embolus)),
             anchors=np.flatnonzero(net.kind == ANCHOR),
-            triangles=np.ascontiguousarray(net.triangles[tri]),
+            triangles=np.ascontiguousarray(net.triangles[tri], dtype=np.int64),
             stretch_bonds=np.flatnonzero(net.alive),
             edges=np.flatnonzero(self._bedges))
         self._rec_key = key
@@ -316,9 +317,7 @@ class ClotModel:
         sb, e = c["stretch_bonds"], c["edges"]
         stretch = float((lengths[sb] / net.L0[sb]).max()) if sb.size else 0.0
         spacing = float(lengths[e].max() / min(g.hx, g.hy)) if e.size else 0.0
-        P = net.X[c["triangles"]]
-        area = 0.5 * float(np.sum((P[:, 1, 0] - P[:, 0, 0]) * (P[:, 2, 1] - P[:, 0, 1])
-                                  - (P[:, 1, 1] - P[:, 0, 1]) * (P[:, 2, 0] - P[:, 0, 0])))
+        area = _bonds.triangle_area_sum(net.X, c["triangles"])
         Fs = self._F_applied.sum(axis=0)
         Fa = F_full[c["anchors"]].sum(axis=0)
         eq = self.equilibrium
