@@ -117,6 +117,7 @@ def test_sheared_semi_ellipse():
         net.X[moving, 0] += 0.01 * net.X[moving, 1]
         eq.solve(lprev, step=step)
         assert eq.iterations <= 6 and eq.residual_norm <= eq.tolerance
+    eq.extrapolate = False    # (extrapolation would guess that the shear goes on)
     eq.solve(lprev, step=5)                              # warm start at the solution
     assert eq.iterations <= 1 and eq.residual_norm <= eq.tolerance
     F = law.forces(None, lprev)
@@ -160,3 +161,24 @@ def test_nan_positions_fail():
     eq = Equilibrium(BondLaw(net, kappa=2.0, eta=0.0, dt=1e-3))
     with pytest.raises(SimulationError, match=r"step 3.*DIVERGED_FNORM_NAN"):
         eq.solve(np.full(5, 1.0), step=3)
+
+
+def test_extrapolated_first_guess_saves_newton_iterations():
+    # a boundary sheared at a steady rate: the extrapolated guess takes fewer iterations
+    # than the last solution, and both reach the same equilibrium to solver tolerance
+    its, final = {}, {}
+    for extrapolate in (False, True):
+        net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
+        law = BondLaw(net, kappa=3.4, eta=96.0, dt=1e-3)
+        eq = Equilibrium(law, lag=1)
+        eq.extrapolate = extrapolate
+        moving = net.kind == BOUNDARY
+        its[extrapolate] = 0
+        for step in range(8):
+            lprev = law.lengths()
+            net.X[moving, 0] += 0.002 * net.X[moving, 1]
+            its[extrapolate] += eq.solve(lprev, step=step)
+            assert eq.residual_norm <= eq.tolerance
+        final[extrapolate] = net.X.copy()
+    assert its[True] < its[False]
+    np.testing.assert_allclose(final[True], final[False], atol=1e-9)

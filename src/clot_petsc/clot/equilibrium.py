@@ -94,6 +94,9 @@ class Equilibrium:
         # tension-only bonds switch on and off: their Jacobian is not smooth enough to reuse
         self.lag = 1 if law.tension_only else int(lag)
         self._age, self._jac_at = 0, None
+        #: start Newton from the linear extrapolation of the last two solutions
+        self.extrapolate = True
+        self._xprev = None   # (free beads, their solution before last, last solution)
         self.network = law.network
         self.prefix = prefix
         self.snes = None
@@ -171,16 +174,24 @@ class Equilibrium:
         self.snes = snes
 
     def state(self):
-        """Where the reused Jacobian was assembled and how often it has been used."""
+        """The previous positions of the first guess; where the reused Jacobian was
+        assembled and how often it has been used."""
+        st = {}
+        if self._xprev is not None:
+            st["xprev_free"], st["xprev_1"], st["xprev_2"] = self._xprev
         if self._jac_at is None or self.lag <= 1:
-            return {}
-        st = {"jac_X": self._jac_at[0], "jac_lprev": self._jac_at[1], "jac_age": self._age}
+            return st
+        st.update({"jac_X": self._jac_at[0], "jac_lprev": self._jac_at[1],
+                   "jac_age": self._age})
         if self._jac_at[2] is not None:
             st["jac_scale"] = self._jac_at[2]
         return st
 
     def set_state(self, st):
         """Rebuild the solver for the current network and reassemble the saved Jacobian."""
+        if "xprev_free" in st:
+            self._xprev = (np.array(st["xprev_free"], dtype=np.int64),
+                           np.array(st["xprev_1"]), np.array(st["xprev_2"]))
         if "jac_X" not in st:
             return
         self._build()
@@ -277,14 +288,22 @@ class Equilibrium:
         self._scale_act = (None if self.law.scale is None
                            else np.ascontiguousarray(self.law.scale[self.active]))
         start = self._Xw[self.free].ravel().copy()
+        cur = start.copy()
+        if (self.extrapolate and self._xprev is not None
+                and np.array_equal(self._xprev[0], self.free)):
+            # the interior moves smoothly: adding the last step's motion of the solution
+            # is an O(dt^2) first guess where the current position is O(dt); measured on
+            # the thesis clot it turns the two-iteration solves into one-iteration solves
+            start = start + (self._xprev[2] - self._xprev[1])
         self.x.setArray(start)
         try:
             self.snes.solve(None, self.x)
             if self.snes.getConvergedReason() < 0 and self.lag > 1:
                 # the reused Jacobian was too stale: once more with full Newton
+                # (from the last solution, not the extrapolated guess)
                 lag, self.lag, self._jac_at = self.lag, 1, None
-                self._Xw[self.free] = start.reshape(-1, 2)
-                self.x.setArray(start)
+                self._Xw[self.free] = cur.reshape(-1, 2)
+                self.x.setArray(cur)
                 try:
                     self.snes.solve(None, self.x)
                 finally:
@@ -303,5 +322,11 @@ class Equilibrium:
                 f"clot equilibrium failed at step {step}: SNES {self.reason} after "
                 f"{self.iterations} Newton iterations, |F| = {self.residual_norm:.3e} "
                 f"(atol {self.atol:.3e}, {len(self.free)} interior beads)")
-        net.X[self.free] = self.x.getArray(readonly=True).reshape(-1, 2)
+        sol = self.x.getArray(readonly=True).copy()
+        net.X[self.free] = sol.reshape(-1, 2)
+        # (free beads, the solution before last, the last solution)
+        last = self._xprev
+        self._xprev = ((self.free.copy(), last[2], sol)
+                       if last is not None and np.array_equal(last[0], self.free)
+                       else (self.free.copy(), sol, sol))
         return self.iterations
