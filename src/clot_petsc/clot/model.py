@@ -107,6 +107,7 @@ class ClotModel:
 
     def set_state(self, st, stepper):
         n = self.net
+        self._moving_key = self._rec_key = None   # caches of the topology before
         n.X[...] = st["X"]
         n.kind[...] = st["kind"]
         n.alive[...] = st["alive"].astype(bool)
@@ -136,7 +137,11 @@ class ClotModel:
     # ---------------------------------------------------------------- helpers
     def moving(self):
         """Indices of the beads that move with the fluid and spread force."""
-        return np.flatnonzero((self.net.kind == BOUNDARY) & self.active)
+        key = (self._topo_version, self.emboli_exited)
+        if getattr(self, "_moving_key", None) != key:   # kinds change only with topology
+            self._moving = np.flatnonzero((self.net.kind == BOUNDARY) & self.active)
+            self._moving_key = key
+        return self._moving
 
     def _lysis_drift(self):
         """Rebuild the condensed stiffness once lysis has weakened a bond by 5 %."""
@@ -219,9 +224,13 @@ class ClotModel:
             Xt = self._X0 + dt * self._U0
             X1 = self._X0 + 0.5 * dt * (self._U0 + self._interp(stepper, Xt))
         g = self.grid
-        outside = ~(np.isfinite(X1).all(axis=1) & (X1[:, 0] > -g.hx) &
-                    (X1[:, 0] < g.lx + g.hx) & (X1[:, 1] > -g.hy) & (X1[:, 1] < g.ly + g.hy))
-        if outside.any():
+        lo, hi = (X1.min(axis=0), X1.max(axis=0)) if len(X1) else (np.zeros(2), np.zeros(2))
+        # (NaN propagates through min/max and fails the test below)
+        if not (lo[0] > -g.hx and lo[1] > -g.hy and hi[0] < g.lx + g.hx
+                and hi[1] < g.ly + g.hy):
+            outside = ~(np.isfinite(X1).all(axis=1) & (X1[:, 0] > -g.hx) &
+                        (X1[:, 0] < g.lx + g.hx) & (X1[:, 1] > -g.hy) &
+                        (X1[:, 1] < g.ly + g.hy))
             k = int(np.flatnonzero(outside)[0])
             raise SimulationError(
                 f"step {step}: boundary bead {mv[k]} left the channel, at ({X1[k, 0]:.4g}, "
