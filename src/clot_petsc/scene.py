@@ -87,9 +87,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                           doc="chorin: thesis, 1st order; ab2cn: AB2/Crank-Nicolson, 2nd order"),
     },
     "solver": {
-        "pressure": _choice("auto", "fft", "direct", "amg", "jacobi",
+        "pressure": _choice("auto", "fft", "direct", "amg", "pfmg", "jacobi",
                             doc="pressure solver family (auto: fastest measured)"),
-        "velocity": _choice("auto", "fft", "direct", "amg", "jacobi",
+        "velocity": _choice("auto", "fft", "direct", "amg", "pfmg", "jacobi",
                             doc="velocity solver family (auto: fastest measured)"),
         "rtol": Key(float, 1e-10, "a number in (0, 1)", lambda v: 0 < v < 1,
                     "relative tolerance of iterative solvers"),

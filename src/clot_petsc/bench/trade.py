@@ -71,7 +71,7 @@ def main(argv=None):
             for dt in ((0.01,) if a.quick else (0.02, 0.005, 0.00125)):
                 w, e = poiseuille(ny, scheme, dt, "fft")
                 add("poiseuille", f"{scheme} ny={ny} dt={dt:g} fft", w, e, "max|u-exact|")
-    for solver in ("amg", "direct", "jacobi"):
+    for solver in ("amg", "pfmg", "direct", "jacobi"):
         w, e = poiseuille(32 if not a.quick else 16, "ab2cn", 0.005, solver)
         add("poiseuille", f"ab2cn ny={32 if not a.quick else 16} dt=0.005 {solver}", w, e,
             "max|u-exact|")

@@ -5,12 +5,15 @@ A scene names a solver *family* per operator; the family configures the KSP and 
 so any command-line option wins
 (``-pressure_ksp_type gmres``, ``-velocity_pc_type gamg``, ``-pressure_ksp_monitor``...).
 
-Families (measured in bench/, see docs/benchmarks.md):
+Families (measured per solve in docs/benchmarks/solvers.md, per run in trade.md):
 
 ``fft``     preonly + the exact fast-transform PC (uniform grid, split along x only);
 ``direct``  preonly + Cholesky computed once and reused (MUMPS on several ranks);
 ``amg``     CG + hypre BoomerAMG, converged on the true (unpreconditioned) residual,
             because BoomerAMG's preconditioned norm stops early (PETSC-NOTES.md);
+``pfmg``    CG + one hypre PFMG V-cycle (structured multigrid on a 3-D DMDA copy of the
+            operator, :mod:`.pfmg`), converged on the true residual like ``amg``; the
+            PFMG options are ``-<prefix>pc_pfmg_*``;
 ``jacobi``  CG + Jacobi (cheap for the well-conditioned velocity Helmholtz operators).
 """
 from __future__ import annotations
@@ -22,8 +25,9 @@ from petsc4py import PETSc
 
 from ..errors import SceneError
 from .fastsolve import FastTransformPC, supports
+from .pfmg import PFMGPC, unsupported as pfmg_unsupported
 
-FAMILIES = ("fft", "direct", "amg", "jacobi")
+FAMILIES = ("fft", "direct", "amg", "pfmg", "jacobi")
 
 # A KSP whose PC has a Python context must be destroyed before PETSc finalises, or the
 # context is released into a finalised PETSc at interpreter exit and the process crashes.
@@ -57,7 +61,7 @@ def _configure(ksp, family, nranks, rtol):
         if nranks > 1:
             pc.setFactorSolverType("mumps")
         return
-    if family not in ("amg", "jacobi"):
+    if family not in ("amg", "pfmg", "jacobi"):
         raise SceneError(f"solver: unknown family {family!r}; allowed: {', '.join(FAMILIES)}")
     ksp.setType("cg")
     # the vector solved into holds the previous step's solution: a good first guess
@@ -67,8 +71,9 @@ def _configure(ksp, family, nranks, rtol):
     if family == "amg":
         pc.setType("hypre")
         pc.setHYPREType("boomeramg")
-    else:
+    elif family == "jacobi":
         pc.setType("jacobi")
+    # pfmg: its python PC is attached by make_ksp
 
 
 def make_ksp(grid, mat, op, prefix, family, rtol=1e-10):
@@ -79,7 +84,8 @@ def make_ksp(grid, mat, op, prefix, family, rtol=1e-10):
     grid : MACGrid
     mat : PETSc.Mat
     op : Operator2D
-        Needed by the ``fft`` family to build its transform.
+        Needed by the ``fft`` family to build its transform and by ``pfmg`` for its
+        structured copy of the matrix.
     prefix : str
         Options prefix, e.g. ``'pressure_'``.
     family : str
@@ -91,16 +97,24 @@ def make_ksp(grid, mat, op, prefix, family, rtol=1e-10):
         why = supports(grid, op)
         if why:
             raise SceneError(f"solver: 'fft' is not possible here: {why}; use amg or direct")
+    if family == "pfmg":
+        why = pfmg_unsupported(grid, op)
+        if why:
+            raise SceneError(f"solver: 'pfmg' is not possible here: {why}; use amg or direct")
     ksp = PETSc.KSP().create(comm=grid.comm)
     ksp.setOptionsPrefix(prefix)
     ksp.setOperators(mat)
     _configure(ksp, family, grid.size, rtol)
+    ctx = None
     if family == "fft":
         ctx = FastTransformPC(grid, op)
+    elif family == "pfmg":
+        ctx = PFMGPC(grid, op, prefix)
+    if ctx is not None:
         ksp.getPC().setType(PETSc.PC.Type.PYTHON)
         ksp.getPC().setPythonContext(ctx)
     ksp.setFromOptions()
-    if family == "fft" and ksp.getPC().getType() == PETSc.PC.Type.PYTHON:
+    if ctx is not None and ksp.getPC().getType() == PETSc.PC.Type.PYTHON:
         # setFromOptions may reset a python PC; the user may also have chosen another PC
         ksp.getPC().setPythonContext(ctx)
     ksp.setUp()
