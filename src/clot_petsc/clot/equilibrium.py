@@ -17,6 +17,10 @@ Design decisions
 * **Reuse.**  The SNES, Jacobian and vectors are built once and reused while the set of
   alive bonds and the kinds do not change (checked on each solve, O(m)); they are rebuilt
   after a topology change, with the same options prefix.
+* **First guess.**  Newton starts from the current positions plus the last step's motion
+  of the solution (linear extrapolation in time, O(dt^2) off instead of O(dt)); on the
+  thesis clot this makes nearly every step a one-iteration solve.  It is restarted after
+  a topology change and is part of :meth:`state` (restarts stay bit-for-bit).
 * **Isolated interior beads** (INTERIOR kind but no alive bond) are not unknowns: nothing
   acts on them, they would only add zero rows.  They stay where they are (the topology
   update normally turns them into BOUNDARY beads before this matters).
