@@ -36,6 +36,7 @@ import scipy.linalg as la
 import scipy.sparse as sp
 from mpi4py import MPI
 
+from ..timing import phases
 from .kernels import get_kernel
 
 
@@ -98,6 +99,10 @@ class ImplicitForce:
         self._N_at = self._K_at = None
         self.n = 0
         self.rebuilds = 0
+        #: wall seconds of the correction's projection (a pressure solve: fluid-solver work
+        #: that the implicit coupling adds), apart from the marker-space arithmetic
+        self.timers = {}
+        self._ph = phases(self.timers, "ib projection")
 
     def _build_J(self, X):
         g = self.grid
@@ -190,7 +195,8 @@ class ImplicitForce:
         #: C U of this step, U the end-of-step marker velocity the force assumed
         self.CU = self._CA @ z
         self._spread_into(-self.CU, self._du, self._dv)
-        stepper.project_increment(self._du, self._dv)
+        with self._ph["ib projection"]:
+            stepper.project_increment(self._du, self._dv)
         u.axpy(1.0, self._du)
         v.axpy(1.0, self._dv)
         return self.interpolate(u, v).reshape(-1, 2)
