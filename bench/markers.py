@@ -3,7 +3,8 @@ per-phase profile of the thesis clot step (marker work against the fluid step).
 
     .venv/bin/python bench/markers.py                    # -> docs/benchmarks/markers_1rank.json
     run/mpiexec -n 2 .venv/bin/python bench/markers.py --clot-only --ranks-label 2
-    .venv/bin/python bench/markers.py --report           # both JSONs -> markers.md
+    run/mpiexec -n 2 .venv/bin/python bench/markers.py --full-run   # the 10k-step run
+    .venv/bin/python bench/markers.py --report           # the JSONs -> markers.md
 
 Spreading and interpolation: N random markers in the 250 x 50 channel (away from the
 walls), Peskin 4-point, one rank; median of repeated calls.  Clot step: the default
@@ -55,6 +56,7 @@ def bench_clot(steps=300, warm=20):
         sim.step()
     sim.stepper.timers.clear()
     sim.clot.timers.clear()
+    sim.clot.implicit.timers.clear()
     sim.grid.comm.tompi4py().Barrier()
     t0 = time.perf_counter()
     for _ in range(steps):
@@ -62,11 +64,33 @@ def bench_clot(steps=300, warm=20):
     wall = (time.perf_counter() - t0) / steps * 1e3
     fluid = {k: v / steps * 1e3 for k, v in sim.stepper.timers.items()}
     clot = {k: v / steps * 1e3 for k, v in sim.clot.timers.items()}
-    # the IB correction's extra projection is counted in 'clot implicit' (it calls the
-    # pressure solver); report it separately from the fluid step proper
-    return dict(ms_per_step=wall, fluid=fluid, clot=clot, ranks=sim.grid.size,
+    # 'clot spread' runs inside the stepper's 'advection' phase, and the implicit
+    # coupling's extra projection (a pressure solve) inside 'clot implicit': both are
+    # reported on their own and the report moves them to where they belong
+    ib = {k: v / steps * 1e3 for k, v in sim.clot.implicit.timers.items()}
+    return dict(ms_per_step=wall, fluid=fluid, clot=clot, ib=ib, ranks=sim.grid.size,
                 beads=int(sim.clot.net.n_beads), boundary=int(len(sim.clot.moving())),
                 rebuilds=int(sim.clot.implicit.rebuilds))
+
+
+def full_run(steps=10000):
+    """The default scene as users run it (results written, figures off); rank 0 saves
+    the stepping wall time from summary.json."""
+    import tempfile
+    from mpi4py import MPI
+    from clot_petsc import scene as sc
+    from clot_petsc.simulation import Simulation
+    comm = MPI.COMM_WORLD
+    scene = sc.resolve("thesis_re346_f1e5", [f"time.steps={steps}", "output.plots=false"])
+    out = comm.bcast(tempfile.mkdtemp(prefix="clot_fullrun_") if comm.rank == 0 else None)
+    summary = Simulation(scene).run(Path(out))
+    if comm.rank == 0:
+        res = dict(command=f"run/mpiexec -n {comm.size} python -m clot_petsc run "
+                   f"time.steps={steps} output.plots=false", steps=summary["steps"],
+                   wall_seconds=summary["wall_seconds"], ranks=comm.size)
+        (ROOT / "docs" / "benchmarks" / "markers_fullrun.json").write_text(
+            json.dumps(res, indent=1) + "\n")
+        print(json.dumps(res, indent=1))
 
 
 def report():
@@ -86,20 +110,38 @@ def report():
           "ms per step, mean over 300 steps)", "", "| phase | 1 rank | 2 ranks |",
           "|---|---|---|"]
     c1, c2 = d1["clot"], d2["clot"]
-    for group in ("fluid", "clot"):
+    for group in ("fluid", "clot", "ib"):
         for k in c1[group]:
             L.append(f"| {k} | {c1[group][k]:.3f} | {c2[group][k]:.3f} |")
-    f1, f2 = sum(c1["fluid"].values()), sum(c2["fluid"].values())
-    m1, m2 = sum(c1["clot"].values()), sum(c2["clot"].values())
-    L += [f"| **fluid phases** | {f1:.3f} | {f2:.3f} |",
-          f"| **marker phases** | {m1:.3f} | {m2:.3f} |",
+
+    def split(c):
+        """(fluid step proper, marker work, extra projection) in ms per step."""
+        spread, proj = c["clot"].get("clot spread", 0.0), c["ib"].get("ib projection", 0.0)
+        fluid = sum(c["fluid"].values()) - spread
+        marker = sum(v for k, v in c["clot"].items()) - proj
+        return fluid, marker, proj
+    (f1, m1, p1), (f2, m2, p2) = split(c1), split(c2)
+    L += [f"| **fluid step proper** (fluid phases less 'clot spread') | {f1:.3f} | {f2:.3f} |",
+          f"| **marker work** (clot phases less 'ib projection') | {m1:.3f} | {m2:.3f} |",
+          f"| **implicit coupling's extra projection** ('ib projection') | {p1:.3f} | "
+          f"{p2:.3f} |",
           f"| **whole step (wall)** | {c1['ms_per_step']:.3f} | {c2['ms_per_step']:.3f} |", "",
           f"Network: {c1['beads']} beads, {c1['boundary']} on the boundary.  'advection' "
-          "includes spreading the explicit force; 'clot implicit' includes one extra "
-          "pressure solve (projecting the implicit force's correction).", "",
-          f"Marker work / fluid step: {100 * m1 / f1:.0f} % on 1 rank (target 25 %).  "
-          f"10,000 steps on 2 ranks: {c2['ms_per_step'] * 10:.0f} s from this profile "
+          "includes 'clot spread' (spreading the explicit force, called from inside the "
+          "stepper); 'clot implicit' includes 'ib projection', the pressure solve that "
+          "projects the implicit force's correction.  The marker work is the issue's list "
+          "(forces, spreading, interpolation, equilibrium, topology); the extra projection "
+          "is a fluid solve that the stable coupling adds, shown on its own line.", "",
+          f"Marker work / fluid step: {100 * m1 / f1:.0f} % on 1 rank (target 25 %); with "
+          f"the extra projection {100 * (m1 + p1) / f1:.0f} %.  "
+          f"10,000 steps on 2 ranks: {c2['ms_per_step'] * 10:.1f} s from this profile "
           "(target 20 s)."]
+    full = B / "markers_fullrun.json"
+    if full.exists():
+        r = json.loads(full.read_text())
+        L += ["", f"Whole thesis case as users run it (`{r['command']}`): "
+              f"{r['steps']:,} steps in {r['wall_seconds']:.1f} s of stepping on "
+              f"{r['ranks']} ranks (target 20 s)."]
     (B / "markers.md").write_text("\n".join(L) + "\n")
 
 
@@ -108,9 +150,13 @@ def main():
     ap.add_argument("--clot-only", action="store_true")
     ap.add_argument("--ranks-label", default="1")
     ap.add_argument("--report", action="store_true")
+    ap.add_argument("--full-run", action="store_true",
+                    help="time the whole default run (10,000 steps) instead")
     a = ap.parse_args()
     if a.report:
         return report()
+    if a.full_run:
+        return full_run()
     from mpi4py import MPI
     rank = MPI.COMM_WORLD.Get_rank()
     res = {}

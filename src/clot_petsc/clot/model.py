@@ -82,8 +82,8 @@ class ClotModel:
         self._topo_version = 0   # counts rebuilds of the labels (keys the record cache)
         #: wall seconds per phase of the marker work (also PETSc log stages)
         self.timers = {}
-        self._ph = phases(self.timers, "clot forces", "clot implicit", "clot equilibrium",
-                          "clot topology")
+        self._ph = phases(self.timers, "clot forces", "clot spread", "clot implicit",
+                          "clot equilibrium", "clot topology")
 
     # ---------------------------------------------------------------- checkpoints
     def state(self):
@@ -194,9 +194,10 @@ class ClotModel:
         self._F_applied = self._F_explicit
         self._l_now = l_now
 
-        def fill(t, fu, fv):
+        def fill(t, fu, fv):   # called by the stepper (inside its 'advection' phase)
             try:
-                self.transfer.spread(self._X0, self._F_explicit, fu, fv)
+                with self._ph["clot spread"]:
+                    self.transfer.spread(self._X0, self._F_explicit, fu, fv)
             except ValueError as exc:
                 raise SimulationError(f"step {stepper.step_count}: {exc}; the clot has blown "
                                       "up" + self._hint()) from None
