@@ -54,3 +54,33 @@ def test_sweep_as_array_tasks_then_collect(tmp_path):
     assert p.returncode == 0, p.stderr
     rows = list(csv.DictReader(open(out / "sweep.csv")))
     assert [r["Re"] for r in rows] == ["100.0", "346.0"] and all(r["steps"] == "10" for r in rows)
+    assert [r["detached"] for r in rows] == ["False", "False"]
+    cells = list(csv.DictReader(open(out / "detachment.csv")))   # Re varies: the map too
+    assert [(c["Re"], c["runs"], c["p_detach"]) for c in cells] == [("100.0", "1", "0.0"),
+                                                                    ("346.0", "1", "0.0")]
+    assert (out / "detachment_map.png").stat().st_size > 0
+
+
+def test_signal_and_refused_case_rows(tmp_path, monkeypatch):
+    """A case stopped by a signal ends the sweep (exit 128 + signal, the rest 'not run
+    yet', nothing of theirs recorded); a case whose build is refused is a stopped row."""
+    import clot_petsc.simulation as simulation
+    from clot_petsc.sweep import interrupted_signal, run_sweep
+    ran = []
+
+    class Fake:
+        def __init__(self, scene, comm=None):
+            if scene["time"]["steps"] == 1:
+                raise ValueError("clot does not fit")
+            self.steps = scene["time"]["steps"]
+
+        def run(self, d):
+            ran.append(self.steps)
+            return {"steps": self.steps, "t": 0.0, "interrupted": 15 if self.steps == 3 else None}
+    monkeypatch.setattr(simulation, "Simulation", Fake)
+    monkeypatch.setattr("clot_petsc.sweep.tabulate", lambda out, rows: None)
+    rows = run_sweep(["channel_quick"], ["time.steps=1,2,3,4"], [], tmp_path, 0)
+    assert ran == [2, 3] and interrupted_signal(rows) == 15
+    assert [r["stopped"][:14] for r in rows] == ["refused: clot ", "", "interrupted by",
+                                                 "not run yet"]
+    assert "clot does not fit" in (tmp_path / "channel_quick__steps-1" / "stopped.txt").read_text()

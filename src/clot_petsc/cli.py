@@ -61,13 +61,24 @@ def build_parser():
     c.usage = "python -m clot_petsc check [SCENE] [key=value ...]"
     sw = sub.add_parser("sweep", help="run many scenes or a grid of values as one job")
     sw.usage = ("python -m clot_petsc sweep SCENE [SCENE|PATTERN ...] [--vary key=a,b ...] "
-                "[key=value ...] [--out DIR]")
+                "[key=value ...] [--out DIR] [--groups G] [--case K | --collect] | "
+                "sweep SCENE --bisect KEY=LO,HI [--bisect-tol T] [--bisect-max N] ...")
     sw.add_argument("--vary", action="append", default=[], metavar="KEY=A,B,...")
     sw.add_argument("--out", default="results/sweep")
     sw.add_argument("--quiet", action="store_true")
     sw.add_argument("--case", type=int, default=None, help="run only case K (job arrays)")
     sw.add_argument("--collect", action="store_true",
                     help="run nothing; tabulate and plot the finished cases")
+    # values checked by clot_petsc.sweep (one-line errors), hence taken as text here
+    sw.add_argument("--groups", default="1", metavar="G",
+                    help="split the ranks into G groups that run cases side by side")
+    sw.add_argument("--bisect", default=None, metavar="KEY=LO,HI",
+                    help="bracket the critical flow.Re or clot.stiffness_factor of one "
+                         "scene, where the clot goes from holding to detaching")
+    sw.add_argument("--bisect-tol", default=None, metavar="T",
+                    help="stop when (HI - LO) / LO <= T (default 0.05)")
+    sw.add_argument("--bisect-max", default=None, metavar="N",
+                    help="at most N probes besides the two ends (default 10)")
     js = sub.add_parser("jobscript", help="print a Slurm or PBS job script for a run or sweep")
     js.usage = ("python -m clot_petsc jobscript --scheduler slurm|pbs --ranks N --time HH:MM:SS "
                 "--out DIR SCENE [key=value ...] | --sweep SCENE [SCENE ...] [--vary k=a,b]")
@@ -197,10 +208,29 @@ def _dispatch(args, rank):
             print(text, end="")
         return 0
     if args.verb == "sweep":
-        from .sweep import run_sweep
+        from .sweep import interrupted_signal, run_bisect, run_sweep
         console.setup(rank, quiet=args.quiet)
+        if args.bisect is not None:
+            other = [f for f, v in (("--vary", args.vary), ("--case", args.case is not None),
+                                    ("--collect", args.collect)) if v]
+            if other:
+                raise SceneError(f"sweep --bisect does not combine with {other[0]}")
+            res = run_bisect(args.scenes, args.bisect, args.overrides, args.out, rank,
+                             tol=args.bisect_tol, max_probes=args.bisect_max,
+                             groups=args.groups)
+            if rank == 0 and not args.quiet:
+                lo, hi = res["bracket"]
+                print(f"clot_petsc: critical {res['key']} in [{lo:g}, {hi:g}] "
+                      f"({res['status']}, {len(res['probes'])} probes); {args.out}/bisect.md")
+            return 0
+        for flag, v in (("--bisect-tol", args.bisect_tol), ("--bisect-max", args.bisect_max)):
+            if v is not None:
+                raise SceneError(f"sweep {flag} needs --bisect KEY=LO,HI")
         rows = run_sweep(args.scenes, args.vary, args.overrides, args.out, rank,
-                         only=args.case, collect=args.collect)
+                         only=args.case, collect=args.collect, groups=args.groups)
+        sig = interrupted_signal(rows)
+        if sig:
+            return 128 + sig
         if rank == 0 and not args.quiet:
             print(f"clot_petsc: sweep of {len(rows)} cases; table and figures in {args.out}/")
         return 0

@@ -6,6 +6,9 @@
   physical time (thesis Figs 4.1, 4.14, 4.23, 4.24);
 * ``bonds_emboli.png``: bonds intact and emboli against physical time;
 * ``obstacle.png``: drag and lift of a tethered obstacle.
+
+Of a sweep (:func:`sweep_figures`, :func:`detachment_map`): ``sweep_panels.png``,
+``sweep_speed.png`` and the detachment map ``detachment_map.png``.
 """
 from __future__ import annotations
 
@@ -123,20 +126,29 @@ def make_all(run_dir):
 
 
 def sweep_figures(out, rows):
-    """Side-by-side final states (Re across, stiffness down, where they vary) and the
-    boundary-speed curves of every case of a sweep."""
+    """Side-by-side final states (Re and then any other varied key such as the seed
+    across, stiffness down) and the boundary-speed curves of every case of a sweep."""
     out = Path(out)
-    Res = sorted({r["Re"] for r in rows})
+    # columns: Re, then whatever else varies (seed, amplitude, ...); rows: stiffness
+    extra = [k for k in dict.fromkeys(k for r in rows for k in r)
+             if (k in ("seed", "amplitude", "coupling") or "." in k)
+             and len({str(r.get(k, "")) for r in rows}) > 1]
+
+    def col(r):
+        return (r["Re"],) + tuple(r.get(k, "") for k in extra)
+    cols = sorted({col(r) for r in rows}, key=lambda t: tuple((str(type(v)), v) for v in t))
     facs = sorted({r["factor"] for r in rows if r["factor"] != ""}) or [""]
-    fig, axes = plt.subplots(len(facs), len(Res), figsize=(3.6 * len(Res), 1.3 * len(facs) + 0.8),
+    w = 3.6 if len(cols) <= 6 else 2.4
+    fig, axes = plt.subplots(len(facs), len(cols), figsize=(w * len(cols), 1.3 * len(facs) + 0.8),
                              squeeze=False)
     for ax in axes.ravel():
         ax.axis("off")
     for r in rows:
-        ax = axes[facs.index(r["factor"]) if r["factor"] in facs else 0][Res.index(r["Re"])]
+        ax = axes[facs.index(r["factor"]) if r["factor"] in facs else 0][cols.index(col(r))]
         f = out / r["case"] / "fields_final.h5"
         ax.set_title(f"Re {r['Re']:g}" + (f", factor {r['factor']:g}" if r["factor"] != ""
-                                           else ""), fontsize=8)
+                                           else "")
+                     + "".join(f", {k} {r.get(k, '')}" for k in extra), fontsize=8)
         if not f.exists():
             ax.text(0.5, 0.5, "stopped:\n" + r["stopped"][:60], ha="center", va="center",
                     fontsize=6, wrap=True, transform=ax.transAxes)
@@ -160,6 +172,96 @@ def sweep_figures(out, rows):
     if ax.lines:
         ax.legend(fontsize=6)
     _save(fig, out / "sweep_speed.png")
+
+
+def _edges(values, log):
+    """Cell edges around sorted values: midpoints (geometric ones on a log axis)."""
+    v = np.log10(values) if log else np.asarray(values, dtype=float)
+    if len(v) == 1:
+        half = 0.5 if log else 0.1 * abs(v[0]) or 0.5
+        e = np.array([v[0] - half, v[0] + half])
+    else:
+        mid = 0.5 * (v[1:] + v[:-1])
+        e = np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
+    return 10.0 ** e if log else e
+
+
+def detachment_map(out, cells):
+    """``detachment_map.png``: detachment probability and median time to the first
+    embolus over Re (x) and stiffness factor (y, log), one row of two panels for every
+    combination of the other varied keys (cells from :func:`clot_petsc.detachment.aggregate`).
+    """
+    from matplotlib.colors import LogNorm, Normalize
+    out = Path(out)
+    cells = [c for c in cells if c.get("factor", "") != ""]
+    if not cells:
+        return None
+    axes_keys = ("Re", "factor")
+    others = [k for k in cells[0] if (k in ("amplitude", "coupling") or "." in k)
+              and len({c[k] for c in cells}) > 1]
+    # the scene's name splits panels only where it is not given by Re and factor
+    slots = {}
+    for c in cells:
+        slots.setdefault(tuple(c[k] for k in axes_keys + tuple(others)), set()).add(
+            c.get("scene", ""))
+    if any(len(v) > 1 for v in slots.values()):
+        others = ["scene"] + others
+    panels = {}
+    for c in cells:
+        panels.setdefault(tuple(c[k] for k in others), []).append(c)
+    Res = sorted({float(c["Re"]) for c in cells})
+    facs = sorted({float(c["factor"]) for c in cells})
+    xe, ye = _edges(Res, False), _edges(facs, True)
+    times = [float(c["median_first_embolus_s"]) for c in cells
+             if c["median_first_embolus_s"] != ""]
+    lo, hi = min(times, default=0.0), max(times, default=1.0)
+    tnorm = LogNorm(lo, hi) if lo > 0 and hi > 10 * lo else Normalize(lo, hi)
+    fig, axes = plt.subplots(len(panels), 2, figsize=(11, 3.6 * len(panels) + 0.4),
+                             squeeze=False)
+    for row, (key, cs) in zip(axes, sorted(panels.items(), key=lambda kv: str(kv[0]))):
+        P = np.full((len(facs), len(Res)), np.nan)
+        T = np.full_like(P, np.nan)
+        label = {}
+        for c in cs:
+            j, i = facs.index(float(c["factor"])), Res.index(float(c["Re"]))
+            if c["p_detach"] != "":
+                P[j, i] = float(c["p_detach"])
+            if c["median_first_embolus_s"] != "":
+                T[j, i] = float(c["median_first_embolus_s"])
+            known = c["runs"] - c["stopped"]
+            label[j, i] = (f"{c['detached']}/{known}" if known else "no outcome") + \
+                (f"\n({c['stopped']} stopped)" if c["stopped"] and known else "")
+        tag = ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}"
+                        for k, v in zip(others, key))
+        for ax, Z, cmap, norm, what in (
+                (row[0], P, "RdYlBu_r", Normalize(0, 1),
+                 "detachment probability"),
+                (row[1], T, "viridis", tnorm, "median time to first embolus (s)")):
+            ax.set_facecolor("0.92")  # cells with nothing to show stay blank
+            im = ax.pcolormesh(xe, ye, np.ma.masked_invalid(Z), cmap=cmap, norm=norm,
+                               edgecolors="w", linewidth=0.5)
+            ax.set_yscale("log")
+            ax.set_xticks(Res, [f"{v:g}" for v in Res])
+            ax.set_yticks(facs, [f"{v:g}" for v in facs])
+            ax.minorticks_off()
+            ax.set_xlim(xe[0], xe[-1])
+            ax.set_ylim(ye[0], ye[-1])
+            ax.set_xlabel("Re")
+            ax.set_ylabel("stiffness factor")
+            ax.set_title(what + (f" ({tag})" if tag else ""), fontsize=9)
+            fig.colorbar(im, ax=ax)
+        box = dict(boxstyle="round,pad=0.15", fc="w", alpha=0.7, lw=0)
+        for (j, i), text in label.items():
+            row[0].text(Res[i], facs[j], text, ha="center", va="center", fontsize=8, bbox=box)
+            if np.isfinite(T[j, i]):
+                row[1].text(Res[i], facs[j], f"{T[j, i]:.3g}", ha="center", va="center",
+                            fontsize=8, bbox=box)
+    fig.tight_layout()
+    tmp = out / "detachment_map.png.tmp"
+    fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    tmp.replace(out / "detachment_map.png")
+    return out / "detachment_map.png"
 
 
 def animation(run_dir, fps=4):

@@ -9,6 +9,9 @@
 {extra_directives}
 # One array task per case of the sweep; finished cases are skipped on resubmission.
 # Afterwards: {python} -m clot_petsc sweep {scenes} {vary} {overrides} --out {out} --collect
+# (--collect also writes the detachment map when Re, stiffness or seed vary.)  Without
+# an array, one job of N ranks running `sweep ... --groups G` does G cases at a time
+# on N/G ranks each and tabulates at the end.
 set -euo pipefail
 cd {workdir}
 srun {python} -m clot_petsc sweep {scenes} {vary} {overrides} --out {out} \
