@@ -22,21 +22,33 @@ def _frag(step, beads, embolus, area=0.0):
                 area=area, centroid=[0, 0], embolus=embolus)
 
 
-def test_emboli_formed_counts_each_piece_once():
-    """The log lists every fragment again whenever a new one appears; an embolus that
-    leaves the channel turns into lone inactive beads.  Neither is a new embolus."""
+def test_emboli_formed_reads_the_pieces_that_broke_off():
+    """The log has one 'fragment' event per piece that broke off (anchored pieces are
+    no emboli); exits are not new emboli."""
     ev = [dict(event="snap", step=5, t=0.005, t_phys=5e-5, bonds=[1]),
-          _frag(10, 100, False), _frag(10, 12, True, 0.5),              # first: 12 beads
-          _frag(20, 99, False), _frag(20, 12, True, 0.5), _frag(20, 1, True),   # + 1 bead
-          _frag(30, 99, False), _frag(30, 7, True, 0.3), _frag(30, 5, True, 0.2),
-          _frag(30, 1, True),                                           # 12 -> 7 + 5
-          dict(event="embolus_exit", step=31, t=0.031, t_phys=31e-5, beads=7, area=0.3),
-          _frag(40, 90, False), _frag(40, 9, False), _frag(40, 5, True, 0.2),
-          _frag(40, 1, True)] + [_frag(40, 1, True)] * 7                # 7 lone exited
+          _frag(10, 12, True, 0.5), _frag(20, 9, False), _frag(30, 5, True, 0.2),
+          dict(event="embolus_exit", step=31, t=0.031, t_phys=31e-5, beads=7, area=0.3)]
     got = D.emboli_formed(ev)
-    assert [(e["beads"], e["step"]) for e in got] == [(12, 10), (1, 20), (5, 30)]
+    assert [(e["beads"], e["step"]) for e in got] == [(12, 10), (5, 30)]
     assert got[0]["area"] == 0.5 and got[0]["t_phys_s"] == pytest.approx(1e-4)
     assert D.emboli_formed([dict(event="snap", step=1, t=0, t_phys=0, bonds=[])]) == []
+
+
+def test_run_logs_each_embolus_once():
+    """A real run that breaks up: the logged emboli are exactly those present at the end
+    plus those that left, and the summary counts the same."""
+    from clot_petsc import scene as sc
+    from clot_petsc.simulation import Simulation
+    sim = Simulation(sc.resolve("clot_quick", TINY + ["clot.stiffness_factor=1e-2",
+                                                      "time.steps=400"]))
+    for _ in range(400):
+        sim.step()
+    c = sim.clot
+    emb = D.emboli_formed(c.events)
+    h = c.history[-1]
+    assert len(emb) >= 2
+    assert len(emb) == h["emboli"] + h["emboli_exited"]
+    assert sim.clot_summary()["emboli_formed"] == len(emb)
 
 
 def _rows():

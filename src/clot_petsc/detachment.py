@@ -35,7 +35,7 @@ MAP_KEYS = ("scene", "Re", "factor", "amplitude", "coupling")
 
 # --------------------------------------------------------------------------- one run
 def emboli_formed(events):
-    """The distinct emboli of an event log, in the order they formed.
+    """The emboli of an event log, in the order they formed.
 
     Parameters
     ----------
@@ -46,43 +46,14 @@ def emboli_formed(events):
     -------
     list of dict
         ``{"beads", "area", "step", "t_phys_s"}`` per embolus formed, as it was when it
-        formed.  An embolus that later breaks in two adds one: the larger piece is taken
-        to be the old embolus going on, the smaller a new one.
+        formed.
     """
-    # Each batch of 'fragment' events (one step) lists every fragment of the network then.
-    # An embolus that left the channel ('embolus_exit') turns into lone inactive beads,
-    # which later batches list as 1-bead emboli: they are not new.
-    formed, previous = [], []
-    i = 0
-    while i < len(events):
-        e = events[i]
-        if e["event"] == "fragment":
-            batch = []
-            while i < len(events) and events[i]["event"] == "fragment" \
-                    and events[i]["step"] == e["step"]:
-                if events[i].get("embolus"):
-                    batch.append(events[i])
-                i += 1
-            # an embolus only loses beads: each earlier one continues as the largest
-            # piece not larger than it; the pieces left over are new
-            order = sorted(range(len(batch)), key=lambda j: -batch[j]["beads"])
-            taken = set()
-            for size in sorted(previous, reverse=True):
-                j = next((j for j in order if j not in taken and batch[j]["beads"] <= size),
-                         None)
-                if j is not None:
-                    taken.add(j)
-            formed += [{"beads": int(f["beads"]), "area": float(f["area"]),
-                        "step": int(f["step"]), "t_phys_s": float(f["t_phys"])}
-                       for j, f in enumerate(batch) if j not in taken]
-            previous = [f["beads"] for f in batch]
-            continue
-        if e["event"] == "embolus_exit":
-            if e["beads"] in previous:
-                previous.remove(e["beads"])
-            previous += [1] * int(e["beads"])
-        i += 1
-    return formed
+    # the clot model logs one 'fragment' event per piece that breaks off, when it breaks
+    # off (ClotModel._log_new_fragments): an embolus that splits adds its smaller piece,
+    # an embolus leaving the channel adds nothing
+    return [{"beads": int(e["beads"]), "area": float(e["area"]), "step": int(e["step"]),
+             "t_phys_s": float(e["t_phys"])}
+            for e in events if e["event"] == "fragment" and e.get("embolus")]
 
 
 def run_record(case_dir, summary):

@@ -77,7 +77,8 @@ class ClotModel:
         self.events = []
         self.history = []
         self.emboli_exited = 0
-        self._labels_known = topology.fragments(network).n
+        #: fragment label of every bead at the last labelling (to tell new pieces)
+        self._labels_prev = topology.fragments(network).labels
         self._frags = None
         self._topo_version = 0   # counts rebuilds of the labels (keys the record cache)
         #: wall seconds per phase of the marker work (also PETSc log stages)
@@ -92,7 +93,7 @@ class ClotModel:
         n = self.net
         st = {"X": n.X, "kind": n.kind, "alive": n.alive, "active": self.active,
               "lprev": self.lprev, "events": self.events, "history": self.history,
-              "emboli_exited": self.emboli_exited, "labels_known": self._labels_known}
+              "emboli_exited": self.emboli_exited, "labels_prev": self._labels_prev}
         st.update({f"eq_{k}": v for k, v in self.equilibrium.state().items()})
         if self.brownian is not None:
             st["rng"] = self.brownian.state()
@@ -114,7 +115,8 @@ class ClotModel:
         self.active[...] = st["active"].astype(bool)
         self.lprev = np.array(st["lprev"])
         self.events, self.history = list(st["events"]), list(st["history"])
-        self.emboli_exited, self._labels_known = int(st["emboli_exited"]), int(st["labels_known"])
+        self.emboli_exited = int(st["emboli_exited"])
+        self._labels_prev = np.array(st["labels_prev"], dtype=np.int64)
         if "scale" in st:
             self.law.scale[...] = st["scale"]
         self.equilibrium.set_state({k[3:]: v for k, v in st.items() if k.startswith("eq_")})
@@ -264,14 +266,37 @@ class ClotModel:
             self._bedges = topology.boundary_edges(net)
             self._tri_alive = topology.surviving_triangles(net)
         frags = self._frags
-        if snapped.size and frags.n > self._labels_known:
-            for f in range(frags.n):
-                self._event(step, t, "fragment", beads=int(frags.count[f]),
-                            area=float(frags.area[f]), centroid=frags.centroid[f].tolist(),
-                            embolus=bool(frags.embolus[f]))
-            self._labels_known = frags.n
+        if snapped.size:
+            self._log_new_fragments(step, t, frags)
         self._drop_exited(frags, step, t)
         self._record(step, t, X1, frags)
+
+    def _log_new_fragments(self, step, t, frags):
+        """One 'fragment' event per piece that broke off in this step.
+
+        Fragments only ever split, so every new fragment lies inside one fragment of the
+        last labelling.  Of the pieces of one old fragment, the anchored one (or else the
+        one with the most beads, the lowest label on a tie) carries it on; each other
+        piece is new.  Beads of emboli that left the channel (inactive, bondless) are no
+        pieces.  So the log lists each embolus once, when it forms.
+        """
+        prev = self._labels_prev
+        self._labels_prev = frags.labels
+        pieces = {}
+        for f in range(frags.n):
+            beads = np.flatnonzero((frags.labels == f) & self.active)
+            if beads.size:
+                pieces.setdefault(int(prev[beads[0]]), []).append(f)
+        for old, fs in pieces.items():
+            if len(fs) < 2:
+                continue
+            keep = max(fs, key=lambda f: (bool(frags.anchored[f]), int(frags.count[f]), -f))
+            for f in fs:
+                if f != keep:
+                    self._event(step, t, "fragment", beads=int(frags.count[f]),
+                                area=float(frags.area[f]),
+                                centroid=frags.centroid[f].tolist(),
+                                embolus=bool(frags.embolus[f]), broke_from=old)
 
     def _drop_exited(self, frags, step, t):
         """Emboli whose beads reach the last cells before the outflow leave the model."""
