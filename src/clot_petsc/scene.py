@@ -125,6 +125,20 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             "equilibrium is reused for (1: fresh every iteration)"),
         "coupling": _choice("implicit", "explicit",
                             doc="implicit (stable, default) or explicit (the thesis's)"),
+        "centers": Key(list, [], "a list of x positions (numbers) on the lower wall",
+                       lambda v: all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                     and math.isfinite(x) for x in v),
+                       "several clots of this one shape, their bases centred at these x "
+                       "(clot k seeded with seed + k); empty: one clot (semi-ellipse at "
+                       "cx, polygon where its vertices are)"),
+        "implicit_solver": _choice("auto", "dense", "krylov",
+                                   doc="marker system of the implicit coupling: dense "
+                                       "(N built, 2 projections per boundary bead per "
+                                       "rebuild), krylov (GMRES, one projection per "
+                                       "iteration, nothing of size n^2 beyond K), auto "
+                                       "(dense up to 1000 boundary beads)"),
+        "implicit_rtol": Key(float, 1e-8, "a number in (0, 0.1]", lambda v: 0 < v <= 0.1,
+                             "relative residual at which the krylov marker solve stops"),
     },
     "obstacle": {
         "enabled": Key(bool, False, "true or false",
@@ -329,12 +343,17 @@ def validate(scene):
     else:
         if not c["points_file"]:
             raise SceneError("clot.points_file: the points shape needs a file of x, y, kind")
+        if c["centers"]:
+            raise SceneError("clot.centers: several clots need the semi_ellipse or polygon "
+                             "shape, not points (put every clot's beads in the one file)")
         return
     margin = 4 * h  # the delta kernel's support plus a cell, clear of inflow and outflow
-    if x0 < margin:
+    if c["centers"]:
+        _validate_centers(c, d, x0, x1, margin)
+    elif x0 < margin:
         raise SceneError(f"clot: starts at x = {x0:g}, overlapping the inflow region; "
                          f"must start at x >= {margin:g} (4 cells)")
-    if x1 > d["lx"] - margin:
+    elif x1 > d["lx"] - margin:
         raise SceneError(f"clot: ends at x = {x1:g}; must end at x <= {d['lx'] - margin:g} "
                          f"(4 cells before the outflow)")
     if top > d["ly"] - margin:
@@ -346,6 +365,42 @@ def validate(scene):
         raise SceneError(f"clot.n_boundary = {c['n_boundary']}: boundary beads {ds:.3g} apart "
                          f"on a grid of h = {h:.3g} let fluid leak through; need spacing "
                          f"<= h, i.e. n_boundary >= {need}")
+
+
+def clot_spans(clot):
+    """[(x0, x1), ...]: the wall span of each clot of a [clot] section (one if no centers)."""
+    if clot["shape"] == "semi_ellipse":
+        x0, x1 = clot["cx"] - clot["a"], clot["cx"] + clot["a"]
+    elif clot["shape"] == "polygon" and clot["vertices"]:
+        xs = [p[0] for p in clot["vertices"]]
+        x0, x1 = min(xs), max(xs)
+    else:
+        return []
+    if not clot["centers"]:
+        return [(x0, x1)]
+    half = 0.5 * (x1 - x0)
+    return [(float(x) - half, float(x) + half) for x in clot["centers"]]
+
+
+def _validate_centers(c, d, x0, x1, margin):
+    """Several clots: each inside the channel's margins, none closer than 4 cells."""
+    spans = clot_spans(c)
+    lo, hi = margin, d["lx"] - margin
+    for k, (a, b) in enumerate(spans):
+        if a < lo or b > hi:
+            raise SceneError(f"clot.centers: clot {k + 1} (x = {c['centers'][k]:g}) spans "
+                             f"[{a:g}, {b:g}]; every clot must lie within [{lo:g}, {hi:g}] "
+                             f"(4 cells clear of the inflow and the outflow), i.e. centres "
+                             f"in [{lo + 0.5 * (x1 - x0):g}, {hi - 0.5 * (x1 - x0):g}]")
+    order = sorted(range(len(spans)), key=lambda k: spans[k][0])
+    for k, j in zip(order[:-1], order[1:]):
+        if spans[j][0] - spans[k][1] < margin:
+            raise SceneError(f"clot.centers: clots {k + 1} and {j + 1} (x = "
+                             f"{c['centers'][k]:g}, {c['centers'][j]:g}) overlap or nearly "
+                             f"touch: spans [{spans[k][0]:g}, {spans[k][1]:g}] and "
+                             f"[{spans[j][0]:g}, {spans[j][1]:g}]; centres must be at "
+                             f"least {x1 - x0 + margin:g} apart (base {x1 - x0:g} plus "
+                             f"4 cells)")
 
 
 def to_toml(scene):

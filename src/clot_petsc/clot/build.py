@@ -1,6 +1,8 @@
 """Build the clot model a scene's [clot] and [units] sections describe."""
 from __future__ import annotations
 
+import numpy as np
+
 from ..errors import SceneError
 from ..scene import boundary_spacing
 from ..units import Scales
@@ -8,18 +10,36 @@ from . import network as nw
 from .model import ClotModel
 
 
-def build_network(clot):
-    """The bead network of a [clot] section (semi-ellipse, polygon or point file)."""
+def _one_network(clot, center=None, seed=None):
+    """One clot of the section's shape, its base centred at x = ``center`` if given."""
     ds = boundary_spacing(clot)
     spacing = None if ds is None else clot["interior_spacing"] * ds
+    seed = clot["seed"] if seed is None else seed
     if clot["shape"] == "semi_ellipse":
-        return nw.semi_ellipse(clot["cx"], clot["a"], clot["b"], n_boundary=clot["n_boundary"],
-                               min_spacing=spacing, seed=clot["seed"])
-    if clot["shape"] == "polygon":
-        return nw.from_polygon(clot["vertices"], n_boundary=clot["n_boundary"],
-                               min_spacing=spacing, seed=clot["seed"])
-    X, kind = nw.load_points(clot["points_file"])
-    return nw.from_points(X, kind)
+        cx = clot["cx"] if center is None else center
+        return nw.semi_ellipse(cx, clot["a"], clot["b"], n_boundary=clot["n_boundary"],
+                               min_spacing=spacing, seed=seed)
+    V = np.asarray(clot["vertices"], dtype=np.float64)
+    if center is not None:
+        V = V + [center - 0.5 * (V[:, 0].min() + V[:, 0].max()), 0.0]
+    return nw.from_polygon(V, n_boundary=clot["n_boundary"], min_spacing=spacing, seed=seed)
+
+
+def build_network(clot):
+    """The bead network of a [clot] section (semi-ellipse, polygon or point file).
+
+    With ``clot.centers`` the section describes several clots of one shape: clot k is
+    centred at ``centers[k]``, gets its own interior (seed + k), is triangulated on its
+    own, and the clots are merged into one Network (:func:`network.merge`) in which no
+    bond joins two of them.
+    """
+    if clot["shape"] == "points":
+        X, kind = nw.load_points(clot["points_file"])
+        return nw.from_points(X, kind)
+    if not clot["centers"]:
+        return _one_network(clot)
+    return nw.merge(_one_network(clot, float(x), clot["seed"] + k)
+                    for k, x in enumerate(clot["centers"]))
 
 
 def build_clot(scene, grid):
@@ -36,6 +56,10 @@ def build_clot(scene, grid):
                       scene["time"]["dt"], scales, coupling=c["coupling"], kernel=c["kernel"],
                       interpolation=c["interpolation"], tension_only=c["tension_only"],
                       snap_ratio=c["snap_ratio"], jacobian_lag=c["jacobian_lag"])
+    if model.implicit is not None:
+        # the marker-space solve (ib/implicit.py); ClotModel makes it with the defaults
+        model.implicit.solver = c["implicit_solver"]
+        model.implicit.rtol = c["implicit_rtol"]
     ly = scene["lysis"]
     if ly["enabled"]:
         from .lysis import Lysis

@@ -24,6 +24,14 @@ builders share one recipe:
 
 Finally the kinds are re-derived with the topology rule of :mod:`.topology`, so the built
 network is a fixed point of the update that runs after every snap.
+
+Several clots in one channel are built one by one and joined by :func:`merge` into one
+network with no bond between them.
+
+Cost: every step is vectorised and O(n log n) in the bead count (k-d trees, Qhull, sorts)
+except the point-in-polygon tests, O(points x outline beads): the sampler applies them
+only to candidates that pass the distance tests, and the triangles are tested only when
+the outline is not convex (the semi-ellipse is).  A 1e5-bead clot builds in about 2 s.
 """
 from __future__ import annotations
 
@@ -61,10 +69,15 @@ class Network:
         ``triangles[t, (k + 1) % 3]``.
     alive : (m,) bool, optional
         Bonds that have not snapped (default all).
+    parts : (k + 1,) int, optional
+        Bead offsets of the k clots of a merged network (:func:`merge`).
     """
 
-    def __init__(self, X, kind, bonds, L0, triangles, tri_bonds, alive=None):
+    def __init__(self, X, kind, bonds, L0, triangles, tri_bonds, alive=None, parts=None):
         self.X = np.ascontiguousarray(X, dtype=np.float64)
+        #: bead offsets of the clots a merged network was made of (see :func:`merge`):
+        #: clot k holds beads parts[k] .. parts[k + 1] - 1; None for a single clot
+        self.parts = None if parts is None else np.asarray(parts, dtype=np.int64)
         self.kind = np.ascontiguousarray(kind, dtype=np.int8)
         self.bonds = np.ascontiguousarray(np.reshape(bonds, (-1, 2)), dtype=np.int64)
         self.L0 = np.ascontiguousarray(L0, dtype=np.float64)
@@ -107,7 +120,8 @@ class Network:
     def copy(self):
         """A deep copy (positions, kinds and alive flags are mutated during a run)."""
         return Network(self.X.copy(), self.kind.copy(), self.bonds.copy(), self.L0.copy(),
-                       self.triangles.copy(), self.tri_bonds.copy(), self.alive.copy())
+                       self.triangles.copy(), self.tri_bonds.copy(), self.alive.copy(),
+                       self.parts)
 
     def __repr__(self):
         c = self.counts()
@@ -115,8 +129,12 @@ class Network:
                 f"anchor beads; {c['bonds_alive']}/{self.n_bonds} bonds alive)")
 
 
-def _triangulate(X, kind, outline=None, classify=True):
-    """Delaunay-triangulate the beads and return the Network (see the module docstring)."""
+def _triangulate(X, kind, outline=None, classify=True, outline_of_beads=False):
+    """Delaunay-triangulate the beads and return the Network (see the module docstring).
+
+    ``outline_of_beads``: the outline is a polygon through beads with all the others
+    inside it (the outline builders), so a convex one needs no point-in-polygon test.
+    """
     X = np.ascontiguousarray(X, dtype=np.float64)
     n = len(X)
     extent = float(np.ptp(X, axis=0).max()) if n else 0.0
@@ -135,7 +153,9 @@ def _triangulate(X, kind, outline=None, classify=True):
     tri[area2 < 0] = tri[area2 < 0][:, ::-1]       # counter-clockwise
     longest2 = (np.diff(P[:, [0, 1, 2, 0]], axis=1) ** 2).sum(axis=2).max(axis=1)
     keep = np.abs(area2) > 2 * SLIVER_RATIO * longest2
-    if outline is not None:
+    if outline is not None and not (outline_of_beads and _convex(outline)):
+        # (a convex outline through all the beads on it is their hull: every Delaunay
+        # triangle is inside, and the O(triangles x outline) test is skipped)
         keep &= Path(outline).contains_points(X[tri].mean(axis=1))
     tri = tri[keep]
     lost = np.setdiff1d(np.arange(n), tri)
@@ -151,6 +171,15 @@ def _triangulate(X, kind, outline=None, classify=True):
         from .topology import classify as _classify  # topology imports this module
         net.kind = _classify(net)
     return net
+
+
+def _convex(V):
+    """Whether the closed polygon V turns one way only (collinear runs allowed)."""
+    V = np.asarray(V, dtype=np.float64)
+    E = np.roll(V, -1, axis=0) - V
+    cross = E[:, 0] * np.roll(E[:, 1], -1) - E[:, 1] * np.roll(E[:, 0], -1)
+    tol = 1e-12 * float((E ** 2).sum(axis=1).max())
+    return bool((cross >= -tol).all() or (cross <= tol).all())
 
 
 def _polygon_area(V):
@@ -215,10 +244,12 @@ def _sample_interior(outline, fixed, n, d, rng, strict=True, max_rounds=500, sta
     batch, idle = min(max(256, 4 * n), 20000), 0
     for _ in range(max_rounds):
         cand = lo + (hi - lo) * rng.random((batch, 2))
-        ok = path.contains_points(cand)
-        ok &= fixed_tree.query(cand, distance_upper_bound=d)[0] >= d
+        # the distance tests (O(log n) each) before the point-in-polygon test (O(outline)
+        # each): late in the fill most candidates fail the first and never reach the second
+        ok = fixed_tree.query(cand, distance_upper_bound=d)[0] >= d
         if len(accepted):
-            ok &= cKDTree(accepted).query(cand, distance_upper_bound=d)[0] >= d
+            ok[ok] = cKDTree(accepted).query(cand[ok], distance_upper_bound=d)[0] >= d
+        ok[ok] = path.contains_points(cand[ok])
         cand = cand[ok]
         late = cKDTree(cand).query_pairs(d, output_type="ndarray")[:, 1]   # pairs i < j
         new = np.delete(cand, late, axis=0)[: n - len(accepted)]
@@ -250,7 +281,7 @@ def _from_outline(V, n_boundary, n_interior, min_spacing, anchor_spacing, seed, 
     inner = _sample_interior(P, P, int(n_interior), d, np.random.default_rng(seed), strict)
     X = np.vstack([P, inner])
     kind = np.concatenate([kind, np.full(len(inner), INTERIOR, dtype=np.int8)])
-    return _triangulate(X, kind, outline=P)
+    return _triangulate(X, kind, outline=P, outline_of_beads=True)
 
 
 def semi_ellipse(cx, a, b, n_boundary=100, n_interior=None, min_spacing=None,
@@ -341,6 +372,32 @@ def from_polygon(vertices, n_boundary=100, n_interior=None, min_spacing=None,
         raise SceneError(f"network: anchor_spacing must be positive, got {anchor_spacing}")
     return _from_outline(V, n_boundary, n_interior, min_spacing, anchor_spacing, seed,
                          wall_tol=tol)
+
+
+# ---------------------------------------------------------------- several clots
+
+
+def merge(networks):
+    """One Network of several clots, side by side; no bond joins two of them.
+
+    Beads, bonds and triangles keep their order, clot after clot; indices are shifted.
+    The model treats the result like any network whose bonds have snapped into pieces:
+    each clot is a fragment anchored to the wall (MODEL.md section 3), one that loses its
+    anchors becomes an embolus.  ``parts`` records the bead offsets of the clots.
+    """
+    nets = list(networks)
+    if not nets:
+        raise SceneError("network: merge needs at least one network")
+    if len(nets) == 1:
+        return nets[0]
+    nb = np.cumsum([0] + [n.n_beads for n in nets])
+    mb = np.cumsum([0] + [n.n_bonds for n in nets])
+    return Network(np.vstack([n.X for n in nets]), np.concatenate([n.kind for n in nets]),
+                   np.vstack([n.bonds + o for n, o in zip(nets, nb)]),
+                   np.concatenate([n.L0 for n in nets]),
+                   np.vstack([n.triangles + o for n, o in zip(nets, nb)]),
+                   np.vstack([n.tri_bonds + o for n, o in zip(nets, mb)]),
+                   np.concatenate([n.alive for n in nets]), parts=nb)
 
 
 # ---------------------------------------------------------------- user point clouds

@@ -28,16 +28,55 @@ J here is the delta interpolation restricted to faces inside the channel (zero b
 walls, inflow and outflow) so that it is exactly the adjoint of spreading.  It is built
 in global (natural) indexing on every rank from the replicated marker positions; each
 rank applies the columns it owns and marker-space vectors are summed over ranks.
+
+Two ways to solve the marker system (``solver``)
+------------------------------------------------
+``'dense'``: N is built column by column (2 n projections) and the whole map
+z -> C U = C (I + N C)^{-1} z is one dense matrix per rebuild.  Cheap per step, but a
+rebuild costs 2 n pressure solves and O(n^3) arithmetic: fine for the thesis clot (100
+boundary beads), prohibitive for thousands of boundary beads on a fine grid.
+
+``'krylov'``: no N at all.  (I + N C) U = z is solved by right-preconditioned GMRES, each
+product with N being one projection (spread, project, interpolate).  The
+preconditioner is the same system with N replaced by its unprojected, local part
+alpha J J^T (sparse: markers interact only within the kernel's support), alpha per
+velocity component fitted to N by a Rayleigh quotient of two seeded probes (one
+projection each, per rebuild).  I + alpha J J^T C is factorised once per rebuild:
+densely when the condensed stiffness is formed densely anyway, else as the sparse
+block system [[I + c G S_bb, c G S_bi], [S_ib, S_ii]] that carries the interior beads
+along (c = dt^2 / (hx hy), G = alpha J J^T), so nothing of size n^2 is ever made.
+Right preconditioning keeps the interior rows of that block system exact, so GMRES
+runs on the 2 n boundary unknowns only.  Nothing is lagged beyond what the dense mode
+lags (J, K and the preconditioner are rebuilt together, at the same positions), the
+start is always zero, and the probes are seeded, so a restart rebuilds the same
+preconditioner and continues bit for bit.  Every rank runs the same iteration on the
+same replicated numbers; the stopping decision is broadcast from rank 0 all the same,
+so that ranks can never disagree on the number of (collective) projections.
+
+``'auto'`` (the default) takes the dense solve up to ``AUTO_DENSE_MAX`` markers and the
+Krylov solve above (docs/benchmarks/large.md measured where the crossover is).
 """
 from __future__ import annotations
+
+from contextlib import contextmanager
 
 import numpy as np
 import scipy.linalg as la
 import scipy.sparse as sp
 from mpi4py import MPI
 
+from ..errors import SimulationError
 from ..timing import phases
 from .kernels import get_kernel
+
+#: 'auto' solves the marker system densely up to this many markers, by GMRES above
+AUTO_DENSE_MAX = 1000
+SOLVERS = ("auto", "dense", "krylov")
+#: Krylov mode: the condensed stiffness is formed densely (2 nb interior solves) when
+#: 2 nb x 2 ni is at most this; else it stays a sparse block system
+DENSE_CONDENSE_MAX = 1e9
+#: GMRES restart length and iteration limit
+RESTART, MAX_ITERATIONS = 100, 1000
 
 
 def delta_matrix(X, grid, field, kernel):
@@ -85,13 +124,30 @@ class ImplicitForce:
     kernel : str
         Delta kernel (as in clot_petsc.ib.kernels).
     refresh : float
-        Rebuild N when a marker has moved more than this many grid cells since it was
-        built.
+        Rebuild N (or the Krylov preconditioner) when a marker has moved more than this
+        many grid cells since it was built.
+    solver : {'auto', 'dense', 'krylov'}
+        How the marker system is solved (module docstring).
+    rtol : float
+        Krylov mode: GMRES stops at ||z - (I + N C) U|| <= rtol ||z||.
+    dense_max : int
+        'auto' takes the dense solve up to this many markers.
+
+    Attributes
+    ----------
+    mode : str
+        'dense' or 'krylov', as chosen at the last rebuild.
+    iterations, residual : int, float
+        GMRES iterations and relative residual of the last correction (Krylov mode).
     """
 
-    def __init__(self, grid, kernel="peskin4", refresh=0.05):
+    def __init__(self, grid, kernel="peskin4", refresh=0.05, solver="auto", rtol=1e-8,
+                 dense_max=AUTO_DENSE_MAX):
+        if solver not in SOLVERS:
+            raise ValueError(f"implicit solver must be one of {SOLVERS}, not {solver!r}")
         self.grid, self.kernel = grid, get_kernel(kernel)
         self.refresh = float(refresh)
+        self.solver, self.rtol, self.dense_max = solver, float(rtol), int(dense_max)
         self._mpi = grid.comm.tompi4py()
         J, I = grid.owned_indices()
         self._owned_cols = (J * grid.nx + I).ravel()
@@ -99,6 +155,8 @@ class ImplicitForce:
         self._N_at = self._K_at = None
         self.n = 0
         self.rebuilds = 0
+        self.mode = self.N = None
+        self.iterations, self.residual, self.total_iterations = 0, 0.0, 0
         #: wall seconds of the correction's projection (a pressure solve: fluid-solver work
         #: that the implicit coupling adds), apart from the marker-space arithmetic
         self.timers = {}
@@ -114,6 +172,7 @@ class ImplicitForce:
         # every product re-validates a new sparse matrix each step
         self.JuT_loc = self.Ju_loc.T.tocsr()
         self.JvT_loc = self.Jv_loc.T.tocsr()
+        return Ju, Jv
 
     def stale(self, X, K=None):
         """Whether N must be rebuilt for markers X (moved too far, or a new set)."""
@@ -124,24 +183,57 @@ class ImplicitForce:
             return True
         return np.abs(X - self._N_at).max() > self.refresh * min(g.hx, g.hy)
 
+    def choose_mode(self, n):
+        """'dense' or 'krylov' for n markers under this object's ``solver`` setting."""
+        if self.solver != "auto":
+            return self.solver
+        return "dense" if n <= self.dense_max else "krylov"
+
     def prepare(self, X, K, dt, stepper):
-        """Set this step's markers X (n, 2) and stiffness K (2n, 2n, bead-major)."""
+        """Set this step's markers X (n, 2) and stiffness K (2n, 2n, bead-major).
+
+        K is a dense array or a :class:`clot_petsc.clot.stiffness.CondensedStiffness`;
+        a new object means a new stiffness (everything is rebuilt).
+        """
+        from ..clot.stiffness import CondensedStiffness
         g = self.grid
         X = np.ascontiguousarray(X, dtype=float)
         self.n = n = len(X)
         if n == 0:
             return
-        if self.stale(X, K):  # also true whenever K is a new matrix
-            self.C = (dt * dt / (g.hx * g.hy)) * K
-            self._build_J(X)
-            self._build_N(stepper)
-            self._N_at, self._K_at = X.copy(), K
-            self.rebuilds += 1
-            # N and K (hence C) are both lagged together, so the whole marker-space map
-            # z -> C U = C (I + N C)^{-1} z is one dense matrix per rebuild: one product per
-            # step instead of a triangular solve and a product
+        if not self.stale(X, K):
+            return
+        Ks = K if isinstance(K, CondensedStiffness) else CondensedStiffness.from_dense(K)
+        self.c = dt * dt / (g.hx * g.hy)
+        mode = self.choose_mode(n)
+        # a new stiffness (bonds snapped) with the same markers, not moved beyond
+        # `refresh`: N depends on the positions only, so the dense mode keeps it (and J,
+        # and _N_at, where both were built: a restart rebuilds them there, bit for bit)
+        keep_N = (mode == "dense" and self.mode == "dense" and self.N is not None
+                  and not self.stale(X))
+        self.mode = mode
+        if mode == "dense":
+            self.C = self.c * Ks.toarray()
+            if not keep_N:
+                self._build_J(X)
+                with self._keep_phi2(stepper):
+                    self._build_N(stepper)
+                self._N_at = X.copy()
+                self.rebuilds += 1
+            # N and K (hence C) are both lagged, so the whole marker-space map
+            # z -> C U = C (I + N C)^{-1} z is one dense matrix per rebuild: one product
+            # per step instead of a triangular solve and a product
             self._CA = la.solve((np.eye(2 * n) + self.N @ self.C).T, self.C.T).T
+        else:
+            self.N = self._CA = None
+            Ju, Jv = self._build_J(X)
+            with self._keep_phi2(stepper):
+                self._build_preconditioner(Ks, Ju, Jv, stepper)
+            self._N_at = X.copy()
+            self.rebuilds += 1
+        self._K_at = K
 
+    # ---------------------------------------------------------------- dense mode
     def _build_N(self, stepper):
         """N = J P J^T, one projection per marker component.
 
@@ -153,12 +245,149 @@ class ImplicitForce:
         e = np.zeros(2 * n)
         for k in range(2 * n):
             e[k] = 1.0
-            self._spread_into(e, self._du, self._dv)
-            stepper.project_increment(self._du, self._dv, add_pressure=False)
-            N[:, k] = self.interpolate(self._du, self._dv)
+            N[:, k] = self.apply_N(e, stepper)
             e[k] = 0.0
         self.N = 0.5 * (N + N.T)
 
+    def apply_N(self, w, stepper):
+        """N w = J P J^T w: spread, project (no pressure update), interpolate.
+
+        The projection's pressure vector starts from zero (an iterative pressure solver
+        would otherwise start from an unrelated solution); callers keep the stepper's own
+        vector around their probes (:meth:`_keep_phi2`).
+        """
+        self._spread_into(w, self._du, self._dv)
+        stepper._phi2.set(0.0)
+        stepper.project_increment(self._du, self._dv, add_pressure=False)
+        return self.interpolate(self._du, self._dv)
+
+    @contextmanager
+    def _keep_phi2(self, stepper):
+        """Leave the stepper's correction pressure as it was: the probes of N are not part
+        of the flow's state, so a restart (which redoes them) continues bit for bit even
+        with an iterative pressure solver that starts from that vector."""
+        saved = stepper._phi2.copy()
+        try:
+            yield
+        finally:
+            saved.copy(stepper._phi2)
+            saved.destroy()
+
+    # ---------------------------------------------------------------- Krylov mode
+    def _build_preconditioner(self, K, Ju, Jv, stepper):
+        """Factorise I + alpha J J^T C (module docstring), alpha fitted per component."""
+        from ..clot.stiffness import SparseFactor
+        n2 = 2 * self.n
+        Gu, Gv = (Ju @ Ju.T).tocoo(), (Jv @ Jv.T).tocoo()
+        # seeded probes: the same alpha on every rank and after a restart
+        rng = np.random.default_rng(20240607)
+        alpha = []
+        for comp, Gc in ((0, Gu), (1, Gv)):
+            r = np.zeros(n2)
+            r[comp::2] = rng.standard_normal(self.n)
+            rGr = float(r[comp::2] @ (Gc @ r[comp::2]))
+            alpha.append(float(r @ self.apply_N(r, stepper)) / rGr if rGr > 0 else 1.0)
+        self.alpha = tuple(alpha)
+        G = sp.csr_matrix((np.concatenate([alpha[0] * Gu.data, alpha[1] * Gv.data]),
+                           (np.concatenate([2 * Gu.row, 2 * Gv.row + 1]),
+                            np.concatenate([2 * Gu.col, 2 * Gv.col + 1]))), shape=(n2, n2))
+        c = self.c
+        ni = K.Sii.shape[0] if K.has_interior else 0
+        if K.dense_known or n2 * ni <= DENSE_CONDENSE_MAX:
+            self.C = c * K.toarray()
+            self._pc_lu = la.lu_factor(np.eye(n2) + G @ self.C, check_finite=False)
+            self._pc_block = None
+        else:
+            self.C = None
+            A = sp.bmat([[sp.eye(n2) + c * (G @ K.Sbb), c * (G @ K.Sbi)], [K.Sib, K.Sii]])
+            self._pc_block = SparseFactor(A.tocsr(), SparseFactor.GENERAL)
+            self._pc_K = K
+            self._rhs = np.zeros(A.shape[0])
+
+    def _precondition(self, v):
+        """(p, C p) with p = (I + alpha J J^T C)^{-1} v."""
+        if self._pc_block is None:
+            p = la.lu_solve(self._pc_lu, v, check_finite=False)
+            return p, self.C @ p
+        n2 = 2 * self.n
+        self._rhs[:n2] = v
+        pq = self._pc_block.solve(self._rhs)
+        K = self._pc_K
+        return pq[:n2], self.c * (K.Sbb @ pq[:n2] + K.Sbi @ pq[n2:])
+
+    def _converged(self, flags):
+        """Rank 0's stopping flags, on every rank."""
+        if self._mpi.Get_size() > 1:
+            flags = self._mpi.bcast(flags, root=0)
+        return flags
+
+    def _gmres(self, z, stepper):
+        """(U, C U) with (I + N C) U = z: right-preconditioned restarted GMRES.
+
+        The preconditioned directions p_k and their C p_k are kept, so U and C U come out
+        of the iteration without a further solve; the true residual is recomputed (one
+        projection) only at a restart.
+        """
+        n2 = len(z)
+        U, CU = np.zeros(n2), np.zeros(n2)
+        bnorm = float(np.linalg.norm(z))
+        self.iterations, self.residual = 0, 0.0
+        if bnorm == 0.0:
+            return U, CU
+        target = self.rtol * bnorm
+        m = min(RESTART, n2)
+        r, res, its = z, bnorm, 0
+        while True:
+            V = np.empty((m + 1, n2))
+            Z, CZ = np.empty((m, n2)), np.empty((m, n2))
+            H = np.zeros((m + 1, m))
+            cs, sn = np.zeros(m), np.zeros(m)
+            g = np.zeros(m + 1)
+            g[0] = res
+            V[0] = r / res
+            k = 0
+            while True:
+                Z[k], CZ[k] = self._precondition(V[k])
+                w = Z[k] + self.apply_N(CZ[k], stepper)
+                for _ in range(2):          # classical Gram-Schmidt, twice (CGS2)
+                    h = V[:k + 1] @ w
+                    w -= h @ V[:k + 1]
+                    H[:k + 1, k] += h
+                H[k + 1, k] = hn = float(np.linalg.norm(w))
+                for i in range(k):          # the earlier Givens rotations
+                    H[i, k], H[i + 1, k] = (cs[i] * H[i, k] + sn[i] * H[i + 1, k],
+                                            -sn[i] * H[i, k] + cs[i] * H[i + 1, k])
+                d = float(np.hypot(H[k, k], H[k + 1, k]))
+                cs[k], sn[k] = (H[k, k] / d, H[k + 1, k] / d) if d > 0 else (1.0, 0.0)
+                H[k, k], H[k + 1, k] = d, 0.0
+                g[k + 1], g[k] = -sn[k] * g[k], cs[k] * g[k]
+                its, k = its + 1, k + 1
+                converged = abs(g[k]) <= target or hn == 0.0
+                # one decision for all ranks: each projection is collective
+                stop = self._converged((converged, k == m or its >= MAX_ITERATIONS))
+                if stop[0] or stop[1]:
+                    break
+                V[k] = w / hn
+            y = la.solve_triangular(H[:k, :k], g[:k], check_finite=False)
+            U += y @ Z[:k]
+            CU += y @ CZ[:k]
+            if stop[0]:
+                res = abs(float(g[k]))
+                break
+            r = z - U - self.apply_N(CU, stepper)     # restart from the true residual
+            res = float(np.linalg.norm(r))
+            if its >= MAX_ITERATIONS or res <= target:
+                break
+        self.iterations, self.residual = its, res / bnorm
+        self.total_iterations += its
+        if res > target:
+            raise SimulationError(
+                f"step {stepper.step_count}: implicit marker solve (GMRES) stopped after "
+                f"{its} iterations at relative residual {res / bnorm:.2e} > "
+                f"clot.implicit_rtol = {self.rtol:g}; try clot.implicit_solver = 'dense'")
+        return U, CU
+
+    # ---------------------------------------------------------------- transfer
     def _spread_into(self, G, du, dv):
         g = self.grid
         g.owned_array(du)[...] = (self.JuT_loc @ G[0::2]).reshape(g.owned.shape)
@@ -179,9 +408,11 @@ class ImplicitForce:
     def correct(self, stepper):
         """u^{n+1} = u_p - P J^T C U with (I + N C) U = J u_p, in place.
 
-        N and K are lagged (the markers have moved less than ``refresh`` cells since they
-        were built), so the map C (I + N C)^{-1} made in :meth:`prepare` is reused; this
-        step's C U is kept as ``self.CU`` (the implicit force is -C U hx hy / dt^2).
+        Dense mode: N and K are lagged (the markers have moved less than ``refresh``
+        cells since they were built), so the map C (I + N C)^{-1} made in
+        :meth:`prepare` is reused.  Krylov mode: GMRES, one projection per iteration.
+        This step's C U is kept as ``self.CU`` (the implicit force is
+        -C U hx hy / dt^2).
 
         Returns
         -------
@@ -193,7 +424,11 @@ class ImplicitForce:
         u, v = stepper.u, stepper.v
         z = self.interpolate(u, v)
         #: C U of this step, U the end-of-step marker velocity the force assumed
-        self.CU = self._CA @ z
+        if self.mode == "dense":
+            self.CU = self._CA @ z
+        else:
+            with self._keep_phi2(stepper):
+                self.U, self.CU = self._gmres(z, stepper)
         self._spread_into(-self.CU, self._du, self._dv)
         with self._ph["ib projection"]:
             stepper.project_increment(self._du, self._dv)
