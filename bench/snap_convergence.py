@@ -5,7 +5,7 @@ run ... time of first snap, time of first embolus, average boundary speed curve"
     .venv/bin/python bench/snap_convergence.py            # -> docs/benchmarks/snap_convergence.md/csv
 
 The soft thesis clot (Re 346, stiffness factor 1, the default implicit coupling, the same
-100-bead network on every grid: 100 boundary beads are denser than every grid here) on
+network on every grid: 160 boundary beads, denser than the finest grid needs) on
 125x25 ... 1000x200 at dt = 1e-3, each run until its first snap or ``--max-steps``.  The
 first-snap time is compared with the finest grid's and between successive grids
 (observed order from three grids where all three snapped); the speed curve over the
@@ -49,11 +49,13 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--grids", default="125x25,250x50,500x100,1000x200")
     ap.add_argument("--max-steps", type=int, default=8000)
+    ap.add_argument("--n-boundary", type=int, default=160,
+                    help="boundary beads, the same on every grid (>= 158 for 1000x200)")
     a = ap.parse_args()
     grids = [tuple(int(v) for v in g.split("x")) for g in a.grids.split(",")]
     res = []
     for nx, ny in grids:
-        r = run(nx, ny, a.max_steps)
+        r = run(nx, ny, a.max_steps, [f"clot.n_boundary={a.n_boundary}"])
         print(f"{r['grid']}: first snap {r['first_snap_step']} ({r['first_snap_s']}) "
               f"max stretch {r['max_stretch']:.4f} in {r['wall_s']:.0f} s", flush=True)
         res.append(r)
@@ -62,7 +64,8 @@ def main():
     stamp = f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M}"
     L = ["# Soft clot: grid convergence of the first snap and the boundary-speed curve", "",
          f"Made by `python bench/snap_convergence.py` on {stamp} UTC (1 rank, 2-core Xeon shared with other jobs: wall times are rough).  "
-         "Thesis clot (Re 346, stiffness factor 1), implicit coupling, dt = 1e-3, each run "
+         f"Thesis clot (Re 346, stiffness factor 1, {a.n_boundary} boundary beads on every grid), "
+         "implicit coupling, dt = 1e-3, each run "
          f"until its first snap or {a.max_steps} steps.", "",
          "| grid | steps run | first snap (step) | first snap (s) | largest stretch | "
          "speed-curve rel. L2 error vs finest (first "
