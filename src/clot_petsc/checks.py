@@ -10,29 +10,103 @@
   The explicit coupling past this limit gets a warning with the numbers (it is kept to
   reproduce the thesis); the default implicit coupling has no such limit.
 * Viscosity is implicit in both schemes: no diffusive limit.
+* Memory per rank, calibrated on measured peaks (VmHWM; docs/benchmarks/large.md):
+  the interpreter and libraries (``BASE_BYTES``), the rank's share of the grid
+  (``CELL_BYTES`` a cell: ~20 grid vectors and 9 assembled matrices), and the clot, which
+  is replicated on every rank: ``BEAD_BYTES`` a bead (network, SNES Jacobian and its
+  factorisation, the stiffness and its interior factorisation), a fixed
+  ``CLOT_FIXED_BYTES`` (blocked interior solves, work arrays) and the dense marker-space
+  matrices of the implicit solve, (2 nb)^2 doubles each: 5 for the dense mode (N, C,
+  C (I + N C)^{-1} and the solve's copies), 4 for the Krylov mode (K, C, I + G C, its LU)
+  plus its GMRES basis.  Checked within 30 % of the measured peak from 250 x 50 to
+  4000 x 800 and up to 1e5 beads (tests/test_large.py, bench/large.py).
 """
 from __future__ import annotations
+
+import math
 
 from .errors import SceneError
 from .scene import boundary_spacing, to_toml
 
 #: C of eta_c = 2 h^2 / (C dt), from the measured onset (see module docstring)
 C_DASHPOT = 0.28
+#: memory model (module docstring): bytes per rank, per cell, per bead, per clot
+BASE_BYTES = 95 * 2 ** 20
+CELL_BYTES = 700
+BEAD_BYTES = 8 * 2 ** 10
+CLOT_FIXED_BYTES = 64 * 2 ** 20
+#: interior beads per min_spacing^2 of the builders' default fill (clot/network.py)
+FILL_DENSITY = 0.5
 
 
-def estimates(scene):
-    """Predicted limits and costs of a scene, as a dict of numbers."""
+def _ranks():
+    """MPI ranks of this run (1 without MPI)."""
+    try:
+        from mpi4py import MPI
+        return MPI.COMM_WORLD.Get_size()
+    except ImportError:  # pragma: no cover - mpi4py is a dependency
+        return 1
+
+
+def clot_size(clot):
+    """(clots, beads, boundary beads) a [clot] section will build, estimated.
+
+    The builders' default fill: FILL_DENSITY beads per (interior spacing)^2 of area,
+    anchors every boundary spacing along the base; a point file is counted as it is.
+    """
+    count = max(1, len(clot["centers"]))
+    if clot["shape"] == "points":
+        try:
+            with open(clot["points_file"]) as f:
+                n = sum(1 for ln in f if ln.strip())
+        except OSError:
+            n = 0
+        return 1, n, n // 4
+    ds = boundary_spacing(clot)
+    d = clot["interior_spacing"] * ds
+    if clot["shape"] == "semi_ellipse":
+        area, base = 0.5 * math.pi * clot["a"] * clot["b"], 2 * clot["a"]
+    else:
+        V = clot["vertices"]
+        area = 0.5 * abs(sum(p[0] * q[1] - q[0] * p[1] for p, q in zip(V, V[1:] + V[:1])))
+        base = sum(abs(q[0] - p[0]) for p, q in zip(V, V[1:] + V[:1])
+                   if p[1] == 0 and q[1] == 0)
+    nb = clot["n_boundary"]
+    beads = nb + (round(base / ds) + 1 if base else 0) + int(FILL_DENSITY * area / d ** 2)
+    return count, count * beads, count * nb
+
+
+def _marker_bytes(clot, nb):
+    """Dense marker-space matrices of the implicit solve (module docstring)."""
+    if clot["coupling"] != "implicit":
+        return 0
+    from .ib.implicit import AUTO_DENSE_MAX, RESTART
+    solver = clot["implicit_solver"]
+    dense = solver == "dense" or (solver == "auto" and nb <= AUTO_DENSE_MAX)
+    m = 2 * nb
+    return 5 * m * m * 8 if dense else 4 * m * m * 8 + 3 * min(RESTART, m) * m * 8
+
+
+def estimates(scene, ranks=None):
+    """Predicted limits and costs of a scene, as a dict of numbers.
+
+    ``ranks``: the number of MPI ranks the memory is estimated for (default: this run's).
+    ``memory_per_rank_bytes`` is the largest rank's; ``memory_bytes`` the sum over ranks.
+    """
     d, fl, tm = scene["domain"], scene["flow"], scene["time"]
     hx, hy = d["lx"] / d["nx"], d["ly"] / d["ny"]
     h = min(hx, hy)
     peak = {"uniform": 1.0}.get(fl["inflow"], 1.5)  # Poiseuille peak / mean
     umax = peak * fl["mean_speed"] * (1.0 + fl["pulse_amplitude"])
     n = d["nx"] * d["ny"]
+    P = _ranks() if ranks is None else int(ranks)
     # ~20 grid vectors, 9 assembled matrices of <= 5 nonzeros a row (12 bytes each)
-    mem = n * (20 * 8 + 9 * 5 * 12)
+    fluid = n * CELL_BYTES
+    per_rank = BASE_BYTES + math.ceil(n / P) * CELL_BYTES
     e = {"hx": hx, "hy": hy, "cell_reynolds": fl["Re"] * umax * max(hx, hy),
          "advective_cfl": tm["dt"] * umax / h, "dt_advective_limit": h / umax,
-         "memory_bytes": mem}
+         "ranks": P, "memory_fluid_bytes": fluid, "memory_per_rank_bytes": per_rank,
+         "memory_bytes": P * BASE_BYTES + fluid}
     c = scene["clot"]
     if c["enabled"]:
         from .units import Scales
@@ -42,12 +116,19 @@ def estimates(scene):
         f = c["stiffness_factor"]
         eta_c = 2.0 * h * h / (C_DASHPOT * tm["dt"])
         ds = boundary_spacing(c)
-        nb = c["n_boundary"]
-        # dense marker-space matrices (N, K_eff, LU of I + N C): 3 of (2 nb)^2 doubles
+        clots, beads, nb = clot_size(c)
+        clot = CLOT_FIXED_BYTES + beads * BEAD_BYTES + _marker_bytes(c, nb)
         e.update(kappa_star=sc.kappa_star(f), eta_star=sc.eta_star(f), eta_explicit_limit=eta_c,
                  factor_explicit_limit=eta_c / sc.eta_star(1.0), time_scale_s=sc.T,
                  marker_spacing_over_h=(ds / h) if ds else None,
-                 memory_bytes=mem + 3 * (2 * nb) ** 2 * 8)
+                 clots=clots, beads=beads, boundary_beads=nb, memory_clot_bytes=clot,
+                 memory_per_rank_bytes=per_rank + clot,
+                 memory_bytes=e["memory_bytes"] + P * clot)
+        if c["coupling"] == "implicit":
+            from .ib.implicit import AUTO_DENSE_MAX
+            s = c["implicit_solver"]
+            e["implicit_mode"] = s if s != "auto" else (
+                "dense" if nb <= AUTO_DENSE_MAX else "krylov")
     return e
 
 
@@ -69,8 +150,8 @@ def enforce(scene, warn):
     return e
 
 
-def report(scene):
-    e = estimates(scene)
+def report(scene, ranks=None):
+    e = estimates(scene, ranks)
     lines = [to_toml(scene).rstrip(), "", "# estimates"]
     lines.append(f"# advective CFL at the inflow peak: {e['advective_cfl']:.3f} "
                  f"(dt limit {e['dt_advective_limit']:.3g}; the viscous terms are implicit)")
@@ -89,7 +170,23 @@ def report(scene):
                         e["eta_star"] > e["eta_explicit_limit"] else ""))
         if e["marker_spacing_over_h"]:
             lines.append(f"# boundary bead spacing / h = {e['marker_spacing_over_h']:.2f}")
-    lines.append(f"# memory: about {e['memory_bytes'] / 2**20:.1f} MiB in total")
+        what = f"{e['clots']} clots, " if e["clots"] > 1 else ""
+        line = (f"# clot size: {what}about {e['beads']} beads, {e['boundary_beads']} of "
+                "them boundary beads")
+        if "implicit_mode" in e:
+            nb2 = 2 * e["boundary_beads"]
+            line += (f"; implicit marker solve '{e['implicit_mode']}' ("
+                     + (f"{nb2} projections per rebuild of N)" if e["implicit_mode"] == "dense"
+                        else "GMRES, one projection per iteration)"))
+        lines.append(line)
+    mib = 2 ** 20
+    parts = [f"fluid {e['memory_fluid_bytes'] / e['ranks'] / mib:.0f}"]
+    if "memory_clot_bytes" in e:
+        parts.append(f"clot {e['memory_clot_bytes'] / mib:.0f} (replicated)")
+    parts.append(f"interpreter and libraries {BASE_BYTES / mib:.0f}")
+    lines.append(f"# memory: about {e['memory_per_rank_bytes'] / mib:.0f} MiB per rank on "
+                 f"{e['ranks']} rank{'s' if e['ranks'] > 1 else ''} ({', '.join(parts)}); "
+                 f"{e['memory_bytes'] / mib:.0f} MiB in total")
     if e["advective_cfl"] > 1.0:
         lines.append("# WARNING: dt exceeds the advective limit; `run` refuses it")
     return "\n".join(lines)

@@ -36,8 +36,8 @@ from .network import INTERIOR
 
 #: Interior systems with at least this many unknowns are factorised by PETSc (see above).
 PETSC_FACTOR_MIN = 20000
-#: Doubles of one block of right-hand sides when K_eff is formed densely (128 MiB).
-DENSE_BLOCK_DOUBLES = 2 ** 24
+#: Doubles of one block of right-hand sides when K_eff is formed densely (32 MiB).
+DENSE_BLOCK_DOUBLES = 2 ** 22
 
 
 def material_stiffness(net, X, kmat, active_bonds):

@@ -76,7 +76,7 @@ SOLVERS = ("auto", "dense", "krylov")
 #: 2 nb x 2 ni is at most this; else it stays a sparse block system
 DENSE_CONDENSE_MAX = 1e9
 #: GMRES restart length and iteration limit
-RESTART, MAX_ITERATIONS = 100, 1000
+RESTART, MAX_ITERATIONS = 400, 2000
 
 
 def delta_matrix(X, grid, field, kernel):
