@@ -133,3 +133,24 @@ def test_ring_with_stiff_dashpot_explicit_blows_up_implicit_does_not():
         st.step(force=f, after_projection=cm.after_projection)
         cm.finish(st)
     assert roundness(cm.net.X) < 2.0 and np.isfinite(cm.net.X).all()
+
+
+def test_implicit_refresh_trades_rebuilds_for_lag():
+    # a larger clot.implicit_refresh rebuilds the marker mobility less often and moves
+    # the beads almost the same (the lag only shifts where the correction acts)
+    from clot_petsc import scene as sc
+    from clot_petsc.simulation import Simulation
+    runs = {}
+    for refresh in (0.05, 0.5):
+        sim = Simulation(sc.resolve("clot_quick", ["clot.stiffness_factor=1",
+                                                   "flow.inflow=poiseuille",
+                                                   f"clot.implicit_refresh={refresh}"]))
+        X0 = sim.clot.net.X.copy()
+        for _ in range(200):
+            sim.step()
+        runs[refresh] = (sim.clot.implicit.rebuilds, sim.clot.net.X.copy())
+    assert runs[0.5][0] < runs[0.05][0]
+    moved = np.abs(runs[0.05][1] - X0).max()
+    diff = np.abs(runs[0.5][1] - runs[0.05][1]).max()
+    assert moved > 0.5 * sim.grid.hx          # the beads went far enough to rebuild
+    assert diff < 0.01 * moved, (diff, moved)

@@ -139,6 +139,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                        "(dense up to 1000 boundary beads)"),
         "implicit_rtol": Key(float, 1e-8, "a number in (0, 0.1]", lambda v: 0 < v <= 0.1,
                              "relative residual at which the krylov marker solve stops"),
+        "implicit_refresh": Key(float, 0.05, "a number in (0, 1]", lambda v: 0 < v <= 1,
+                                "rebuild the implicit coupling's marker mobility (and the "
+                                "condensed stiffness) once a boundary bead has moved this "
+                                "many grid cells; larger is cheaper for clots that deform "
+                                "fast (bench/snap_convergence.py measures the effect)"),
     },
     "obstacle": {
         "enabled": Key(bool, False, "true or false",

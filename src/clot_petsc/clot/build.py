@@ -60,6 +60,7 @@ def build_clot(scene, grid):
         # the marker-space solve (ib/implicit.py); ClotModel makes it with the defaults
         model.implicit.solver = c["implicit_solver"]
         model.implicit.rtol = c["implicit_rtol"]
+        model.implicit.refresh = c["implicit_refresh"]
     ly = scene["lysis"]
     if ly["enabled"]:
         from .lysis import Lysis
