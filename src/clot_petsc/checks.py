@@ -12,10 +12,12 @@
 * Viscosity is implicit in both schemes: no diffusive limit.
 * Memory per rank, calibrated on measured peaks (VmHWM; docs/benchmarks/large.md):
   the interpreter and libraries (``BASE_BYTES``), the rank's share of the grid
-  (``CELL_BYTES`` a cell: ~20 grid vectors and 9 assembled matrices), and the clot, which
+  (``CELL_BYTES`` a cell: ~20 grid vectors and 9 assembled matrices; more on several
+  ranks, ``CELL_BYTES_PARALLEL``), and the clot, which
   is replicated on every rank: ``BEAD_BYTES`` a bead (network, SNES Jacobian and its
   factorisation, the stiffness and its interior factorisation), a fixed
-  ``CLOT_FIXED_BYTES`` (blocked interior solves, work arrays) and the dense marker-space
+  ``CLOT_FIXED_BYTES`` (work arrays), the blocked interior solves that form the dense
+  condensed stiffness (at most 3 blocks of DENSE_BLOCK_DOUBLES) and the dense marker-space
   matrices of the implicit solve, (2 nb)^2 doubles each: 5 for the dense mode (N, C,
   C (I + N C)^{-1} and the solve's copies), 4 for the Krylov mode (K, C, I + G C, its LU)
   plus its GMRES basis.  Checked within 30 % of the measured peak from 250 x 50 to
@@ -33,8 +35,11 @@ C_DASHPOT = 0.28
 #: memory model (module docstring): bytes per rank, per cell, per bead, per clot
 BASE_BYTES = 95 * 2 ** 20
 CELL_BYTES = 700
+#: on several ranks a cell costs more: the parallel fast solver's transposes (measured
+#: 890-970 bytes a cell from 1000 x 200 to 4000 x 800 on 2 ranks)
+CELL_BYTES_PARALLEL = 950
 BEAD_BYTES = 8 * 2 ** 10
-CLOT_FIXED_BYTES = 64 * 2 ** 20
+CLOT_FIXED_BYTES = 16 * 2 ** 20
 #: interior beads per min_spacing^2 of the builders' default fill (clot/network.py)
 FILL_DENSITY = 0.5
 
@@ -49,7 +54,7 @@ def _ranks():
 
 
 def clot_size(clot):
-    """(clots, beads, boundary beads) a [clot] section will build, estimated.
+    """(clots, beads, boundary beads, interior beads) a [clot] section builds, estimated.
 
     The builders' default fill: FILL_DENSITY beads per (interior spacing)^2 of area,
     anchors every boundary spacing along the base; a point file is counted as it is.
@@ -61,7 +66,7 @@ def clot_size(clot):
                 n = sum(1 for ln in f if ln.strip())
         except OSError:
             n = 0
-        return 1, n, n // 4
+        return 1, n, n // 4, n // 2
     ds = boundary_spacing(clot)
     d = clot["interior_spacing"] * ds
     if clot["shape"] == "semi_ellipse":
@@ -72,19 +77,23 @@ def clot_size(clot):
         base = sum(abs(q[0] - p[0]) for p, q in zip(V, V[1:] + V[:1])
                    if p[1] == 0 and q[1] == 0)
     nb = clot["n_boundary"]
-    beads = nb + (round(base / ds) + 1 if base else 0) + int(FILL_DENSITY * area / d ** 2)
-    return count, count * beads, count * nb
+    interior = int(FILL_DENSITY * area / d ** 2)
+    beads = nb + (round(base / ds) + 1 if base else 0) + interior
+    return count, count * beads, count * nb, count * interior
 
 
-def _marker_bytes(clot, nb):
-    """Dense marker-space matrices of the implicit solve (module docstring)."""
+def _marker_bytes(clot, nb, interior):
+    """Dense marker-space matrices of the implicit solve and the blocked interior solves
+    that form the dense K_eff (module docstring)."""
     if clot["coupling"] != "implicit":
         return 0
+    from .clot.stiffness import DENSE_BLOCK_DOUBLES
     from .ib.implicit import AUTO_DENSE_MAX, RESTART
     solver = clot["implicit_solver"]
     dense = solver == "dense" or (solver == "auto" and nb <= AUTO_DENSE_MAX)
     m = 2 * nb
-    return 5 * m * m * 8 if dense else 4 * m * m * 8 + 3 * min(RESTART, m) * m * 8
+    blocks = 3 * 8 * min(m * 2 * interior, DENSE_BLOCK_DOUBLES)  # right sides, solutions
+    return blocks + (5 * m * m * 8 if dense else 4 * m * m * 8 + 3 * min(RESTART, m) * m * 8)
 
 
 def estimates(scene, ranks=None):
@@ -101,8 +110,9 @@ def estimates(scene, ranks=None):
     n = d["nx"] * d["ny"]
     P = _ranks() if ranks is None else int(ranks)
     # ~20 grid vectors, 9 assembled matrices of <= 5 nonzeros a row (12 bytes each)
-    fluid = n * CELL_BYTES
-    per_rank = BASE_BYTES + math.ceil(n / P) * CELL_BYTES
+    cell = CELL_BYTES if P == 1 else CELL_BYTES_PARALLEL
+    fluid = n * cell
+    per_rank = BASE_BYTES + math.ceil(n / P) * cell
     e = {"hx": hx, "hy": hy, "cell_reynolds": fl["Re"] * umax * max(hx, hy),
          "advective_cfl": tm["dt"] * umax / h, "dt_advective_limit": h / umax,
          "ranks": P, "memory_fluid_bytes": fluid, "memory_per_rank_bytes": per_rank,
@@ -116,8 +126,8 @@ def estimates(scene, ranks=None):
         f = c["stiffness_factor"]
         eta_c = 2.0 * h * h / (C_DASHPOT * tm["dt"])
         ds = boundary_spacing(c)
-        clots, beads, nb = clot_size(c)
-        clot = CLOT_FIXED_BYTES + beads * BEAD_BYTES + _marker_bytes(c, nb)
+        clots, beads, nb, interior = clot_size(c)
+        clot = CLOT_FIXED_BYTES + beads * BEAD_BYTES + _marker_bytes(c, nb, interior)
         e.update(kappa_star=sc.kappa_star(f), eta_star=sc.eta_star(f), eta_explicit_limit=eta_c,
                  factor_explicit_limit=eta_c / sc.eta_star(1.0), time_scale_s=sc.T,
                  marker_spacing_over_h=(ds / h) if ds else None,

@@ -21,10 +21,11 @@ K_eff is held as a :class:`CondensedStiffness`: the sparse blocks of S and a spa
 factorisation of S_ii.  Applying it costs one interior solve; the dense (2 nb, 2 nb)
 matrix (what the dense implicit solve needs) is formed only on request, by interior
 solves in blocks of columns, so memory stays O(interior beads x block) instead of
-O(interior beads x boundary beads).  Interior systems beyond ``PETSC_FACTOR_MIN``
-unknowns are factorised by PETSc on COMM_SELF (CHOLMOD's supernodal Cholesky where
-PETSc has it, else MUMPS, else PETSc's own LU): on a 1e5-bead clot CHOLMOD factorises
-in 1.9 s and solves in 50 ms where SuperLU (scipy) takes 15 s and 165 ms.
+O(interior beads x boundary beads).  Interior systems of ``PETSC_FACTOR_MIN`` unknowns
+or more are factorised by PETSc on COMM_SELF (CHOLMOD's supernodal Cholesky where PETSc
+has it, else MUMPS, else PETSc's own LU): on a 1e5-bead clot CHOLMOD factorises in
+1.9 s and solves in 50 ms where SuperLU (scipy) takes 15 s and 165 ms; at 1e4 beads
+4 ms against 8-11 ms a solve.  The thesis clot (~500 unknowns) stays with SuperLU.
 """
 from __future__ import annotations
 
@@ -35,7 +36,7 @@ import scipy.sparse.linalg as spla
 from .network import INTERIOR
 
 #: Interior systems with at least this many unknowns are factorised by PETSc (see above).
-PETSC_FACTOR_MIN = 20000
+PETSC_FACTOR_MIN = 2000
 #: Doubles of one block of right-hand sides when K_eff is formed densely (32 MiB).
 DENSE_BLOCK_DOUBLES = 2 ** 22
 
