@@ -97,9 +97,14 @@ def main():
         for (n0, s0), (n1, s1), (n2, s2) in zip(snaps, snaps[1:], snaps[2:]):
             if (s1 - s0) * (s2 - s1) > 0 and s2 != s1:
                 p = np.log(abs(s1 - s0) / abs(s2 - s1)) / np.log(n1 / n0)
-                lim = s2 + (s2 - s1) / ((n2 / n1) ** p - 1)
+                if p > 0:
+                    lim = s2 + (s2 - s1) / ((n2 / n1) ** p - 1)
+                    tail = f"observed order {p:.2f}, Richardson limit ~ step {lim:.0f}"
+                else:
+                    tail = (f"observed order {p:.2f}: the differences grow, no convergence "
+                            "in this range")
                 L.append(f"- first snap over nx = {n0}, {n1}, {n2}: steps {s0}, {s1}, {s2}; "
-                         f"observed order {p:.2f}, Richardson limit ~ step {lim:.0f}")
+                         + tail)
             else:
                 L.append(f"- first snap over nx = {n0}, {n1}, {n2}: steps {s0}, {s1}, {s2}: "
                          "not monotone, no order")
