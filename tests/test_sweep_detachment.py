@@ -282,3 +282,16 @@ def test_bisect_real_runs_resume_without_rerunning_probes(tmp_path):
     assert "=31.6228: held" in p.stderr and "=100000: held" in p.stderr
     for name, stamp in stamps.items():
         assert (out / name / "summary.json").stat().st_mtime_ns == stamp, name
+
+
+def test_stop_at_emboli_ends_the_run(tmp_path):
+    """clot.stop_at_emboli = 1 ends a breaking run at its first embolus, as a finished run."""
+    from clot_petsc import scene as sc
+    from clot_petsc.simulation import Simulation
+    scene = sc.resolve("clot_quick", TINY + ["clot.stiffness_factor=1e-2", "time.steps=400",
+                                             "clot.stop_at_emboli=1", "output.plots=false"])
+    s = Simulation(scene).run(tmp_path / "r")
+    emb = s["clot"]["first_embolus"]
+    assert emb is not None and s["steps"] == emb["step"] < 400
+    assert s["ended_early"].startswith("1 emboli") and not s["interrupted"]
+    assert (tmp_path / "r" / "summary.json").exists()

@@ -139,6 +139,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                        "(dense up to 1000 boundary beads)"),
         "implicit_rtol": Key(float, 1e-8, "a number in (0, 0.1]", lambda v: 0 < v <= 0.1,
                              "relative residual at which the krylov marker solve stops"),
+        "stop_at_emboli": Key(int, 0, "an integer >= 0", lambda v: v >= 0,
+                              "end the run once this many emboli have formed (0: never); "
+                              "for detachment studies, which need only the first ones"),
         "implicit_refresh": Key(float, 0.05, "a number in (0, 1]", lambda v: 0 < v <= 1,
                                 "rebuild the implicit coupling's marker mobility (and the "
                                 "condensed stiffness) once a boundary bead has moved this "

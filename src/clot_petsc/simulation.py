@@ -216,6 +216,10 @@ class Simulation:
         # an error on one rank stops the whole job (tests/test_cli.py)
         fault = os.environ.get("CLOT_PETSC_FAULT")
         fault = tuple(int(x) for x in fault.split(":")) if fault else None
+        # detachment studies need only the first emboli: end the run once that many formed
+        # (the clot is replicated, so every rank decides alike)
+        stop_emboli = self.scene["clot"]["stop_at_emboli"] if self.clot is not None else 0
+        ended_early = None
         for n in range(first + 1, steps + 1):
             if fault is not None and fault == (rank, n):
                 raise RuntimeError(f"injected fault on rank {rank} at step {n}")
@@ -244,6 +248,10 @@ class Simulation:
                 cfl = self.check_health()
             if (every and n % every == 0) or st.step_count in snapshots:
                 self.write(out / f"fields_{st.step_count:06d}.h5")
+            if stop_emboli and self._emboli_formed() >= stop_emboli:
+                ended_early = f"{stop_emboli} emboli formed (clot.stop_at_emboli)"
+                log.info(f"clot_petsc: step {st.step_count}: {ended_early}; run ends")
+                break
             if progress and (n % progress == 0 or n == steps):
                 el = time.perf_counter() - t0
                 rate = (n - first) / el if el > 0 else float("inf")
@@ -259,7 +267,7 @@ class Simulation:
             self.write(out / "fields_final.h5")
         summary = {"steps": st.step_count, "t": st.t, "wall_seconds": wall,
                    "interrupted": interrupted, "restarted_from": first or None,
-                   "ranks": g.size, "solvers": self.solvers,
+                   "ranks": g.size, "solvers": self.solvers, "ended_early": ended_early,
                    "max_divergence": float(g.comm.tompi4py().allreduce(
                        np.abs(st.divergence()).max(), op=MPI.MAX))}
         if self.clot is not None:
@@ -282,6 +290,9 @@ class Simulation:
         return summary
 
     # ------------------------------------------------------------------ clot results
+    def _emboli_formed(self):
+        return sum(1 for e in self.clot.events if e["event"] == "fragment" and e["embolus"])
+
     def clot_summary(self):
         """What happened to the clot: first snap, first embolus, emboli, in both times."""
         c = self.clot
