@@ -220,3 +220,15 @@ def test_memory_estimate_within_30_percent_of_the_peak(scene, overrides):
     assert p.returncode == 0, p.stderr
     r = json.loads(p.stdout.strip().splitlines()[-1])
     assert 0.7 * r["peak"] <= r["estimate"] <= 1.3 * r["peak"], r
+
+
+def test_krylov_sparse_block_preconditioner_equals_dense(monkeypatch):
+    """Past DENSE_CONDENSE_MAX the preconditioner keeps the interior beads as unknowns of
+    a sparse block system instead of forming K_eff: same answer."""
+    import clot_petsc.ib.implicit as im
+    dense, cu_d = run("clot_quick", 5, "clot.implicit_solver=dense")
+    monkeypatch.setattr(im, "DENSE_CONDENSE_MAX", 0)
+    kry, cu_k = run("clot_quick", 5, "clot.implicit_solver=krylov", "clot.implicit_rtol=1e-10")
+    assert kry.clot.implicit._pc_block is not None and not kry.clot.response.K.dense_known
+    for a, b in zip(cu_d, cu_k):
+        assert np.abs(a - b).max() <= 1e-7 * np.abs(a).max()
