@@ -182,3 +182,25 @@ def test_extrapolated_first_guess_saves_newton_iterations():
         final[extrapolate] = net.X.copy()
     assert its[True] < its[False]
     np.testing.assert_allclose(final[True], final[False], atol=1e-9)
+
+
+def test_large_interiors_factorised_by_mumps(monkeypatch):
+    # above MUMPS_FROM unknowns the Jacobian goes to MUMPS (when PETSc has it); the
+    # equilibrium is the one of the built-in LU
+    from petsc4py import PETSc
+    import clot_petsc.clot.equilibrium as E
+    if not PETSc.Sys.hasExternalPackage("mumps"):
+        pytest.skip("PETSc without MUMPS")
+    out = {}
+    for limit in (10 ** 9, 1):
+        monkeypatch.setattr(E, "MUMPS_FROM", limit)
+        net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
+        law = BondLaw(net, kappa=3.4, eta=96.0, dt=1e-3)
+        eq = Equilibrium(law)
+        lprev = law.lengths()
+        net.X[net.kind == BOUNDARY, 0] += 0.01 * net.X[net.kind == BOUNDARY, 1]
+        eq.solve(lprev)
+        assert eq.residual_norm <= eq.tolerance
+        out[limit] = (eq.snes.getKSP().getPC().getFactorSolverType(), net.X.copy())
+    assert out[1][0] == "mumps" and out[10 ** 9][0] != "mumps"
+    np.testing.assert_allclose(out[1][1], out[10 ** 9][1], atol=1e-12)

@@ -5,8 +5,9 @@ fsolve.  Here all interior beads are the unknowns of one nonlinear system R(x) =
 R is the net bond force on each interior bead (boundary beads and anchors held where
 they are), solved by Newton's method with a backtracking line search and the analytic
 Jacobian (2x2 blocks per bond from ``clot_petsc._bonds``).  dR/dx is symmetric; the
-default linear solve is a direct LU (``preonly`` + ``lu``), the robust choice for the
-small, possibly indefinite systems that compressed bonds produce.
+default linear solve is a direct LU (``preonly`` + ``lu``; MUMPS from ``MUMPS_FROM``
+unknowns), the robust choice for the possibly indefinite systems that compressed bonds
+produce.
 
 Design decisions
 ----------------
@@ -45,6 +46,8 @@ from .network import INTERIOR
 
 #: Default absolute residual tolerance, relative to a typical bond force.
 ATOL_SCALED = 1e-12
+#: Unknowns (2 x interior beads) from which the Jacobian is factorised by MUMPS
+MUMPS_FROM = 20000
 #: Diagonal shift of the tension-only Jacobian, relative to kappa + eta/dt (see below).
 SLACK_SHIFT = 1e-10
 
@@ -170,6 +173,11 @@ class Equilibrium:
         ksp = snes.getKSP()
         ksp.setType(PETSc.KSP.Type.PREONLY)
         ksp.getPC().setType(PETSc.PC.Type.LU)
+        if self.N >= MUMPS_FROM and PETSc.Sys.hasExternalPackage("mumps"):
+            # PETSc's own LU factorised the 1.6e5-unknown interior of a 1e5-bead clot in
+            # 44 s, MUMPS in 2.4 s (docs/benchmarks/large.md); small systems stay with the
+            # built-in LU, which has less overhead
+            ksp.getPC().setFactorSolverType("mumps")
         snes.setFunction(self._residual, self.r)
         snes.setJacobian(self._jacobian, self.J, self.J)
         snes.setConvergenceHistory(reset=True)

@@ -282,11 +282,12 @@ class ClotModel:
         """
         prev = self._labels_prev
         self._labels_prev = frags.labels
+        # the first active bead of each fragment (one pass) and the old fragment it was in
+        act = np.flatnonzero(self.active)
+        fr, first = np.unique(frags.labels[act], return_index=True)
         pieces = {}
-        for f in range(frags.n):
-            beads = np.flatnonzero((frags.labels == f) & self.active)
-            if beads.size:
-                pieces.setdefault(int(prev[beads[0]]), []).append(f)
+        for f, b in zip(fr.tolist(), act[first].tolist()):
+            pieces.setdefault(int(prev[b]), []).append(f)
         for old, fs in pieces.items():
             if len(fs) < 2:
                 continue
@@ -302,9 +303,15 @@ class ClotModel:
         """Emboli whose beads reach the last cells before the outflow leave the model."""
         g = self.grid
         xmax = g.lx - (self.transfer.kernel.support + 1.0) * g.hx
-        for f in np.flatnonzero(frags.embolus):
+        # one pass over the active beads of emboli (none while the clot is whole): the
+        # fragments with a bead past xmax
+        sel = np.flatnonzero(self.active & frags.embolus[frags.labels])
+        if not sel.size:
+            return
+        past = np.unique(frags.labels[sel[self.net.X[sel, 0] > xmax]])
+        for f in past:
             beads = np.flatnonzero((frags.labels == f) & self.active)
-            if beads.size and self.net.X[beads, 0].max() > xmax:
+            if beads.size:
                 self.active[beads] = False
                 touching = np.isin(self.net.bonds, beads).any(axis=1)
                 self.net.alive[touching] = False
