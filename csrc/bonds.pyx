@@ -47,6 +47,29 @@ cdef inline double _bracket(double l, double L0, double lprev, double kappa,
     return T
 
 
+cdef inline int _add_bond_force(const double[:, ::1] X, Py_ssize_t i, Py_ssize_t j,
+                                double L0, double lprev, double kappa, double eta_dt,
+                                bint tension_only, double scale, double[:, ::1] F,
+                                double* T) noexcept nogil:
+    """Add bond (i, j)'s Kelvin-Voigt force to F[i] and F[j]; its bracket into T[0].
+
+    The one per-bond formula of :func:`bond_forces` and :func:`interior_residual`.
+    Returns 1 for a zero-length bond (no direction; nothing added), else 0.
+    """
+    cdef double rx = X[j, 0] - X[i, 0], ry = X[j, 1] - X[i, 1]
+    cdef double l = sqrt(rx * rx + ry * ry), t
+    if l == 0.0:
+        return 1
+    t = _bracket(l, L0, lprev, kappa, eta_dt, tension_only) * scale
+    T[0] = t
+    t = t / l
+    F[i, 0] += t * rx
+    F[i, 1] += t * ry
+    F[j, 0] -= t * rx
+    F[j, 1] -= t * ry
+    return 0
+
+
 def bond_lengths(const double[:, ::1] X, const int64_t[:, ::1] bonds, double[::1] out):
     """Write |X[j] - X[i]| of every bond into ``out`` (m,)."""
     cdef Py_ssize_t m = _check(X, bonds, out, -1), k, i, j
@@ -106,9 +129,9 @@ def bond_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
     ValueError
         On bad shapes, dt <= 0, or an alive bond of zero length (no direction).
     """
-    cdef Py_ssize_t m = _check(X, bonds, L0, lprev.shape[0]), k, i, j
+    cdef Py_ssize_t m = _check(X, bonds, L0, lprev.shape[0]), k
     cdef Py_ssize_t bad = -1
-    cdef double rx, ry, l, t, eta_dt
+    cdef double eta_dt
     if alive.shape[0] != m or T.shape[0] != m or F.shape[0] != X.shape[0] or F.shape[1] != 2:
         raise ValueError("bond_forces: alive/T must be (m,) and F (n, 2)")
     cdef bint scaled = scale is not None
@@ -122,23 +145,10 @@ def bond_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
             T[k] = 0.0
             if not alive[k]:
                 continue
-            i = bonds[k, 0]
-            j = bonds[k, 1]
-            rx = X[j, 0] - X[i, 0]
-            ry = X[j, 1] - X[i, 1]
-            l = sqrt(rx * rx + ry * ry)
-            if l == 0.0:
+            if _add_bond_force(X, bonds[k, 0], bonds[k, 1], L0[k], lprev[k], kappa, eta_dt,
+                               tension_only, scale[k] if scaled else 1.0, F, &T[k]):
                 bad = k
                 break
-            t = _bracket(l, L0[k], lprev[k], kappa, eta_dt, tension_only)
-            if scaled:
-                t = t * scale[k]
-            T[k] = t
-            t = t / l
-            F[i, 0] += t * rx
-            F[i, 1] += t * ry
-            F[j, 0] -= t * rx
-            F[j, 1] -= t * ry
     if bad >= 0:
         raise ValueError(f"bond_forces: bond {bad} has zero length (beads coincide)")
 
@@ -212,9 +222,9 @@ def interior_residual(const double[::1] x, double[::1] r, double[:, ::1] Xw,
     around :func:`bond_forces` cost several times the force loop itself.
     Raises ValueError on a zero-length bond, like :func:`bond_forces`.
     """
-    cdef Py_ssize_t nf = free.shape[0], m = bonds.shape[0], n = Xw.shape[0], q, k, i, j
+    cdef Py_ssize_t nf = free.shape[0], m = bonds.shape[0], n = Xw.shape[0], q, k
     cdef Py_ssize_t bad = -1
-    cdef double rx, ry, l, t, eta_dt
+    cdef double t, eta_dt
     cdef bint scaled = scale is not None
     if (x.shape[0] != 2 * nf or r.shape[0] != 2 * nf or Fw.shape[0] != n or Fw.shape[1] != 2
             or Xw.shape[1] != 2 or bonds.shape[1] != 2 or L0.shape[0] != m
@@ -235,22 +245,10 @@ def interior_residual(const double[::1] x, double[::1] r, double[:, ::1] Xw,
             Xw[free[q], 1] = x[2 * q + 1]
         Fw[:, :] = 0.0
         for k in range(m):
-            i = bonds[k, 0]
-            j = bonds[k, 1]
-            rx = Xw[j, 0] - Xw[i, 0]
-            ry = Xw[j, 1] - Xw[i, 1]
-            l = sqrt(rx * rx + ry * ry)
-            if l == 0.0:
+            if _add_bond_force(Xw, bonds[k, 0], bonds[k, 1], L0[k], lprev[k], kappa, eta_dt,
+                               tension_only, scale[k] if scaled else 1.0, Fw, &t):
                 bad = k
                 break
-            t = _bracket(l, L0[k], lprev[k], kappa, eta_dt, tension_only)
-            if scaled:
-                t = t * scale[k]
-            t = t / l
-            Fw[i, 0] += t * rx
-            Fw[i, 1] += t * ry
-            Fw[j, 0] -= t * rx
-            Fw[j, 1] -= t * ry
         for q in range(nf):
             r[2 * q] = Fw[free[q], 0]
             r[2 * q + 1] = Fw[free[q], 1]

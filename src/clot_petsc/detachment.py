@@ -28,6 +28,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from .errors import SceneError, SimulationError
+from .io.atomic import write_csv
 
 #: the columns a cell of the map is keyed by, where they vary (``clot.seed`` never is)
 MAP_KEYS = ("scene", "Re", "factor", "amplitude", "coupling")
@@ -176,12 +177,7 @@ def write_tables(out, cells):
     stats = keys[keys.index("runs"):] if "runs" in keys else []
     shown = [k for k in keys if k in stats or k in ("Re", "factor")
              or len({c[k] for c in cells}) > 1]
-    tmp = out / "detachment.csv.tmp"
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(cells)
-    tmp.replace(out / "detachment.csv")
+    write_csv(out / "detachment.csv", cells, keys)
     lines = ["# Detachment map", "",
              "One row per cell (every varied key but the seed of the interior beads).  "
              "`p_detach`: runs where at least one embolus formed / runs with an outcome "

@@ -6,7 +6,6 @@ an enabled [clot] section adds the clot model (network, SNES, delta transfer, co
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -21,6 +20,7 @@ from .errors import SimulationError
 from .fluid.inflow import make_inflow
 from .fluid.stepper import Stepper
 from .grid import MACGrid
+from .io.atomic import write_csv, write_text
 from .io.console import log
 from .io.fields import write_fields
 from .scene import to_toml
@@ -179,7 +179,7 @@ class Simulation:
         comm = g.comm.tompi4py()
         if rank == 0:
             out.mkdir(parents=True, exist_ok=True)
-            _write_text(out / "scene.toml", to_toml(self.scene))
+            write_text(out / "scene.toml", to_toml(self.scene))
         comm.Barrier()
         caught = []
         old = {sig: signal.signal(sig, lambda signum, frame: caught.append(signum))
@@ -191,7 +191,7 @@ class Simulation:
             if rank == 0:
                 if self.clot is not None:
                     self.write_clot_records(out)
-                _write_text(out / "summary.json", json.dumps(
+                write_text(out / "summary.json", json.dumps(
                     {"steps": self.stepper.step_count, "t": self.stepper.t,
                      "stopped": str(exc)}, indent=2) + "\n")
             raise
@@ -280,8 +280,8 @@ class Simulation:
             if self.clot is not None:
                 self.write_clot_records(out)
             if self.obstacle is not None and self.obstacle.history:
-                _write_csv(out / "obstacle.csv", self.obstacle.history)
-            _write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+                write_csv(out / "obstacle.csv", self.obstacle.history)
+            write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
             from .io.xdmf import write_xdmf
             write_xdmf(out)
             if self.scene["output"]["plots"] and interrupted is None:
@@ -317,8 +317,8 @@ class Simulation:
     def write_clot_records(self, out):
         """diagnostics.csv (one row a step) and events.json, written then renamed."""
         if self.clot.history:
-            _write_csv(out / "diagnostics.csv", self.clot.history)
-        _write_text(out / "events.json", json.dumps(self.clot.events, indent=1) + "\n")
+            write_csv(out / "diagnostics.csv", self.clot.history)
+        write_text(out / "events.json", json.dumps(self.clot.events, indent=1) + "\n")
 
     def write(self, path):
         st = self.stepper
@@ -336,20 +336,3 @@ class Simulation:
         write_fields(path, self.grid, {"u": st.u, "v": st.v, "p": st.p},
                      attrs={"t": st.t, "step": st.step_count, "scene": to_toml(self.scene)},
                      inflow=self.inflow, t=st.t, extra=extra)
-
-
-def _write_csv(path, rows):
-    """A list of dicts as CSV, written then renamed (a kill leaves the old file or none)."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
-        w.writeheader()
-        w.writerows(rows)
-    tmp.replace(path)
-
-
-def _write_text(path, text):
-    """Write then rename: a kill leaves the old file or the new one, never half of one."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)

@@ -31,7 +31,6 @@ resumed reruns none of its finished probes.
 """
 from __future__ import annotations
 
-import csv
 import fnmatch
 import itertools
 import json
@@ -41,6 +40,7 @@ from pathlib import Path
 
 from . import scene as sc
 from .errors import SceneError, SimulationError
+from .io.atomic import write_csv
 from .io.console import log
 
 #: the sweep-table column of a scene key (others get a column named by the key itself)
@@ -289,12 +289,7 @@ def _write_table(out, rows):
     keys = []
     for r in rows:
         keys += [k for k in r if k not in keys]
-    tmp = out / "sweep.csv.tmp"
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-    tmp.replace(out / "sweep.csv")
+    write_csv(out / "sweep.csv", rows, keys)
     cols = ["case", "Re", "factor", "seed", "coupling", "steps", "t_phys_end_s",
             "first_snap_step", "first_snap_s", "first_embolus_step", "first_embolus_s",
             "emboli", "largest_embolus_beads", "bonds", "max_stretch", "stopped"]
