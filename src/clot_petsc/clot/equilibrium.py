@@ -47,7 +47,7 @@ from .network import INTERIOR
 #: Default absolute residual tolerance, relative to a typical bond force.
 ATOL_SCALED = 1e-12
 #: Unknowns (2 x interior beads) from which the Jacobian is factorised by MUMPS
-MUMPS_FROM = 20000
+MUMPS_FROM = 5000
 #: Diagonal shift of the tension-only Jacobian, relative to kappa + eta/dt (see below).
 SLACK_SHIFT = 1e-10
 
@@ -175,8 +175,10 @@ class Equilibrium:
         ksp.getPC().setType(PETSc.PC.Type.LU)
         if self.N >= MUMPS_FROM and PETSc.Sys.hasExternalPackage("mumps"):
             # PETSc's own LU factorised the 1.6e5-unknown interior of a 1e5-bead clot in
-            # 44 s, MUMPS in 2.4 s (docs/benchmarks/large.md); small systems stay with the
-            # built-in LU, which has less overhead
+            # 44 s, MUMPS in 2.4 s (docs/benchmarks/large.md); on the 13,200 unknowns of
+            # the 7.5k-bead clot of bench/scaling.py the solve averaged 33 ms a step with
+            # the built-in LU, 19 ms with MUMPS; small systems (the thesis clot: 526) stay
+            # with the built-in LU, which has less overhead
             ksp.getPC().setFactorSolverType("mumps")
         snes.setFunction(self._residual, self.r)
         snes.setJacobian(self._jacobian, self.J, self.J)
