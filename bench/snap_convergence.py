@@ -3,6 +3,8 @@ bond snap, and the boundary-speed curve (issue 5: "the clot case against its fin
 run ... time of first snap, time of first embolus, average boundary speed curve").
 
     .venv/bin/python bench/snap_convergence.py            # -> docs/benchmarks/snap_convergence.md/csv
+    .venv/bin/python bench/snap_convergence.py --until embolus --grids 125x25,250x50,500x100 \
+        --compare-grids ""                                 # -> embolus_convergence.md/csv
 
 The soft thesis clot (Re 346, stiffness factor 1, the default implicit coupling, the same
 network on every grid: 160 boundary beads, denser than the finest grid needs) on
@@ -24,7 +26,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run(nx, ny, max_steps, extra=()):
+def _is_event(e, until):
+    """The event a run waits for: the first snap, or the first embolus."""
+    if until == "snap":
+        return e["event"] == "snap"
+    return e["event"] == "fragment" and e["embolus"]
+
+
+def run(nx, ny, max_steps, extra=(), until="snap"):
     from clot_petsc import scene as sc
     from clot_petsc.simulation import Simulation
     t0 = time.perf_counter()
@@ -33,7 +42,7 @@ def run(nx, ny, max_steps, extra=()):
     snap = None
     for _ in range(max_steps):
         sim.step()
-        ev = [e for e in sim.clot.events if e["event"] == "snap"]
+        ev = [e for e in sim.clot.events if _is_event(e, until)]
         if ev:
             snap = ev[0]
             break
@@ -48,6 +57,9 @@ def run(nx, ny, max_steps, extra=()):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--grids", default="125x25,250x50,500x100,1000x200")
+    ap.add_argument("--until", choices=("snap", "embolus"), default="snap",
+                    help="run each grid until its first snap (-> snap_convergence.md) or "
+                         "its first embolus (-> embolus_convergence.md)")
     ap.add_argument("--max-steps", type=int, default=8000)
     ap.add_argument("--refresh", type=float, default=0.5,
                     help="clot.implicit_refresh of the study (0.05 is the scene default)")
@@ -60,13 +72,13 @@ def main():
     res, cmp = [], []
     for nx, ny in grids:
         r = run(nx, ny, a.max_steps, [f"clot.n_boundary={a.n_boundary}",
-                                      f"clot.implicit_refresh={a.refresh}"])
+                                      f"clot.implicit_refresh={a.refresh}"], a.until)
         print(f"{r['grid']}: first snap {r['first_snap_step']} ({r['first_snap_s']}) "
               f"max stretch {r['max_stretch']:.4f} in {r['wall_s']:.0f} s", flush=True)
         res.append(r)
     for g in filter(None, a.compare_grids.split(",")):
         nx, ny = (int(v) for v in g.split("x"))
-        r = run(nx, ny, a.max_steps, [f"clot.n_boundary={a.n_boundary}"])
+        r = run(nx, ny, a.max_steps, [f"clot.n_boundary={a.n_boundary}"], a.until)
         print(f"{r['grid']} refresh 0.05: first snap {r['first_snap_step']} in "
               f"{r['wall_s']:.0f} s", flush=True)
         cmp.append(r)
@@ -126,8 +138,14 @@ def main():
     if none:
         L.append(f"- no snap within {a.max_steps} steps on {', '.join(none)}")
     out = ROOT / "docs" / "benchmarks"
-    (out / "snap_convergence.md").write_text("\n".join(L) + "\n")
-    with open(out / "snap_convergence.csv", "w", newline="") as f:
+    name = "snap_convergence" if a.until == "snap" else "embolus_convergence"
+    text = "\n".join(L) + "\n"
+    if a.until == "embolus":  # the same table, for the first embolus
+        text = text.replace("first snap", "first embolus")
+        rows = [{k.replace("first_snap", "first_embolus"): v for k, v in r.items()}
+                for r in rows]
+    (out / f"{name}.md").write_text(text)
+    with open(out / f"{name}.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
