@@ -141,7 +141,7 @@ def main():
     name = "snap_convergence" if a.until == "snap" else "embolus_convergence"
     text = "\n".join(L) + "\n"
     if a.until == "embolus":  # the same table, for the first embolus
-        text = text.replace("first snap", "first embolus")
+        text = text.replace("first snap", "first embolus").replace("no snap", "no embolus")
         rows = [{k.replace("first_snap", "first_embolus"): v for k, v in r.items()}
                 for r in rows]
     (out / f"{name}.md").write_text(text)
