@@ -113,8 +113,9 @@ def main(argv=None):
             add("soft clot", f"{nx}x{ny}", w, abs(sn - snref) / snref,
                 "rel. error of the first-snap time")
     write(rows, a, runs, cgrids)
-    lines = ["## Soft clot: step of the first snap", "", "| grid | first snap (step) |",
-             "|---|---|"]
+    lines = ["## Soft clot: step of the first snap", "",
+             "Not grid-converged: bench/snap_convergence.py follows it to 1000 x 200 "
+             "(snap_convergence.md).", "", "| grid | first snap (step) |", "|---|---|"]
     for (nx, ny), r in runs.items():
         lines.append(f"| {nx}x{ny} | {r[2] if r[2] is not None else f'none in {csteps} steps'} |")
     with open(ROOT / "docs" / "benchmarks" / "trade.md", "a") as f:
