@@ -30,3 +30,25 @@ def run_cli(args, n=None, timeout=300, cwd=None):
 @pytest.fixture
 def mpi():
     return run_mpi
+
+
+
+def same_on_one_and_two_ranks(tmp_path, args):
+    """Run ``python -m clot_petsc ARGS`` on 1 and on 2 ranks; check that the final beads,
+    bonds and fields agree (beads to 1e-11, fields to 1e-9 of their size); return the two
+    fields_final.h5 files as dicts of arrays for further checks."""
+    import h5py
+    import numpy as np
+    p1 = run_cli(list(args) + ["--out", tmp_path / "one"])
+    p2 = run_cli(list(args) + ["--out", tmp_path / "two"], n=2)
+    assert p1.returncode == 0 and p2.returncode == 0, p1.stderr + p2.stderr
+    out = []
+    for name in ("one", "two"):
+        with h5py.File(tmp_path / name / "fields_final.h5") as f:
+            out.append({k: f[k][...] for k in f if isinstance(f[k], h5py.Dataset)})
+    a, b = out
+    assert np.allclose(a["beads"], b["beads"], rtol=0, atol=1e-11)
+    assert np.array_equal(a["bond_alive"], b["bond_alive"])
+    for k in ("u", "v", "p"):
+        assert np.allclose(a[k], b[k], rtol=0, atol=1e-9 * np.abs(a[k]).max()), k
+    return a, b

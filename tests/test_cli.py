@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from clot_petsc import scene as sc
-from conftest import run_cli
+from conftest import run_cli, same_on_one_and_two_ranks
 
 
 def test_scenes_lists_builtins():
@@ -115,25 +115,15 @@ def test_clot_straddling_ranks_same_on_two_ranks_as_one(tmp_path):
     """clot_quick with the clot centred on x = 2.5, the boundary between the 2 ranks."""
     args = ["run", "clot_quick", "clot.cx=2.5", "time.steps=25", "flow.inflow=poiseuille",
             "--quiet"]
-    p1 = run_cli(args + ["--out", tmp_path / "one"])
-    p2 = run_cli(args + ["--out", tmp_path / "two"], n=2)
-    assert p1.returncode == 0 and p2.returncode == 0, p1.stderr + p2.stderr
-    with h5py.File(tmp_path / "one" / "fields_final.h5") as a, \
-            h5py.File(tmp_path / "two" / "fields_final.h5") as b:
-        beads = a["beads"][...]
-        assert beads[:, 0].min() < 2.5 < beads[:, 0].max()
-        assert np.allclose(beads, b["beads"][...], rtol=0, atol=1e-11)
-        assert np.array_equal(a["bond_alive"][...], b["bond_alive"][...])
-        for k in ("u", "v", "p"):
-            scale = np.abs(a[k][...]).max()
-            assert np.allclose(a[k][...], b[k][...], rtol=0, atol=1e-9 * scale), k
-        # the diagnostics time series and event log are in the HDF5 file too
-        cols = [c.decode() for c in b["diagnostics_columns"][...]]
-        assert b["diagnostics"].shape == (25, len(cols)) and cols[0] == "step"
-        keep = [k for k, c in enumerate(cols) if c != "snes_residual"]  # below tolerance: noise
-        assert np.allclose(a["diagnostics"][:, keep], b["diagnostics"][:, keep], rtol=1e-8,
-                           atol=1e-12)
-        assert bytes(b["events_json"][...]).decode().startswith("[")
+    a, b = same_on_one_and_two_ranks(tmp_path, args)
+    assert a["beads"][:, 0].min() < 2.5 < a["beads"][:, 0].max()
+    # the diagnostics time series and event log are in the HDF5 file too
+    cols = [c.decode() for c in b["diagnostics_columns"]]
+    assert b["diagnostics"].shape == (25, len(cols)) and cols[0] == "step"
+    keep = [k for k, c in enumerate(cols) if c != "snes_residual"]  # below tolerance: noise
+    assert np.allclose(a["diagnostics"][:, keep], b["diagnostics"][:, keep], rtol=1e-8,
+                       atol=1e-12)
+    assert bytes(b["events_json"]).decode().startswith("[")
     d1 = (tmp_path / "one" / "diagnostics.csv").read_text().splitlines()
     d2 = (tmp_path / "two" / "diagnostics.csv").read_text().splitlines()
     assert len(d1) == len(d2) == 26

@@ -1,6 +1,5 @@
 """Several clots in one channel (clot.centers): one merged network with no bond between
 clots, each clot its own anchored fragment, validation, and a short run on 1 and 2 ranks."""
-import h5py
 import numpy as np
 import pytest
 
@@ -9,7 +8,7 @@ from clot_petsc.clot import topology
 from clot_petsc.clot.build import build_network
 from clot_petsc.clot.network import ANCHOR, BOUNDARY, INTERIOR, merge, semi_ellipse
 from clot_petsc.errors import SceneError
-from conftest import run_cli
+from conftest import run_cli, same_on_one_and_two_ranks
 
 
 @pytest.fixture(scope="module")
@@ -132,20 +131,11 @@ def test_three_clots_run_same_on_two_ranks_as_one(tmp_path):
     """The 3-clot scene: the middle clot straddles the two ranks' boundary (x = 2.5)."""
     args = ["run", "three_clots", "time.steps=12", "flow.inflow=poiseuille",
             "output.plots=false", "--quiet"]
-    p1 = run_cli(args + ["--out", tmp_path / "one"])
-    p2 = run_cli(args + ["--out", tmp_path / "two"], n=2)
-    assert p1.returncode == 0 and p2.returncode == 0, p1.stderr + p2.stderr
-    with h5py.File(tmp_path / "one" / "fields_final.h5") as a, \
-            h5py.File(tmp_path / "two" / "fields_final.h5") as b:
-        beads = a["beads"][...]
-        assert len(beads) == 3 * 363
-        assert np.allclose(beads, b["beads"][...], rtol=0, atol=1e-11)
-        assert np.array_equal(a["bond_alive"][...], b["bond_alive"][...])
-        for k in ("u", "v", "p"):
-            scale = np.abs(a[k][...]).max()
-            assert np.allclose(a[k][...], b[k][...], rtol=0, atol=1e-9 * scale), k
-        cols = [c.decode() for c in a["diagnostics_columns"][...]]
-        d = a["diagnostics"][...]
-        assert d[-1, cols.index("fragments")] == 3 and d[-1, cols.index("emboli")] == 0
-        moved = beads - build_network(sc.resolve("three_clots")["clot"]).X
-        assert np.abs(moved).max() > 0
+    a, _ = same_on_one_and_two_ranks(tmp_path, args)
+    beads = a["beads"]
+    assert len(beads) == 3 * 363
+    cols = [c.decode() for c in a["diagnostics_columns"]]
+    d = a["diagnostics"]
+    assert d[-1, cols.index("fragments")] == 3 and d[-1, cols.index("emboli")] == 0
+    moved = beads - build_network(sc.resolve("three_clots")["clot"]).X
+    assert np.abs(moved).max() > 0
