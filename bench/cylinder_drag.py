@@ -15,12 +15,13 @@ the larger the coarse-grid error.
 from __future__ import annotations
 
 import argparse
-import csv
 import time
 from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+
+from clot_petsc.io.atomic import write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -79,10 +80,7 @@ def main():
     L += [""] + notes
     out = ROOT / "docs" / "benchmarks"
     (out / "cylinder_drag.md").write_text("\n".join(L) + "\n")
-    with open(out / "cylinder_drag.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    write_csv(out / "cylinder_drag.csv", rows)
     print("\n".join(L))
 
 

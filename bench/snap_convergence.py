@@ -16,12 +16,13 @@ common time span against the finest grid.  Wall times include set-up (1 rank).
 from __future__ import annotations
 
 import argparse
-import csv
 import time
 from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+
+from clot_petsc.io.atomic import write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -145,10 +146,7 @@ def main():
         rows = [{k.replace("first_snap", "first_embolus"): v for k, v in r.items()}
                 for r in rows]
     (out / f"{name}.md").write_text(text)
-    with open(out / f"{name}.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    write_csv(out / f"{name}.csv", rows)
     print("\n".join(L))
 
 
