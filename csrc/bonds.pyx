@@ -47,6 +47,15 @@ cdef inline double _bracket(double l, double L0, double lprev, double kappa,
     return T
 
 
+cdef inline double _bond_vector(const double[:, ::1] X, const int64_t[:, ::1] bonds,
+                                Py_ssize_t k, double* rx, double* ry) noexcept nogil:
+    """r = X[j] - X[i] of bond k = (i, j) into (rx, ry); returns |r|."""
+    cdef Py_ssize_t i = bonds[k, 0], j = bonds[k, 1]
+    rx[0] = X[j, 0] - X[i, 0]
+    ry[0] = X[j, 1] - X[i, 1]
+    return sqrt(rx[0] * rx[0] + ry[0] * ry[0])
+
+
 cdef inline int _add_bond_force(const double[:, ::1] X, Py_ssize_t i, Py_ssize_t j,
                                 double L0, double lprev, double kappa, double eta_dt,
                                 bint tension_only, double scale, double[:, ::1] F,
@@ -72,29 +81,21 @@ cdef inline int _add_bond_force(const double[:, ::1] X, Py_ssize_t i, Py_ssize_t
 
 def bond_lengths(const double[:, ::1] X, const int64_t[:, ::1] bonds, double[::1] out):
     """Write |X[j] - X[i]| of every bond into ``out`` (m,)."""
-    cdef Py_ssize_t m = _check(X, bonds, out, -1), k, i, j
+    cdef Py_ssize_t m = _check(X, bonds, out, -1), k
     cdef double rx, ry
     with nogil:
         for k in range(m):
-            i = bonds[k, 0]
-            j = bonds[k, 1]
-            rx = X[j, 0] - X[i, 0]
-            ry = X[j, 1] - X[i, 1]
-            out[k] = sqrt(rx * rx + ry * ry)
+            out[k] = _bond_vector(X, bonds, k, &rx, &ry)
 
 
 def bond_stretch(const double[:, ::1] X, const int64_t[:, ::1] bonds,
                  const double[::1] L0, double[::1] out):
     """Write the stretch l / L0 of every bond (alive or not) into ``out`` (m,)."""
-    cdef Py_ssize_t m = _check(X, bonds, L0, out.shape[0]), k, i, j
+    cdef Py_ssize_t m = _check(X, bonds, L0, out.shape[0]), k
     cdef double rx, ry
     with nogil:
         for k in range(m):
-            i = bonds[k, 0]
-            j = bonds[k, 1]
-            rx = X[j, 0] - X[i, 0]
-            ry = X[j, 1] - X[i, 1]
-            out[k] = sqrt(rx * rx + ry * ry) / L0[k]
+            out[k] = _bond_vector(X, bonds, k, &rx, &ry) / L0[k]
 
 
 def bond_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
@@ -162,7 +163,7 @@ def bond_jacobian(const double[:, ::1] X, const int64_t[:, ::1] bonds,
     Dead bonds, and bonds clipped by ``tension_only``, get K = 0.  Arguments as in
     :func:`bond_forces`; raises ValueError likewise.
     """
-    cdef Py_ssize_t m = _check(X, bonds, L0, lprev.shape[0]), k, i, j
+    cdef Py_ssize_t m = _check(X, bonds, L0, lprev.shape[0]), k
     cdef Py_ssize_t bad = -1
     cdef double rx, ry, l, t, eta_dt, ex, ey, a, b
     if alive.shape[0] != m or K.shape[0] != m or K.shape[1] != 2 or K.shape[2] != 2:
@@ -182,11 +183,7 @@ def bond_jacobian(const double[:, ::1] X, const int64_t[:, ::1] bonds,
             K[k, 1, 1] = 0.0
             if not alive[k]:
                 continue
-            i = bonds[k, 0]
-            j = bonds[k, 1]
-            rx = X[j, 0] - X[i, 0]
-            ry = X[j, 1] - X[i, 1]
-            l = sqrt(rx * rx + ry * ry)
+            l = _bond_vector(X, bonds, k, &rx, &ry)
             if l == 0.0:
                 bad = k
                 break
@@ -264,7 +261,7 @@ def snap_bonds(const double[:, ::1] X, const int64_t[:, ::1] bonds, const double
     increasing order.  Same test as ``BondLaw.snap`` (stretch >= ratio), without its
     temporaries (the test runs every step).
     """
-    cdef Py_ssize_t m = _check(X, bonds, L0, alive.shape[0]), k, i, j, c = 0
+    cdef Py_ssize_t m = _check(X, bonds, L0, alive.shape[0]), k, c = 0
     cdef double rx, ry
     if snapped.shape[0] < m:
         raise ValueError("snap_bonds: snapped must hold one entry per bond")
@@ -272,11 +269,7 @@ def snap_bonds(const double[:, ::1] X, const int64_t[:, ::1] bonds, const double
         for k in range(m):
             if not alive[k]:
                 continue
-            i = bonds[k, 0]
-            j = bonds[k, 1]
-            rx = X[j, 0] - X[i, 0]
-            ry = X[j, 1] - X[i, 1]
-            if sqrt(rx * rx + ry * ry) / L0[k] >= ratio:
+            if _bond_vector(X, bonds, k, &rx, &ry) / L0[k] >= ratio:
                 alive[k] = 0
                 snapped[c] = k
                 c += 1
