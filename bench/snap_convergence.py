@@ -74,7 +74,7 @@ def main():
     for nx, ny in grids:
         r = run(nx, ny, a.max_steps, [f"clot.n_boundary={a.n_boundary}",
                                       f"clot.implicit_refresh={a.refresh}"], a.until)
-        print(f"{r['grid']}: first snap {r['first_snap_step']} ({r['first_snap_s']}) "
+        print(f"{r['grid']}: first {a.until} {r['first_snap_step']} ({r['first_snap_s']}) "
               f"max stretch {r['max_stretch']:.4f} in {r['wall_s']:.0f} s", flush=True)
         res.append(r)
     for g in filter(None, a.compare_grids.split(",")):
