@@ -42,7 +42,8 @@ def poiseuille(ny, scheme, dt, solver, T=0.5, Re=10.0):
     return wall, err
 
 
-def sim_run(scene, overrides, steps):
+def sim_run(scene, overrides, steps, until=None):
+    """Run ``steps`` steps (or, with ``until``, stop once ``until(sim)`` is true)."""
     from .. import scene as sc
     from ..simulation import Simulation
     t0 = time.perf_counter()
@@ -50,7 +51,17 @@ def sim_run(scene, overrides, steps):
                                                     "output.plots=false"]))
     for _ in range(steps):
         sim.step()
+        if until is not None and until(sim):
+            break
     return time.perf_counter() - t0, sim
+
+
+def _first(sim, embolus):
+    """Step of the clot's first snap (or first embolus), None if none yet."""
+    for e in sim.clot.events:
+        if (e["event"] == "fragment" and e["embolus"]) if embolus else e["event"] == "snap":
+            return e["step"]
+    return None
 
 
 def main(argv=None):
@@ -90,34 +101,43 @@ def main(argv=None):
     for (nx, ny, kern), (w, d) in drags.items():
         if (nx, ny) != grids[-1]:
             add("cylinder", f"{nx}x{ny} {kern}", w, abs(d - ref) / abs(ref), "rel. drag error")
-    # 3. soft thesis clot: first snap and the boundary-speed curve against the finest grid
+    # 3. soft thesis clot: first snap, first embolus and the boundary-speed curve against
+    # the finest grid; each run goes on to its first embolus (implicit_refresh 0.5: moves
+    # the first snap by <= 0.5 %, docs/benchmarks/snap_convergence.md, at a quarter of
+    # the cost)
     cgrids = ((125, 25), (250, 50)) if a.quick else ((125, 25), (250, 50), (500, 100))
-    csteps = 400 if a.quick else 3000
+    csteps = 400 if a.quick else 12000
     runs = {}
     for nx, ny in cgrids:
         nb = max(100, int(np.ceil(0.72 / (0.8 * 5.0 / nx))))
         w, sim = sim_run("thesis_re346_f1e5", [f"domain.nx={nx}", f"domain.ny={ny}",
                                                "clot.stiffness_factor=1",
-                                               f"clot.n_boundary={nb}"], csteps)
+                                               "clot.implicit_refresh=0.5",
+                                               f"clot.n_boundary={nb}"], csteps,
+                         until=lambda s: _first(s, True) is not None)
         h = sim.clot.history
-        snaps = [e["step"] for e in sim.clot.events if e["event"] == "snap"]
         runs[(nx, ny)] = (w, np.array([r["mean_boundary_speed"] for r in h]),
-                          snaps[0] if snaps else None)
-    wref, sref, snref = runs[cgrids[-1]]
-    for (nx, ny), (w, s, sn) in runs.items():
+                          _first(sim, False), _first(sim, True))
+    ref = runs[cgrids[-1]]
+    for (nx, ny), (w, s, sn, em) in runs.items():
         if (nx, ny) == cgrids[-1]:
             continue
-        add("soft clot", f"{nx}x{ny}", w, float(np.linalg.norm(s - sref) / np.linalg.norm(sref)),
+        m = min(len(s), len(ref[1]))
+        add("soft clot", f"{nx}x{ny}", w,
+            float(np.linalg.norm(s[:m] - ref[1][:m]) / np.linalg.norm(ref[1][:m])),
             "rel. L2 error of the boundary-speed curve")
-        if sn is not None and snref is not None:
-            add("soft clot", f"{nx}x{ny}", w, abs(sn - snref) / snref,
-                "rel. error of the first-snap time")
+        for k, name in ((2, "first-snap"), (3, "first-embolus")):
+            if runs[(nx, ny)][k] is not None and ref[k] is not None:
+                add("soft clot", f"{nx}x{ny}", w, abs(runs[(nx, ny)][k] - ref[k]) / ref[k],
+                    f"rel. error of the {name} time")
     write(rows, a, runs, cgrids)
-    lines = ["## Soft clot: step of the first snap", "",
-             "Not grid-converged: bench/snap_convergence.py follows it to 1000 x 200 "
-             "(snap_convergence.md).", "", "| grid | first snap (step) |", "|---|---|"]
+    lines = ["## Soft clot: steps of the first snap and the first embolus", "",
+             "Neither is grid-converged: bench/snap_convergence.py follows the first snap "
+             "to 1000 x 200 (snap_convergence.md).", "",
+             "| grid | first snap (step) | first embolus (step) |", "|---|---|---|"]
     for (nx, ny), r in runs.items():
-        lines.append(f"| {nx}x{ny} | {r[2] if r[2] is not None else f'none in {csteps} steps'} |")
+        cell = [str(v) if v is not None else f"none in {csteps} steps" for v in r[2:]]
+        lines.append(f"| {nx}x{ny} | {cell[0]} | {cell[1]} |")
     with open(ROOT / "docs" / "benchmarks" / "trade.md", "a") as f:
         f.write("\n".join(lines) + "\n")
 
