@@ -2,7 +2,8 @@
 
 Runs ``sweep`` on ``--ranks`` ranks split into ``--groups`` groups (each group runs one
 case at a time) into ``--out``, then copies ``detachment.md``, ``detachment.csv`` and
-``detachment_map.png`` into ``docs/benchmarks/`` (the Markdown file with the command, the
+``detachment_map.png`` (and the per-run ``sweep.csv`` as ``detachment_runs.csv``) into
+``docs/benchmarks/`` (the Markdown file with the command, the
 date and the wall time on top).  The default is the thesis case Re 346 / factor 1e5 with
 the factor lowered into the range where the clot can break within 10,000 steps:
 
@@ -79,6 +80,7 @@ def main(argv=None):
         docs.mkdir(parents=True, exist_ok=True)
         for name in ("detachment.csv", "detachment_map.png"):
             shutil.copy(out / name, docs / name)
+        shutil.copy(out / "sweep.csv", docs / "detachment_runs.csv")  # one row per run
         stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
         earlier = (f"; {kept} cases had finished in an earlier run of the sweep and were "
                    "kept" if kept else "")
