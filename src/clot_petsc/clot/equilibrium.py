@@ -136,6 +136,7 @@ class Equilibrium:
         self._bonds = np.ascontiguousarray(net.bonds[self.active])
         self._L0 = np.ascontiguousarray(net.L0[self.active])
         self._ones = np.ones(len(self.active), dtype=np.uint8)
+        self._Fw = np.empty((net.n_beads, 2))   # the residual's work array
         if self.N == 0:
             return
         # COO triplets of all 4 blocks x 4 entries of every active bond, shape (4, 2, 2, b)
@@ -298,10 +299,9 @@ class Equilibrium:
             return 0
         self._lprev = np.ascontiguousarray(lprev[self.active])
         self._Xw = np.array(net.X, dtype=np.float64, order="C")
-        self._Fw = np.empty_like(self._Xw)
         self._scale_act = (None if self.law.scale is None
                            else np.ascontiguousarray(self.law.scale[self.active]))
-        start = self._Xw[self.free].ravel().copy()
+        start = self._Xw[self.free].ravel()   # (fancy indexing: a copy)
         cur = start.copy()
         if (self.extrapolate and self._xprev is not None
                 and np.array_equal(self._xprev[0], self.free)):

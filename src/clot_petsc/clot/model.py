@@ -80,7 +80,8 @@ class ClotModel:
         #: fragment label of every bead at the last labelling (to tell new pieces)
         self._labels_prev = topology.fragments(network).labels
         self._frags = None
-        self._topo_version = 0   # counts rebuilds of the labels (keys the record cache)
+        self._topo_version = 0   # counts rebuilds of the labels (keys the caches below)
+        self._moving_key = self._rec_key = None  # topology keys of moving() and the record
         #: wall seconds per phase of the marker work (also PETSc log stages)
         self.timers = {}
         self._ph = phases(self.timers, "clot forces", "clot spread", "clot implicit",
@@ -137,10 +138,15 @@ class ClotModel:
             self._topology_changed = False
 
     # ---------------------------------------------------------------- helpers
+    def _topo_key(self):
+        """Changes whenever the fragments are relabelled (a snap) or an embolus leaves:
+        the key of everything cached per topology."""
+        return (self._topo_version, self.emboli_exited)
+
     def moving(self):
         """Indices of the beads that move with the fluid and spread force."""
-        key = (self._topo_version, self.emboli_exited)
-        if getattr(self, "_moving_key", None) != key:   # kinds change only with topology
+        key = self._topo_key()
+        if self._moving_key != key:   # kinds change only with the topology
             self._moving = np.flatnonzero((self.net.kind == BOUNDARY) & self.active)
             self._moving_key = key
         return self._moving
@@ -187,7 +193,7 @@ class ClotModel:
                 self._topology_changed = False
             K = self.response.K
             self.implicit.prepare(self._X0, K, dt, stepper)
-            self._F_explicit, self._K = self.response.force(F), K
+            self._F_explicit = self.response.force(F)
         else:
             F = self.law.forces(net.X, self.lprev)     # thesis: dashpot of the last step
             self._F_explicit = F[mv]
@@ -331,8 +337,8 @@ class ClotModel:
         Rebuilt when the fragment labels are new (a snap) or an embolus left; in between
         every step reuses it, so that the per-step record is a few array passes.
         """
-        key = (self._topo_version, self.emboli_exited)
-        if getattr(self, "_rec_key", None) == key:
+        key = self._topo_key()
+        if self._rec_key == key:
             return self._rec
         net = self.net
         present = np.bincount(frags.labels[self.active], minlength=frags.n) > 0
