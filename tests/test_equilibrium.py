@@ -185,8 +185,8 @@ def test_extrapolated_first_guess_saves_newton_iterations():
 
 
 def test_large_interiors_factorised_by_mumps(monkeypatch):
-    # above MUMPS_FROM unknowns the Jacobian goes to MUMPS (when PETSc has it); the
-    # equilibrium is the one of the built-in LU
+    # above MUMPS_FROM unknowns the Jacobian goes to MUMPS's symmetric LDL^T (when PETSc
+    # has it); the equilibrium is the one of the built-in LU
     from petsc4py import PETSc
     import clot_petsc.clot.equilibrium as E
     if not PETSc.Sys.hasExternalPackage("mumps"):
@@ -201,6 +201,38 @@ def test_large_interiors_factorised_by_mumps(monkeypatch):
         net.X[net.kind == BOUNDARY, 0] += 0.01 * net.X[net.kind == BOUNDARY, 1]
         eq.solve(lprev)
         assert eq.residual_norm <= eq.tolerance
-        out[limit] = (eq.snes.getKSP().getPC().getFactorSolverType(), net.X.copy())
-    assert out[1][0] == "mumps" and out[10 ** 9][0] != "mumps"
-    np.testing.assert_allclose(out[1][1], out[10 ** 9][1], atol=1e-12)
+        pc = eq.snes.getKSP().getPC()
+        out[limit] = (pc.getType(), pc.getFactorSolverType(), net.X.copy())
+    assert out[1][:2] == ("cholesky", "mumps") and out[10 ** 9][1] != "mumps"
+    np.testing.assert_allclose(out[1][2], out[10 ** 9][2], atol=1e-12)
+
+
+def test_mumps_ldlt_solves_an_indefinite_jacobian(monkeypatch):
+    # a stable equilibrium has a definite dR/dx, but Newton's iterates on the way need
+    # not: squeezed to half its width, the clot's compressed springs (no dashpot) make
+    # the Jacobian indefinite, and the symmetric factorisation must still solve with it
+    from petsc4py import PETSc
+    import clot_petsc.clot.equilibrium as E
+    if not PETSc.Sys.hasExternalPackage("mumps"):
+        pytest.skip("PETSc without MUMPS")
+    monkeypatch.setattr(E, "MUMPS_FROM", 1)
+    net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
+    law = BondLaw(net, kappa=3.4, eta=0.0, dt=1e-3)
+    eq = Equilibrium(law)
+    eq.solve(law.lengths())                          # builds the solver
+    X = net.X.copy()
+    X[:, 0] = 1.0 + 0.5 * (X[:, 0] - 1.0)
+    eq._assemble(X, law.lengths()[eq.active], eq.J, eq.J)   # (active bonds only)
+    indptr, indices, data = eq.J.getValuesCSR()
+    A = np.zeros((eq.N, eq.N))
+    A[np.repeat(np.arange(eq.N), np.diff(indptr)), indices] = data
+    ev = np.linalg.eigvalsh(A)
+    assert ev.min() < 0 < ev.max()
+    ksp = eq.snes.getKSP()
+    ksp.setOperators(eq.J)
+    b, y = eq.J.createVecs()
+    b.setArray(np.linspace(-1.0, 1.0, eq.N))
+    ksp.solve(b, y)
+    assert ksp.getPC().getType() == "cholesky"
+    r = A @ y.getArray() - b.getArray()
+    assert np.linalg.norm(r) <= 1e-10 * np.linalg.norm(b.getArray())

@@ -120,7 +120,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "interpolation": _choice("delta", "bilinear",
                                  doc="marker velocity: delta (adjoint of spreading) or "
                                      "bilinear (thesis; explicit coupling only)"),
-        "jacobian_lag": Key(int, 10, "an integer >= 1", lambda v: v >= 1,
+        "jacobian_lag": Key(int, 30, "an integer >= 1", lambda v: v >= 1,
                             "Newton iterations a factorised Jacobian of the interior "
                             "equilibrium is reused for (1: fresh every iteration)"),
         "coupling": _choice("implicit", "explicit",

@@ -5,7 +5,7 @@ fsolve.  Here all interior beads are the unknowns of one nonlinear system R(x) =
 R is the net bond force on each interior bead (boundary beads and anchors held where
 they are), solved by Newton's method with a backtracking line search and the analytic
 Jacobian (2x2 blocks per bond from ``clot_petsc._bonds``).  dR/dx is symmetric; the
-default linear solve is a direct LU (``preonly`` + ``lu``; MUMPS from ``MUMPS_FROM``
+default linear solve is a direct LU (``preonly`` + ``lu``; MUMPS LDL^T from ``MUMPS_FROM``
 unknowns), the robust choice for the possibly indefinite systems that compressed bonds
 produce.
 
@@ -178,8 +178,15 @@ class Equilibrium:
             # PETSc's own LU factorised the 1.6e5-unknown interior of a 1e5-bead clot in
             # 44 s, MUMPS in 2.4 s (docs/benchmarks/large.md); on the 13,200 unknowns of
             # the 7.5k-bead clot of bench/scaling.py the solve averaged 33 ms a step with
-            # the built-in LU, 19 ms with MUMPS; small systems (the thesis clot: 526) stay
-            # with the built-in LU, which has less overhead
+            # the built-in LU, 19 ms with MUMPS LU.  dR/dx is symmetric, so MUMPS
+            # factorises it as LDL^T (PCCHOLESKY on an AIJ matrix is MUMPS's symmetric-
+            # indefinite mode, 2x2 pivots: Newton's iterates can make the matrix
+            # indefinite, tested): half the factor's storage; its time per factorisation
+            # and solve measured within the noise of MUMPS's LU on this machine
+            # (docs/benchmarks/equilibrium.md).  Small systems (the thesis clot: 526
+            # unknowns) stay with the built-in LU, which has less overhead.
+            self.J.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+            ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
             ksp.getPC().setFactorSolverType("mumps")
         snes.setFunction(self._residual, self.r)
         snes.setJacobian(self._jacobian, self.J, self.J)
