@@ -236,3 +236,43 @@ def test_mumps_ldlt_solves_an_indefinite_jacobian(monkeypatch):
     assert ksp.getPC().getType() == "cholesky"
     r = A @ y.getArray() - b.getArray()
     assert np.linalg.norm(r) <= 1e-10 * np.linalg.norm(b.getArray())
+
+
+def test_snap_through_takes_one_overdamped_step(options):
+    # A static solve that cannot converge (here: 8 Newton iterations allowed for a large
+    # shear that needs 23) is no longer an error while a drag helps: the interior takes
+    # one backward-Euler step of overdamped motion, F(x) = (zeta/dt)(x - x0), with the
+    # least drag of SNAP_THROUGH_DRAG that converges; the static residual drops on the way
+    import clot_petsc.clot.equilibrium as E
+    options("clot_snes_max_it", 8)
+    net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
+    law = BondLaw(net, kappa=3.4, eta=96.0, dt=1e-3)
+    eq = Equilibrium(law, lag=1)
+    lprev = law.lengths()
+    net.X[net.kind == BOUNDARY, 0] += 0.4 * net.X[net.kind == BOUNDARY, 1]
+    free = net.kind == INTERIOR
+    x0 = net.X[free].copy()
+    static0 = np.linalg.norm(law.forces(None, lprev)[free])
+    eq.solve(lprev, step=7)
+    s = eq.snap_through
+    assert s in E.SNAP_THROUGH_DRAG and s > E.SNAP_THROUGH_DRAG[0]
+    F = law.forces(None, lprev)[free]
+    drag = s * law.stiffness * (net.X[free] - x0)
+    assert np.linalg.norm(F - drag) <= eq.tolerance              # the overdamped step
+    assert np.linalg.norm(F) < 0.5 * static0                     # moved towards balance
+    # and with the iterations it needs, the same state solves statically again
+    options("clot_snes_max_it", 50)
+    eq.destroy()
+    eq.solve(lprev, step=8)
+    assert eq.snap_through is None and eq.residual_norm <= eq.tolerance
+
+
+def test_snap_through_that_fails_is_an_error(options):
+    options("clot_snes_max_it", 0)      # nothing can converge: still a clear error
+    net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
+    law = BondLaw(net, kappa=3.4, eta=96.0, dt=1e-3)
+    eq = Equilibrium(law, lag=1)
+    lprev = law.lengths()
+    net.X[net.kind == BOUNDARY, 0] += 0.2 * net.X[net.kind == BOUNDARY, 1]
+    with pytest.raises(SimulationError, match="step 3.*DIVERGED"):
+        eq.solve(lprev, step=3)

@@ -30,6 +30,17 @@ Design decisions
   that mode the Jacobian is shifted by -SLACK_SHIFT (kappa + eta/dt) I: the slack bead's
   Newton step is then zero (its force is zero) and it stays where it is, while the
   shift's effect on the other beads is a relative 1e-10 per iteration.
+* **Snap-through.**  Past a limit point of the network (a stretched, softening clot:
+  the Jacobian's smallest eigenvalue goes to zero) no static equilibrium exists near the
+  last one, and Newton fails with a fresh Jacobian too.  A real clot then moves
+  dynamically until it finds a new equilibrium (or bonds snap).  The quasi-static model
+  has no bead inertia or drag, so the rule here gives the interior beads a drag for this
+  one step only: one backward-Euler step of overdamped motion, F(x) = (zeta/dt)(x - x0),
+  with zeta/dt = s (kappa + eta/dt) for the smallest s in ``SNAP_THROUGH_DRAG`` that
+  converges.  The drag makes the Jacobian definite, so the step exists; the next step
+  solves the static problem again from where the beads got to.  Every such step is
+  reported (``snap_through`` with the s used) and appears in the event log; a drag of 1
+  that still fails is an error as before.
 * **Options.**  Prefix ``clot_``; the defaults (newtonls + bt, rtol 1e-10, stol 1e-14,
   max_it 50, preonly + lu) are set first and ``setFromOptions`` is called after, so
   ``-clot_snes_rtol``, ``-clot_snes_monitor``, ``-clot_pc_type`` ... override them.  ``atol`` is scaled by a typical bond force, (kappa + eta/dt) median(L0),
@@ -50,6 +61,9 @@ ATOL_SCALED = 1e-12
 MUMPS_FROM = 5000
 #: Diagonal shift of the tension-only Jacobian, relative to kappa + eta/dt (see below).
 SLACK_SHIFT = 1e-10
+#: Drag coefficients (zeta / dt relative to kappa + eta/dt) tried in turn when no static
+#: equilibrium is found (a snap-through: see the module docstring).
+SNAP_THROUGH_DRAG = (1e-4, 1e-3, 1e-2, 1e-1, 1.0)
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items()
             if not k.startswith("_") and isinstance(v, int)}
@@ -104,6 +118,11 @@ class Equilibrium:
         #: start Newton from the linear extrapolation of the last two solutions
         self.extrapolate = True
         self._xprev = None   # (free beads, their solution before last, last solution)
+        #: zeta/dt of the overdamped step of a snap-through (0: the static problem)
+        self._drag = 0.0
+        self._x0 = None
+        #: s of the last solve's snap-through step (None: it found a static equilibrium)
+        self.snap_through = None
         self.network = law.network
         self.prefix = prefix
         self.snes = None
@@ -244,6 +263,10 @@ class Equilibrium:
         _bonds.interior_residual(x.getArray(readonly=True), f.getArray(), self._Xw,
                                  self.free, self._bonds, self._L0, self._lprev, law.kappa,
                                  law.eta, law.dt, law.tension_only, self._Fw, self._scale_act)
+        if self._drag:
+            # overdamped step of a snap-through: F(x) - (zeta/dt) (x - x0)
+            fa = f.getArray()
+            fa -= self._drag * (x.getArray(readonly=True) - self._x0)
         f.stateIncrease()  # written through the array view: drop any cached norm
 
     def _jacobian(self, snes, x, J, P):
@@ -267,6 +290,8 @@ class Equilibrium:
         data = np.bincount(self._pos, weights=vals[self._mask], minlength=self._nnz)
         if law.tension_only:
             data[self._diag] -= SLACK_SHIFT * law.stiffness
+        if self._drag:
+            data[self._diag] -= self._drag
         P.setValuesCSR(self._indptr, self._indices, data)
         P.assemble()
         if J != P:
@@ -329,6 +354,9 @@ class Equilibrium:
                     self.snes.solve(None, self.x)
                 finally:
                     self.lag = lag
+            self.snap_through = None
+            if self.snes.getConvergedReason() < 0:
+                self._snap_through(cur)
         except (ValueError, PETSc.Error) as exc:
             raise SimulationError(f"clot equilibrium failed at step {step}: {exc}") from exc
         reason = self.snes.getConvergedReason()
@@ -345,9 +373,30 @@ class Equilibrium:
                 f"(atol {self.atol:.3e}, {len(self.free)} interior beads)")
         sol = self.x.getArray(readonly=True).copy()
         net.X[self.free] = sol.reshape(-1, 2)
-        # (free beads, the solution before last, the last solution)
+        # (free beads, the solution before last, the last solution); after a snap-through
+        # the motion is no smooth continuation: extrapolate again from the next solutions
         last = self._xprev
         self._xprev = ((self.free.copy(), last[2], sol)
                        if last is not None and np.array_equal(last[0], self.free)
-                       else (self.free.copy(), sol, sol))
+                       and self.snap_through is None else (self.free.copy(), sol, sol))
         return self.iterations
+
+    def _snap_through(self, x0):
+        """No static equilibrium near x0: one overdamped step, the least drag that works.
+
+        Full Newton (fresh Jacobian) from x0 for each drag of ``SNAP_THROUGH_DRAG`` in
+        turn; stops at the first that converges (``self.snap_through`` = its s).  The
+        Jacobian factorised with the drag is not kept for the next (static) step.
+        """
+        lag, self.lag = self.lag, 1
+        try:
+            for s in SNAP_THROUGH_DRAG:
+                self._drag, self._x0, self._jac_at = s * self.law.stiffness, x0, None
+                self._Xw[self.free] = x0.reshape(-1, 2)
+                self.x.setArray(x0)
+                self.snes.solve(None, self.x)
+                if self.snes.getConvergedReason() > 0:
+                    self.snap_through = s
+                    break
+        finally:
+            self.lag, self._drag, self._x0, self._jac_at = lag, 0.0, None, None

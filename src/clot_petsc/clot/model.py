@@ -247,6 +247,9 @@ class ClotModel:
         net.X[mv] = X1
         with self._ph["clot equilibrium"]:
             self.equilibrium.solve(self._l_now, step=step)
+        if self.equilibrium.snap_through is not None:
+            # no static equilibrium: the interior took one overdamped step (equilibrium.py)
+            self._event(step, stepper.t, "snap_through", drag=self.equilibrium.snap_through)
         self.lprev = self._l_now
         with self._ph["clot topology"]:
             self._topology(stepper, step, X1)
