@@ -320,6 +320,7 @@ class Equilibrium:
             If SNES does not converge (the message names the reason and the step).
         """
         net = self.network
+        self.snap_through = None
         lprev = np.asarray(lprev, dtype=np.float64)
         if lprev.shape != (net.n_bonds,):
             raise ValueError(f"equilibrium: lprev must have shape ({net.n_bonds},)")
@@ -354,7 +355,6 @@ class Equilibrium:
                     self.snes.solve(None, self.x)
                 finally:
                     self.lag = lag
-            self.snap_through = None
             if self.snes.getConvergedReason() < 0:
                 self._snap_through(cur)
         except (ValueError, PETSc.Error) as exc:
