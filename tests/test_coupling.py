@@ -42,6 +42,21 @@ def test_implicit_coupling_stable_at_thesis_stiffness():
     assert speeds[-1] <= 1.1 * speeds[len(speeds) // 2]
 
 
+def test_end_of_step_marker_velocity_is_the_interpolated_velocity():
+    """Backward Euler's consistency: the U the implicit force used (dense mode: z - N C U)
+    is the velocity J u^{n+1} interpolated from the corrected field, at every step; also
+    after the mobility N was rebuilt."""
+    sim = clot_sim("flow.inflow=poiseuille", "clot.implicit_refresh=0.001")
+    imp = sim.clot.implicit
+    for _ in range(8):
+        sim.step()
+        assert imp.mode == "dense"
+        measured = imp.interpolate(sim.stepper.u, sim.stepper.v).reshape(-1, 2)
+        U = sim.clot._U_end
+        assert np.abs(U - measured).max() <= 1e-10 * np.abs(measured).max()
+    assert imp.rebuilds > 2
+
+
 def test_snes_residual_below_tolerance_every_step():
     sim = run_steps(clot_sim("flow.inflow=poiseuille"), 30)
     for r in sim.clot.history:

@@ -59,8 +59,10 @@ def test_slurm_script_runs_and_continues_after_requeue(tmp_path):
     (bindir / "srun").chmod(0o755)
     env = dict(os.environ, PATH=f"{bindir}:{os.environ['PATH']}")
     # a first attempt that was stopped (as by the scheduler's SIGTERM) after 11 steps
+    # (on the job's 2 ranks: a requeued job continues bit for bit on the same rank count;
+    # across rank counts results agree to solver tolerance only)
     p = run_cli(["run", "clot_quick", "time.steps=30", "output.plots=false", "--out", out,
-                 "--stop-after", "11", "--quiet"])
+                 "--stop-after", "11", "--quiet"], n=2)
     assert p.returncode == 143 and (out / "checkpoint.h5").exists()
     p = subprocess.run(["bash", str(script)], env=env, capture_output=True, text=True,
                        cwd=tmp_path, timeout=300)

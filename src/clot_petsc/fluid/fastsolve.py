@@ -16,16 +16,38 @@ v (node)       Dirichlet / Dirichlet DST-I / DST-I        k + 1, ny - 1 unknowns
 tridiagonal system in x, factored once and solved by the Cython Thomas kernel.  Cost per
 solve: O(nx ny log ny), about 20x cheaper than CG + BoomerAMG (PETSC-NOTES.md).
 
-Parallel: the grid must be split along x only (the default).  Each rank transforms its
-full columns, an all-to-all transposes so that each rank holds whole x-lines of a subset
-of modes, the tridiagonal solves run locally, and a second all-to-all transposes back.
+Parallel: the grid must be split along x only (the default), so that every rank holds
+full columns and transforms them locally.  The tridiagonal systems in x then span the
+ranks; two ways to solve them (``parallel``):
+
+``'partition'`` (the default up to ``PARTITION_MAX_RANKS`` ranks).  The partition
+(spike) method, transpose-free: rank r solves its own block A_r of every mode's system,
+y = A_r^{-1} b_r, and its solution is x_r = y - v x_{left} - w x_{right}, where the spikes
+v = A_r^{-1} (l e_1), w = A_r^{-1} (u e_m) carry the couplings l, u to the neighbouring
+ranks' unknowns x_left (the left rank's last) and x_right (the right rank's first).  The
+first and last unknown of every rank obey a reduced system of 2P unknowns per mode whose
+right-hand side is the y's ends.  The operators never change, so the spikes and the rows
+of the reduced system's inverse that a rank needs are computed once.  Per solve: the
+local Thomas sweeps, one ``Allgather`` of 2 numbers per mode and rank, a (2, 2P) product
+per mode and one fused correction pass.  It is exact (a direct solve; it differs from the
+serial one by round-off only).
+``'transpose'``: an all-to-all transposes so that each rank holds whole x-lines of a
+subset of modes, the solves run locally, and a second all-to-all transposes back.  It
+moves the whole field twice per solve: on 2 ranks of this machine its Alltoallv and
+packing were 0.2 ms of a 250 x 50 step and 8 ms of a 2000 x 400 one
+(docs/benchmarks/scaling.md).  Kept for rank counts beyond ``PARTITION_MAX_RANKS`` (the
+reduced system's inverse rows grow as P per mode).
 """
 from __future__ import annotations
 
 import numpy as np
 import scipy.fft as sfft
 
-from .._tridiag import factor, solve as tri_solve
+from .._tridiag import factor, solve as tri_solve, spike_correct
+
+#: the partition solve is used up to this many ranks (its reduced-system rows grow as P)
+PARTITION_MAX_RANKS = 64
+PARALLEL = ("auto", "partition", "transpose")
 
 _TRANSFORMS = {
     ("N_cell", "N_cell"): (lambda a: sfft.dct(a, 2, axis=0, norm="ortho"),
@@ -56,10 +78,13 @@ class FastTransformPC:
         The operator the KSP's matrix was assembled from (same closures, weights, dummy).
     """
 
-    def __init__(self, grid, op):
+    def __init__(self, grid, op, parallel="auto"):
         why = supports(grid, op)
         if why:
             raise ValueError(why)
+        if parallel not in PARALLEL:
+            raise ValueError(f"fast solver: parallel must be one of {PARALLEL}, not "
+                             f"{parallel!r}")
         # keep no PETSc object here: a PCPYTHON context that holds one is released after
         # PETSc has finalised at exit, which crashes; plain shapes and arrays are safe
         self._owned_shape, self._ny_total = grid.owned.shape, grid.ny
@@ -69,19 +94,28 @@ class FastTransformPC:
         kk = np.arange(ny) + shift
         denom = 2 * ny if shift == 0 or op.ybc[0] == "D_cell" else 2 * (ny + 1)
         lam = -4.0 * np.sin(np.pi * kk / denom) ** 2 / hy ** 2
-        # this rank's share of the modes for the x-solves
         comm = grid.comm.tompi4py()
         self._mpi = comm if comm.Get_size() > 1 else None
         P, r = comm.Get_size(), comm.Get_rank()
+        lx_, dx_, ux_ = op.x_part()
+        w = op.row_weight
+        if parallel == "auto":
+            # (every rank has at least 3 columns -- MACGrid's rule -- so each block has a
+            # distinct first and last unknown, as the reduced system needs)
+            parallel = "partition" if P <= PARTITION_MAX_RANKS else "transpose"
+        #: how the x-systems are solved across ranks ('serial' on one rank)
+        self.parallel = "serial" if P == 1 else parallel
+        if self.parallel == "partition":
+            self._setup_partition(grid, op, lam, lx_, dx_, ux_, w, comm)
+            return
+        # this rank's share of the modes for the x-solves
         counts = [ny // P + (1 if q < ny % P else 0) for q in range(P)]
         self._kstart = np.concatenate([[0], np.cumsum(counts)]).astype(int)
         k0, k1 = self._kstart[r], self._kstart[r + 1]
         self._xr = grid.comm.tompi4py().allgather((grid.owned.xs, grid.owned.xe))
-        lx_, dx_, ux_ = op.x_part()
-        w = op.row_weight
         m = k1 - k0
-        lower = np.ascontiguousarray(np.broadcast_to(w * op.beta_x * lx_, (m, op.nx)))
-        upper = np.ascontiguousarray(np.broadcast_to(w * op.beta_x * ux_, (m, op.nx)))
+        lower = np.array(np.broadcast_to(w * op.beta_x * lx_, (m, op.nx)), order="C")
+        upper = np.array(np.broadcast_to(w * op.beta_x * ux_, (m, op.nx)), order="C")
         diag = np.ascontiguousarray(
             w[None, :] * (op.alpha + op.beta_x * dx_[None, :] + op.beta_y * lam[k0:k1, None]))
         factor(lower, diag, upper)
@@ -98,11 +132,75 @@ class FastTransformPC:
         out = y.getArray().reshape(self._owned_shape)
         ny = op.n_y
         bhat = np.ascontiguousarray(self._fwd(b[:ny]))
-        lines = self._to_lines(bhat)
-        tri_solve(self._lower, self._ipiv, self._cp, lines)
-        out[:ny] = self._inv(self._from_lines(lines, bhat.shape))
+        if self.parallel == "partition":
+            out[:ny] = self._inv(self._partition_solve(bhat))
+        else:
+            lines = self._to_lines(bhat)
+            tri_solve(self._lower, self._ipiv, self._cp, lines)
+            out[:ny] = self._inv(self._from_lines(lines, bhat.shape))
         if ny < self._ny_total:  # dummy rows: identity scaled by the dummy diagonal
             out[ny:] = b[ny:] / op.dummy_diag if op.dummy_diag else 0.0
+
+    # partition (spike) solve ----------------------------------------------------------
+    def _setup_partition(self, grid, op, lam, lx_, dx_, ux_, w, comm):
+        """Factor this rank's blocks, compute the spikes and the reduced system's rows."""
+        P, r = comm.Get_size(), comm.Get_rank()
+        xs, xe = grid.owned.xs, grid.owned.xe
+        ny = op.n_y
+        cols = slice(xs, xe)
+        lower = np.array(np.broadcast_to((w * op.beta_x * lx_)[cols], (ny, xe - xs)), order="C")
+        upper = np.array(np.broadcast_to((w * op.beta_x * ux_)[cols], (ny, xe - xs)), order="C")
+        diag = np.ascontiguousarray(
+            (w * (op.alpha + op.beta_x * dx_))[None, cols] + (w * op.beta_y)[None, cols]
+            * lam[:, None])
+        # the couplings to the neighbours' unknowns: the block's first row's sub-diagonal
+        # and its last row's super-diagonal (the Thomas sweeps never read these two)
+        self._has_left, self._has_right = r > 0, r < P - 1
+        cl, cu = lower[:, 0].copy(), upper[:, -1].copy()
+        factor(lower, diag, upper)
+        self._lower, self._ipiv, self._cp = lower, diag, upper
+        m = xe - xs
+        v = np.zeros((ny, m))
+        wsp = np.zeros((ny, m))
+        if self._has_left:
+            v[:, 0] = cl
+            tri_solve(lower, diag, upper, v)
+        if self._has_right:
+            wsp[:, -1] = cu
+            tri_solve(lower, diag, upper, wsp)
+        self._v, self._w = v, wsp
+        # reduced system per mode in z = (a_0, b_0, ..., a_{P-1}, b_{P-1}), a_q / b_q the
+        # first / last unknown of rank q:  a_q + v_q[0] b_{q-1} + w_q[0] a_{q+1} = y_q[0],
+        # b_q + v_q[-1] b_{q-1} + w_q[-1] a_{q+1} = y_q[-1]
+        ends = np.stack([v[:, 0], v[:, -1], wsp[:, 0], wsp[:, -1]])      # (4, ny)
+        allends = np.empty((P, 4, ny))
+        comm.Allgather(np.ascontiguousarray(ends), allends)
+        M = np.zeros((ny, 2 * P, 2 * P))
+        for q in range(P):
+            a, b = 2 * q, 2 * q + 1
+            M[:, a, a] = M[:, b, b] = 1.0
+            if q > 0:
+                M[:, a, 2 * q - 1] = allends[q, 0]
+                M[:, b, 2 * q - 1] = allends[q, 1]
+            if q < P - 1:
+                M[:, a, 2 * q + 2] = allends[q, 2]
+                M[:, b, 2 * q + 2] = allends[q, 3]
+        Minv = np.linalg.inv(M)
+        # this rank needs the left rank's last unknown and the right rank's first only
+        need = [2 * r - 1 if self._has_left else 0, 2 * r + 2 if self._has_right else 0]
+        self._rows = np.ascontiguousarray(Minv[:, need, :])            # (ny, 2, 2P)
+        self._ends_recv = np.empty((P, ny, 2))
+        self._P = P
+
+    def _partition_solve(self, bhat):
+        """Solve every mode's x-system for this rank's columns ``bhat`` (ny, xm), in place."""
+        tri_solve(self._lower, self._ipiv, self._cp, bhat)
+        ends = np.ascontiguousarray(bhat[:, ::bhat.shape[1] - 1])      # (ny, 2): y[0], y[-1]
+        self._mpi.Allgather(ends, self._ends_recv)
+        g = self._ends_recv.transpose(1, 0, 2).reshape(bhat.shape[0], 2 * self._P)
+        lr = np.einsum("kij,kj->ik", self._rows, g)                      # (2, ny)
+        spike_correct(bhat, self._v, lr[0], self._w, lr[1], self._has_left, self._has_right)
+        return bhat
 
     # transposes ---------------------------------------------------------------------
     def _to_lines(self, bhat):

@@ -417,7 +417,8 @@ class ImplicitForce:
         Returns
         -------
         U : (n, 2)
-            The marker velocities J u^{n+1} (after the correction, measured).
+            The marker velocities J u^{n+1} after the correction (dense mode: as
+            z - N C U, equal to interpolating u^{n+1} to round-off).
         """
         if self.n == 0:
             return np.zeros((0, 2))
@@ -434,4 +435,9 @@ class ImplicitForce:
             stepper.project_increment(self._du, self._dv)
         u.axpy(1.0, self._du)
         v.axpy(1.0, self._dv)
+        if self.mode == "dense":
+            # J u^{n+1} = J u_p - J P J^T C U = z - N C U: N was built with this J and
+            # this (exact) projection, so this equals interpolating u^{n+1} to round-off,
+            # without the interpolation's grid pass and its sum over ranks
+            return (z - self.N @ self.CU).reshape(-1, 2)
         return self.interpolate(u, v).reshape(-1, 2)
