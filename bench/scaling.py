@@ -25,6 +25,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 WARM, STEPS = 3, 20
+#: interleaved repeats of the 1- and 2-rank runs (the 4-rank and weak runs: once)
+REPEATS = 3
 
 
 def overrides(nx, ny):
@@ -86,28 +88,49 @@ def main():
     tmp.mkdir(parents=True, exist_ok=True)
     rows = []
     configs = [(1000, 200, 1), (1000, 200, 2), (1000, 200, 4), (2000, 400, 1), (2000, 400, 2),
-               (2000, 400, 4), (1414, 283, 2)]  # the last: weak scaling partner of 1000x200/1
+               (2000, 400, 4), (1440, 288, 2)]
+    # the last: weak-scaling partner of 1000x200 on 1 rank (207,360 cells per rank against
+    # 200,000: square cells and an FFT-friendly ny; 1414x283 had a prime ny = 283, whose
+    # transforms pocketfft does by Bluestein's algorithm, 7x slower per point)
+    # this VM's speed drifts by up to 2x from minute to minute: the 1- and 2-rank runs
+    # are repeated REPEATS times, interleaved (1, 2, 1, 2, ...), and each repeat's speedup
+    # is its own 1-rank time over its own 2-rank time; the table shows medians
+    reps = {}
+    for rep in range(REPEATS):
+        for nx, ny, P in configs:
+            if rep and P not in (1, 2) or rep and (nx, ny) == (1440, 288):
+                continue
+            r = run(nx, ny, P, tmp)
+            reps.setdefault((nx, ny, P), []).append(r)
+            print(rep, {k: v for k, v in r.items() if k != "X"}, flush=True)
     res = {}
-    for nx, ny, P in configs:
-        r = run(nx, ny, P, tmp)
-        res[(nx, ny, P)] = r
-        print({k: v for k, v in r.items() if k != "X"}, flush=True)
+    for key, rs in reps.items():
+        r = dict(rs[len(rs) // 2])   # phases and X of one repeat; times: medians
+        r["median_ms"] = float(np.median([x["median_ms"] for x in rs]))
+        r["all_ms"] = [x["median_ms"] for x in rs]
+        res[key] = r
+    speedups = {(nx, ny): [a["median_ms"] / b["median_ms"] for a, b in
+                           zip(reps[(nx, ny, 1)], reps[(nx, ny, 2)])]
+                for nx, ny in ((1000, 200), (2000, 400))}
     for (nx, ny, P), r in res.items():
         base = res[(nx, ny, 1)] if (nx, ny, 1) in res else None
         diff = float(np.abs(r["X"] - base["X"]).max()) if base else float("nan")
-        sp = base["median_ms"] / r["median_ms"] if base else float("nan")
+        sp = (float(np.median(speedups[(nx, ny)])) if P == 2 and (nx, ny) in speedups else
+              base["median_ms"] / r["median_ms"] if base else float("nan"))
         ph = r["phases"]
         fluid = sum(ph.get(k, 0) for k in ("advection", "velocity solve", "pressure solve",
                                            "correction"))
         rows.append(dict(cells=f"{nx}x{ny}", ranks=P, cells_per_rank=nx * ny // P,
                          beads=r["beads"], boundary=r["boundary"],
-                         median_ms=round(r["median_ms"], 2), speedup=round(sp, 2),
+                         median_ms=round(r["median_ms"], 2),
+                         runs_ms=" / ".join(f"{x:.1f}" for x in r["all_ms"]),
+                         speedup=round(sp, 2),
                          efficiency=round(sp / P, 2) if base else "",
                          fluid_ms=round(fluid, 2), marker_ms=round(sum(
                              v for k, v in ph.items() if k.startswith("clot")), 2),
                          setup_and_warmup_s=round(r["warm_s"], 1),
                          max_bead_diff_vs_1rank=diff))
-    weak = res[(1414, 283, 2)]["median_ms"] / res[(1000, 200, 1)]["median_ms"]
+    weak = res[(1440, 288, 2)]["median_ms"] / res[(1000, 200, 1)]["median_ms"]
     with open(ROOT / "docs" / "benchmarks" / "scaling.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
@@ -119,12 +142,19 @@ def main():
          f"({cpu}, 2 cores; 4 ranks are oversubscribed: correctness only).  Thesis scene, "
          f"boundary beads half a cell apart, developed inflow; median of {STEPS} steps after "
          f"{WARM} warm-up steps (which build the marker mobility N: one pressure solve per "
-         "boundary-bead component).", "",
+         f"boundary-bead component).  The 1- and 2-rank runs were made {REPEATS} times, "
+         "interleaved: `runs_ms` lists each run's median step, `median_ms` is their median, "
+         "and the 2-rank `speedup` is the median of the runs' own speedups (each 2-rank run "
+         "against the 1-rank run just before it).", "",
          "| " + " | ".join(rows[0]) + " |", "|" + "---|" * len(rows[0])]
     for r in rows:
         L.append("| " + " | ".join(f"{v:.3g}" if isinstance(v, float) else str(v)
                                    for v in r.values()) + " |")
-    L += ["", f"Weak scaling (cells per rank fixed at 200,000): 1414x283 on 2 ranks takes "
+    for (nx, ny), sps in speedups.items():
+        L.append(f"- {nx}x{ny}, 2 vs 1 rank, each repeat: "
+                 + ", ".join(f"{x:.2f}x" for x in sps))
+    L += ["", f"Weak scaling (cells per rank about fixed: 207,360 against 200,000): 1440x288 on 2 "
+          f"ranks takes "
           f"{weak:.2f}x the time of 1000x200 on 1 rank (ideal 1.00)."]
     big = res[(2000, 400, 1)]
     ph = {k: v for k, v in big["phases"].items() if k.startswith("clot")}

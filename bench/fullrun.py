@@ -1,0 +1,125 @@
+"""The whole thesis case on 2 ranks (issue 3): wall time and per-phase profile.
+
+Runs the default scene (thesis case: Re 346, factor 1e5, 250x50, dt 1e-3) for 10,000
+steps on 2 ranks exactly as a user does (`python -m clot_petsc run`, no plots), REPEATS
+times for the wall time, then once more under PETSc's ``-log_view`` for the per-phase
+(log stage) profile, whose own overhead makes that run slower.  Writes
+docs/benchmarks/fullrun.md and the raw log to docs/benchmarks/fullrun_logview_2ranks.txt.
+
+    .venv/bin/python bench/fullrun.py            # ~2 min on 2 cores
+    .venv/bin/python bench/fullrun.py --steps 2000 --repeats 1   # a quick look
+
+Marker work = the 'clot ...' stages (forces, spreading, the implicit marker-space solve,
+interior equilibrium, topology and diagnostics); fluid step = advection, velocity
+solves, pressure solve, correction.  The implicit coupling's extra projection
+('ib projection', a pressure solve that the coupling adds to the flow) is listed apart.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+FLUID = ("advection", "velocity solve", "pressure solve", "correction")
+STAGE = re.compile(r"^\s*\d+:\s+(.+?):\s+([0-9.]+e[+-]\d+)\s+([0-9.]+)%")
+
+
+def run_once(steps, out, logview=None):
+    """One CLI run on 2 ranks; (process wall seconds, loop wall seconds)."""
+    env = dict(os.environ)
+    if logview:
+        env["PETSC_OPTIONS"] = (env.get("PETSC_OPTIONS", "") + f" -log_view :{logview}")
+    cmd = [str(ROOT / "run" / "mpiexec"), "-n", "2", sys.executable, "-m", "clot_petsc",
+           "run", f"time.steps={steps}", "output.plots=false", "output.progress=0",
+           "--out", str(out), "--quiet"]
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=env)
+    wall = time.perf_counter() - t0
+    if p.returncode:
+        raise SystemExit(f"run failed ({p.returncode}): {p.stderr[-2000:]}")
+    summary = json.loads((Path(out) / "summary.json").read_text())
+    return wall, summary["wall_seconds"]
+
+
+def stages(logfile):
+    """{stage name: seconds (average over ranks)} from a -log_view file."""
+    out, on = {}, False
+    for line in Path(logfile).read_text().splitlines():
+        if line.startswith("Summary of Stages"):
+            on = True
+            continue
+        if on:
+            m = STAGE.match(line)
+            if m:
+                out[m.group(1).strip()] = float(m.group(2))
+            elif out and not line.strip():
+                break
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=10000)
+    ap.add_argument("--repeats", type=int, default=3)
+    a = ap.parse_args()
+    tmp = ROOT / "results" / "fullrun"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    runs = [run_once(a.steps, tmp / f"run{i}") for i in range(a.repeats)]
+    for w, lw in runs:
+        print(f"process {w:.2f} s, time loop {lw:.2f} s", flush=True)
+    log = tmp / "logview.txt"
+    lv_wall, lv_loop = run_once(a.steps, tmp / "logview", logview=log)
+    st = stages(log)
+    fluid = sum(st.get(k, 0.0) for k in FLUID)
+    marker = sum(v for k, v in st.items() if k.startswith("clot"))
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                            text=True, cwd=ROOT).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "src", "csrc"],
+                           capture_output=True, text=True, cwd=ROOT).stdout.strip()
+    cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo")
+                if ln.startswith("model name")), "?")
+    walls = [w for w, _ in runs]
+    loops = [lw for _, lw in runs]
+    L = ["# The thesis case, 10,000 steps on 2 ranks", "",
+         f"Made by `bench/fullrun.py` on {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, "
+         f"commit {commit}{' (+ local changes)' if dirty else ''}, {cpu}, 2 cores.  "
+         f"Command: `run/mpiexec -n 2 python -m clot_petsc run time.steps={a.steps} "
+         "output.plots=false output.progress=0` (the default scene: Re 346, factor 1e5, "
+         "250x50, dt 1e-3, implicit coupling).", "",
+         "| run | process wall (s) | time loop (s) |", "|---|---|---|"]
+    for i, (w, lw) in enumerate(runs):
+        L.append(f"| {i + 1} | {w:.2f} | {lw:.2f} |")
+    L += [f"| median | **{statistics.median(walls):.2f}** | {statistics.median(loops):.2f} |",
+          "", "Process wall: the whole command (start-up of 2 Python ranks, set-up, the "
+          "steps, the final output).  Target (issue 3): at most 20 s.", "",
+          f"## Per phase (PETSc log stages, one more run under -log_view: {lv_wall:.2f} s, "
+          "the logging's own overhead included)", "",
+          "| stage | s | ms / step | % of run |", "|---|---|---|---|"]
+    total = sum(st.values())
+    for k, v in st.items():
+        L.append(f"| {k} | {v:.2f} | {1e3 * v / a.steps:.3f} | {100 * v / total:.1f} |")
+    L += ["", f"- fluid step (advection, velocity, pressure, correction): "
+          f"{1e3 * fluid / a.steps:.3f} ms a step",
+          f"- implicit coupling's extra projection (ib projection): "
+          f"{1e3 * st.get('ib projection', 0.0) / a.steps:.3f} ms a step",
+          f"- marker work (the clot stages): {1e3 * marker / a.steps:.3f} ms a step = "
+          f"**{100 * marker / fluid:.0f} %** of the fluid step (target: at most 25 %)",
+          f"- Main Stage (the run loop, health checks, output, set-up): "
+          f"{st.get('Main Stage', 0.0):.2f} s", ""]
+    (ROOT / "docs" / "benchmarks" / "fullrun.md").write_text("\n".join(L))
+    shutil.copy(log, ROOT / "docs" / "benchmarks" / "fullrun_logview_2ranks.txt")
+    print("\n".join(L))
+
+
+if __name__ == "__main__":
+    main()
