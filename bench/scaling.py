@@ -91,7 +91,8 @@ def main():
                (2000, 400, 4), (1440, 288, 2)]
     # the last: weak-scaling partner of 1000x200 on 1 rank (207,360 cells per rank against
     # 200,000: square cells and an FFT-friendly ny; 1414x283 had a prime ny = 283, whose
-    # transforms pocketfft does by Bluestein's algorithm, 7x slower per point)
+    # transforms pocketfft does by Bluestein's algorithm: its velocity solves took 42.7 ms
+    # on 2 ranks against 6.2 ms for 1000x200 on 1 rank, the same cells per rank)
     # this VM's speed drifts by up to 2x from minute to minute: the 1- and 2-rank runs
     # are repeated REPEATS times, interleaved (1, 2, 1, 2, ...), and each repeat's speedup
     # is its own 1-rank time over its own 2-rank time; the table shows medians

@@ -39,6 +39,9 @@ def choose_solvers(scene, grid):
     return fam
 
 
+#: how often (steps) the ranks agree on whether a signal arrived
+SIGNAL_EVERY = 10
+
 class Simulation:
     """A run of one resolved scene.
 
@@ -168,7 +171,7 @@ class Simulation:
         """Advance to step ``steps`` (default: the scene's) and write results into ``outdir``.
 
         A run that already holds a restored state continues from its step.  SIGTERM or
-        SIGINT (on any rank) ends the run at the end of the current step, on every rank
+        SIGINT (on any rank) ends the run within ``SIGNAL_EVERY`` steps, on every rank
         alike, after writing a checkpoint; ``stop_after`` does the same after that many
         steps (for tests).  Returns the summary dict, with ``interrupted`` set if stopped.
         """
@@ -230,10 +233,15 @@ class Simulation:
                 log.warning(f"clot_petsc: step {n}: boundary beads are "
                             f"{self.clot.history[-1]['spacing_ratio']:.2f} grid cells apart "
                             "somewhere; fluid leaks through a boundary sparser than 1 cell")
-            # a signal may reach the ranks at different steps: agree before acting on it
-            sig = caught[-1] if caught else 0
-            if comm.Get_size() > 1:
-                sig = comm.allreduce(sig, op=MPI.MAX)
+            # a signal may reach the ranks at different steps: agree before acting on it,
+            # every SIGNAL_EVERY steps (an allreduce a step is a per-step synchronisation
+            # of the ranks that a 1 ms step notices), so a signal ends the run within
+            # SIGNAL_EVERY steps
+            sig = 0
+            if n % SIGNAL_EVERY == 0 or n == steps:
+                sig = caught[-1] if caught else 0
+                if comm.Get_size() > 1:
+                    sig = comm.allreduce(sig, op=MPI.MAX)
             if stop_after is not None and n - first >= stop_after:
                 sig = sig or signal.SIGTERM
             if sig:

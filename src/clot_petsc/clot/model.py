@@ -310,10 +310,11 @@ class ClotModel:
 
     def _drop_exited(self, frags, step, t):
         """Emboli whose beads reach the last cells before the outflow leave the model."""
+        if not frags.any_embolus:   # the labelling has no embolus (the whole clot held)
+            return
         g = self.grid
         xmax = g.lx - (self.transfer.kernel.support + 1.0) * g.hx
-        # one pass over the active beads of emboli (none while the clot is whole): the
-        # fragments with a bead past xmax
+        # one pass over the active beads of emboli: the fragments with a bead past xmax
         sel = np.flatnonzero(self.active & frags.embolus[frags.labels])
         if not sel.size:
             return

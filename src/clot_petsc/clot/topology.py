@@ -123,6 +123,11 @@ class Fragments:
         """Boolean mask (k,) of fragments with no anchor: emboli carried by the flow."""
         return ~self.anchored
 
+    @property
+    def any_embolus(self):
+        """Whether some fragment has no anchor."""
+        return not bool(self.anchored.all())
+
 
 def fragments(net, X=None):
     """Label the fragments of ``net`` and measure them (positions ``X``, default current)."""

@@ -75,6 +75,9 @@ SOLVERS = ("auto", "dense", "krylov")
 #: Krylov mode: the condensed stiffness is formed densely (2 nb interior solves) when
 #: 2 nb x 2 ni is at most this; else it stays a sparse block system
 DENSE_CONDENSE_MAX = 1e9
+#: dense mode: from this many markers the product with the dense marker-space map is
+#: split by rows across ranks, and the end-of-step velocity is interpolated
+SPLIT_FROM = 256
 #: GMRES restart length and iteration limit
 RESTART, MAX_ITERATIONS = 400, 2000
 
@@ -156,6 +159,7 @@ class ImplicitForce:
         self.n = 0
         self.rebuilds = 0
         self.mode = self.N = None
+        self._rows = None
         self.iterations, self.residual, self.total_iterations = 0, 0.0, 0
         #: wall seconds of the correction's projection (a pressure solve: fluid-solver work
         #: that the implicit coupling adds), apart from the marker-space arithmetic
@@ -224,6 +228,7 @@ class ImplicitForce:
             # z -> C U = C (I + N C)^{-1} z is one dense matrix per rebuild: one product
             # per step instead of a triangular solve and a product
             self._CA = la.solve((np.eye(2 * n) + self.N @ self.C).T, self.C.T).T
+            self._rows = None   # the row split of _apply_CA, for this n
         else:
             self.N = self._CA = None
             Ju, Jv = self._build_J(X)
@@ -426,7 +431,7 @@ class ImplicitForce:
         z = self.interpolate(u, v)
         #: C U of this step, U the end-of-step marker velocity the force assumed
         if self.mode == "dense":
-            self.CU = self._CA @ z
+            self.CU = self._apply_CA(z)
         else:
             with self._keep_phi2(stepper):
                 self.U, self.CU = self._gmres(z, stepper)
@@ -435,9 +440,33 @@ class ImplicitForce:
             stepper.project_increment(self._du, self._dv)
         u.axpy(1.0, self._du)
         v.axpy(1.0, self._dv)
-        if self.mode == "dense":
+        if self.mode == "dense" and self.n < SPLIT_FROM:
             # J u^{n+1} = J u_p - J P J^T C U = z - N C U: N was built with this J and
             # this (exact) projection, so this equals interpolating u^{n+1} to round-off,
-            # without the interpolation's grid pass and its sum over ranks
+            # without the interpolation's grid pass and its sum over ranks (for few
+            # markers; the dense product costs 4 n^2, the interpolation O(n) + a sum)
             return (z - self.N @ self.CU).reshape(-1, 2)
         return self.interpolate(u, v).reshape(-1, 2)
+
+    def _apply_CA(self, z):
+        """C U = CA z, the dense marker-space map of the dense mode.
+
+        Replicated for fewer than ``SPLIT_FROM`` markers; from there each rank multiplies
+        its block of rows and the blocks are gathered (the product is 4 n^2 flops that
+        would otherwise be repeated on every rank).  The result does not depend on the
+        number of ranks beyond round-off.
+        """
+        P = self._mpi.Get_size()
+        if P == 1 or self.n < SPLIT_FROM:
+            return self._CA @ z
+        if self._rows is None:
+            n2 = 2 * self.n
+            counts = [n2 // P + (1 if q < n2 % P else 0) for q in range(P)]
+            starts = np.concatenate([[0], np.cumsum(counts)]).astype(int)
+            r = self._mpi.Get_rank()
+            self._rows = (starts[r], starts[r + 1], counts, starts[:-1].tolist())
+        a, b, counts, displs = self._rows
+        out = np.empty(2 * self.n)
+        self._mpi.Allgatherv(np.ascontiguousarray(self._CA[a:b] @ z),
+                             [out, counts, displs, MPI.DOUBLE])
+        return out
