@@ -276,3 +276,40 @@ def test_snap_through_that_fails_is_an_error(options):
     net.X[net.kind == BOUNDARY, 0] += 0.2 * net.X[net.kind == BOUNDARY, 1]
     with pytest.raises(SimulationError, match="step 3.*DIVERGED"):
         eq.solve(lprev, step=3)
+
+
+def test_tolerance_kept_above_the_residuals_round_off(monkeypatch):
+    """A clot far from the origin (|X| ~ 1e4, bonds ~ 0.01): its residual cannot go below
+    ~ eps stiffness |X| sqrt(N), far above ATOL_SCALED * scale.  The tolerance follows the
+    round-off estimate and the sheared solves converge on the residual -- whereas without
+    the floor Newton cannot reach its tolerance at all."""
+    from clot_petsc.clot import equilibrium as eqm
+
+    def sheared(floor_factor):
+        monkeypatch.setattr(eqm, "FLOOR_FACTOR", floor_factor)
+        net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
+        net.X[...] += 1e4
+        law = BondLaw(net, kappa=3.4, eta=96.0, dt=1e-3)
+        eq = Equilibrium(law)
+        moving = net.kind == BOUNDARY
+        results = []
+        for step in range(3):
+            lprev = law.lengths()
+            net.X[moving, 0] += 0.01 * (net.X[moving, 1] - 1e4)
+            try:
+                eq.solve(lprev, step=step)
+                results.append((eq.reason, eq.residual_norm, eq.tolerance))
+            except SimulationError as exc:
+                results.append(("error", str(exc), None))
+        return eq, law, results
+
+    eq, law, results = sheared(eqm.FLOOR_FACTOR)
+    net = law.network
+    estimate = np.finfo(float).eps * law.stiffness * np.abs(net.X).max() * np.sqrt(eq.N)
+    scale = law.stiffness * float(np.median(net.L0))
+    assert eq.atol >= 1.9 * estimate > 10 * eqm.ATOL_SCALED * scale
+    for reason, res, tol in results:
+        assert reason == "CONVERGED_FNORM_ABS" and res <= tol, results
+    _, _, without = sheared(0.0)
+    # without the floor SNES can only stop on a small step, the residual above its tolerance
+    assert all(r[0] == "CONVERGED_SNORM_RELATIVE" and r[1] > r[2] for r in without), without

@@ -44,7 +44,10 @@ Design decisions
 * **Options.**  Prefix ``clot_``; the defaults (newtonls + bt, rtol 1e-10, stol 1e-14,
   max_it 50, preonly + lu) are set first and ``setFromOptions`` is called after, so
   ``-clot_snes_rtol``, ``-clot_snes_monitor``, ``-clot_pc_type`` ... override them.  ``atol`` is scaled by a typical bond force, (kappa + eta/dt) median(L0),
-  so the test "residual below tolerance" means the same at every stiffness factor.
+  so the test "residual below tolerance" means the same at every stiffness factor; and
+  it is kept at least ``FLOOR_FACTOR`` times above the residual's round-off,
+  eps (kappa + eta/dt) max|X| sqrt(N), below which no iteration can go (large clots
+  otherwise spent an iteration a step there).
 """
 from __future__ import annotations
 
@@ -55,8 +58,10 @@ from .. import _bonds
 from ..errors import SimulationError
 from .network import INTERIOR
 
-#: Default absolute residual tolerance, relative to a typical bond force.
+#: Default absolute residual tolerance, relative to a typical bond force ...
 ATOL_SCALED = 1e-12
+#: ... but at least this many times the estimated round-off of the residual (see _build)
+FLOOR_FACTOR = 2.0
 #: Unknowns (2 x interior beads) from which the Jacobian is factorised by MUMPS
 MUMPS_FROM = 5000
 #: Diagonal shift of the tension-only Jacobian, relative to kappa + eta/dt (see below).
@@ -124,6 +129,9 @@ class Equilibrium:
         #: s of the last solve's snap-through step (None: it found a static equilibrium)
         self.snap_through = None
         self.network = law.network
+        #: the positions' magnitude in the round-off floor of the tolerance: fixed at the
+        #: network's construction (a restart rebuilds the same tolerance)
+        self._xscale = float(np.abs(law.network.X).max()) if law.network.n_beads else 1.0
         self.prefix = prefix
         self.snes = None
         self.residual_norm = 0.0
@@ -189,7 +197,17 @@ class Equilibrium:
             if not opts.hasName("snes_linesearch_type"):
                 opts["snes_linesearch_type"] = "bt"
         scale = self.law.stiffness * float(np.median(net.L0[net.alive]))
-        snes.setTolerances(rtol=1e-10, atol=ATOL_SCALED * scale, stol=1e-14, max_it=50)
+        # never below a few times the residual's own round-off: a bond force is the
+        # stiffness times a difference of positions of size |X|, so each carries an error
+        # ~ eps stiffness |X|, and the 2-norm over the N unknowns ~ sqrt(N) of that.
+        # Measured (1000x200 scene of bench/scaling.py, 3,300 unknowns): the residual
+        # stalls at 7e-9 where this estimate gives 1.5e-8 and ATOL_SCALED * scale 7.5e-9,
+        # so Newton spent a third iteration a step on round-off; the thesis clot (526
+        # unknowns) stays at ATOL_SCALED * scale (2.0e-8 against 5e-9)
+        floor = (FLOOR_FACTOR * np.finfo(float).eps * self.law.stiffness * self._xscale
+                 * np.sqrt(self.N))
+        snes.setTolerances(rtol=1e-10, atol=max(ATOL_SCALED * scale, floor), stol=1e-14,
+                           max_it=50)
         ksp = snes.getKSP()
         ksp.setType(PETSc.KSP.Type.PREONLY)
         ksp.getPC().setType(PETSc.PC.Type.LU)
