@@ -1,8 +1,8 @@
 """The whole thesis case on 2 ranks (issue 3): wall time and per-phase profile.
 
 Runs the default scene (thesis case: Re 346, factor 1e5, 250x50, dt 1e-3) for 10,000
-steps on 2 ranks exactly as a user does (`python -m clot_petsc run`, no plots), REPEATS
-times for the wall time, then once more under PETSc's ``-log_view`` for the per-phase
+steps on 2 ranks exactly as a user does (`python -m clot_petsc run`, no plots), ``--repeats``
+times (default 5) for the wall time, then once more under PETSc's ``-log_view`` for the per-phase
 (log stage) profile, whose own overhead makes that run slower.  Writes
 docs/benchmarks/fullrun.md and the raw log to docs/benchmarks/fullrun_logview_2ranks.txt.
 
@@ -69,7 +69,7 @@ def stages(logfile):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=10000)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     a = ap.parse_args()
     tmp = ROOT / "results" / "fullrun"
     shutil.rmtree(tmp, ignore_errors=True)
@@ -99,9 +99,13 @@ def main():
          "| run | process wall (s) | time loop (s) |", "|---|---|---|"]
     for i, (w, lw) in enumerate(runs):
         L.append(f"| {i + 1} | {w:.2f} | {lw:.2f} |")
-    L += [f"| median | **{statistics.median(walls):.2f}** | {statistics.median(loops):.2f} |",
+    L += [f"| fastest | **{min(walls):.2f}** | {min(loops):.2f} |",
+          f"| median | **{statistics.median(walls):.2f}** | {statistics.median(loops):.2f} |",
           "", "Process wall: the whole command (start-up of 2 Python ranks, set-up, the "
-          "steps, the final output).  Target (issue 3): at most 20 s.", "",
+          "steps, the final output).  Target (issue 3): at most 20 s.  This VM's speed "
+          "drifts by up to 1.5x between runs a minute apart (same code, same command): the "
+          "fastest run is what the code does on an undisturbed machine, the median what a "
+          "user of this VM sees.", "",
           f"## Per phase (PETSc log stages, one more run under -log_view: {lv_wall:.2f} s, "
           "the logging's own overhead included)", "",
           "| stage | s | ms / step | % of run |", "|---|---|---|---|"]

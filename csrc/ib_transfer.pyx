@@ -389,3 +389,52 @@ def locate(const double[:, ::1] X, double hx, double hy, Py_ssize_t nx, Py_ssize
         iy = 0.0 if iy < 0.0 else (ny - 1.0 if iy > ny - 1.0 else iy)
         owned[k] = 1 if (ix >= xs and ix < xe and iy >= ys and iy < ye) else 0
     return bad, first, which
+
+
+# ------------------------------------------------------------ sparse J of the implicit force
+def csr_interp_pair(const long[::1] up, const long[::1] ui, const double[::1] ud,
+                    const double[::1] u, const long[::1] vp, const long[::1] vi,
+                    const double[::1] vd, const double[::1] v, double[::1] z):
+    """z[2k] = (Ju u)[k], z[2k + 1] = (Jv v)[k]: both components into one bead-major vector.
+
+    Why here and not scipy: the implicit force applies J and J^T every step to vectors of
+    a few hundred markers; scipy's per-product dispatch and the strided copies of the
+    bead-major vector cost more than the products themselves (clot_petsc.ib.implicit).
+    ``up, ui, ud`` are the CSR arrays of Ju (markers x owned faces), likewise for v.
+    """
+    cdef Py_ssize_t n = up.shape[0] - 1, k, p
+    cdef double s
+    if vp.shape[0] != n + 1 or z.shape[0] != 2 * n:
+        raise ValueError("csr_interp_pair: Ju, Jv and z sizes differ")
+    with nogil:
+        for k in range(n):
+            s = 0.0
+            for p in range(up[k], up[k + 1]):
+                s = s + ud[p] * u[ui[p]]
+            z[2 * k] = s
+            s = 0.0
+            for p in range(vp[k], vp[k + 1]):
+                s = s + vd[p] * v[vi[p]]
+            z[2 * k + 1] = s
+
+
+def csr_spread_pair(const long[::1] up, const long[::1] ui, const double[::1] ud,
+                    const long[::1] vp, const long[::1] vi, const double[::1] vd,
+                    const double[::1] G, double[::1] fu, double[::1] fv):
+    """fu = Ju^T G[0::2], fv = Jv^T G[1::2] (overwritten), from the CSR arrays of the
+    transposes (owned faces x markers); see :func:`csr_interp_pair`."""
+    cdef Py_ssize_t mu = up.shape[0] - 1, mv = vp.shape[0] - 1, f, p
+    cdef double s
+    if fu.shape[0] != mu or fv.shape[0] != mv:
+        raise ValueError("csr_spread_pair: transposes and outputs differ in size")
+    with nogil:
+        for f in range(mu):
+            s = 0.0
+            for p in range(up[f], up[f + 1]):
+                s = s + ud[p] * G[2 * ui[p]]
+            fu[f] = s
+        for f in range(mv):
+            s = 0.0
+            for p in range(vp[f], vp[f + 1]):
+                s = s + vd[p] * G[2 * vi[p] + 1]
+            fv[f] = s

@@ -65,6 +65,7 @@ import scipy.linalg as la
 import scipy.sparse as sp
 from mpi4py import MPI
 
+from .. import _ib_transfer
 from ..errors import SimulationError
 from ..timing import phases
 from .kernels import get_kernel
@@ -176,6 +177,11 @@ class ImplicitForce:
         # every product re-validates a new sparse matrix each step
         self.JuT_loc = self.Ju_loc.T.tocsr()
         self.JvT_loc = self.Jv_loc.T.tocsr()
+        # the same four as raw CSR arrays with 64-bit indices, for the C products
+        self._csr = {name: (M.indptr.astype(np.int64), M.indices.astype(np.int64),
+                            np.ascontiguousarray(M.data, dtype=np.float64))
+                     for name, M in (("Ju", self.Ju_loc), ("Jv", self.Jv_loc),
+                                     ("JuT", self.JuT_loc), ("JvT", self.JvT_loc))}
         return Ju, Jv
 
     def stale(self, X, K=None):
@@ -394,18 +400,25 @@ class ImplicitForce:
 
     # ---------------------------------------------------------------- transfer
     def _spread_into(self, G, du, dv):
+        """du, dv = J^T G on the owned faces (G bead-major (2n,)); the dummy v row 0.
+
+        (J^T / (hx hy) is the spreading operator.)  The products run in C on the CSR
+        arrays (``_ib_transfer.csr_spread_pair``): same sums as ``JuT_loc @ G[0::2]``.
+        """
         g = self.grid
-        g.owned_array(du)[...] = (self.JuT_loc @ G[0::2]).reshape(g.owned.shape)
-        g.owned_array(dv)[...] = (self.JvT_loc @ G[1::2]).reshape(g.owned.shape)
+        c = self._csr
+        _ib_transfer.csr_spread_pair(*c["JuT"], *c["JvT"],
+                                     np.ascontiguousarray(G, dtype=np.float64),
+                                     du.getArray(), dv.getArray())
         g.zero_dummy_v(dv)
         g.modified(du, dv)
 
     def interpolate(self, u, v):
         """J (u, v): marker-space vector (2n,), bead-major, summed over ranks."""
-        g = self.grid
         z = np.empty(2 * self.n)
-        z[0::2] = self.Ju_loc @ g.owned_array(u).ravel()
-        z[1::2] = self.Jv_loc @ g.owned_array(v).ravel()
+        c = self._csr
+        _ib_transfer.csr_interp_pair(*c["Ju"], u.getArray(readonly=True), *c["Jv"],
+                                     v.getArray(readonly=True), z)
         if self._mpi.Get_size() > 1:
             self._mpi.Allreduce(MPI.IN_PLACE, z, op=MPI.SUM)
         return z
