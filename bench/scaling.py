@@ -48,6 +48,8 @@ def worker(nx, ny, out):
     warm = time.perf_counter() - t0
     sim.stepper.timers.clear()
     sim.clot.timers.clear()
+    if sim.clot.implicit is not None:
+        sim.clot.implicit.timers.clear()
     times = []
     for _ in range(STEPS):
         comm.Barrier()
@@ -55,7 +57,9 @@ def worker(nx, ny, out):
         sim.step()
         comm.Barrier()
         times.append(time.perf_counter() - t)
-    phases = {k: v / STEPS * 1e3 for k, v in {**sim.stepper.timers, **sim.clot.timers}.items()}
+    imp = sim.clot.implicit.timers if sim.clot.implicit is not None else {}
+    phases = {k: v / STEPS * 1e3 for k, v in {**sim.stepper.timers, **sim.clot.timers,
+                                                 **imp}.items()}
     if comm.Get_rank() == 0:
         np.save(out, sim.clot.net.X)
         print("RESULT " + json.dumps(dict(nx=nx, ny=ny, ranks=comm.Get_size(),
@@ -120,15 +124,20 @@ def main():
               base["median_ms"] / r["median_ms"] if base else float("nan"))
         ph = r["phases"]
         fluid = sum(ph.get(k, 0) for k in ("advection", "velocity solve", "pressure solve",
-                                           "correction"))
+                                           "correction")) - ph.get("clot spread", 0.0)
         rows.append(dict(cells=f"{nx}x{ny}", ranks=P, cells_per_rank=nx * ny // P,
                          beads=r["beads"], boundary=r["boundary"],
                          median_ms=round(r["median_ms"], 2),
                          runs_ms=" / ".join(f"{x:.1f}" for x in r["all_ms"]),
                          speedup=round(sp, 2),
                          efficiency=round(sp / P, 2) if base else "",
-                         fluid_ms=round(fluid, 2), marker_ms=round(sum(
-                             v for k, v in ph.items() if k.startswith("clot")), 2),
+                         fluid_ms=round(fluid, 2),
+                         ib_projection_ms=round(ph.get("ib projection", 0.0), 2),
+                         # (wall timers are inclusive: 'clot implicit' holds the
+                         # 'ib projection', a pressure solve, and 'advection' holds
+                         # 'clot spread')
+                         marker_ms=round(sum(v for k, v in ph.items() if k.startswith("clot"))
+                                         - ph.get("ib projection", 0.0), 2),
                          setup_and_warmup_s=round(r["warm_s"], 1),
                          max_bead_diff_vs_1rank=diff))
     weak = res[(1440, 288, 2)]["median_ms"] / res[(1000, 200, 1)]["median_ms"]
@@ -146,7 +155,10 @@ def main():
          f"boundary-bead component).  The 1- and 2-rank runs were made {REPEATS} times, "
          "interleaved: `runs_ms` lists each run's median step, `median_ms` is their median, "
          "and the 2-rank `speedup` is the median of the runs' own speedups (each 2-rank run "
-         "against the 1-rank run just before it).", "",
+         "against the 1-rank run just before it).  `fluid_ms`: advection, velocity and "
+         "pressure solves, correction; `ib_projection_ms`: the implicit coupling's extra "
+         "pressure solve; `marker_ms`: the clot phases without it (forces, spreading, the "
+         "marker-space solve, equilibrium, topology); rank 0's timers.", "",
          "| " + " | ".join(rows[0]) + " |", "|" + "---|" * len(rows[0])]
     for r in rows:
         L.append("| " + " | ".join(f"{v:.3g}" if isinstance(v, float) else str(v)
@@ -159,6 +171,7 @@ def main():
           f"{weak:.2f}x the time of 1000x200 on 1 rank (ideal 1.00)."]
     big = res[(2000, 400, 1)]
     ph = {k: v for k, v in big["phases"].items() if k.startswith("clot")}
+    ph["clot implicit"] -= big["phases"].get("ib projection", 0.0)
     top = max(ph, key=ph.get)
     L += ["", "Reading: the fluid phases scale (they are distributed); the marker phases do not "
           "(the network is replicated by design, so every rank gets identical clot results: "

@@ -33,9 +33,9 @@ per mode and one fused correction pass.  It is exact (a direct solve; it differs
 serial one by round-off only).
 ``'transpose'``: an all-to-all transposes so that each rank holds whole x-lines of a
 subset of modes, the solves run locally, and a second all-to-all transposes back.  It
-moves the whole field twice per solve: on 2 ranks of this machine its Alltoallv and
-packing were 0.2 ms of a 250 x 50 step and 8 ms of a 2000 x 400 one
-(docs/benchmarks/scaling.md).  Kept for rank counts beyond ``PARTITION_MAX_RANKS`` (the
+moves the whole field twice per solve: on 2 ranks of this machine (cProfile) its
+Alltoallv and packing took about 0.3 ms of a 2.9 ms step at 250 x 50 and 8 ms of a
+2000 x 400 step (docs/notes/session3.md, session4.md).  Kept for rank counts beyond ``PARTITION_MAX_RANKS`` (the
 reduced system's inverse rows grow as P per mode).
 """
 from __future__ import annotations
