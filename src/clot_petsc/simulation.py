@@ -234,9 +234,9 @@ class Simulation:
                             f"{self.clot.history[-1]['spacing_ratio']:.2f} grid cells apart "
                             "somewhere; fluid leaks through a boundary sparser than 1 cell")
             # a signal may reach the ranks at different steps: agree before acting on it,
-            # every SIGNAL_EVERY steps (an allreduce a step is a per-step synchronisation
-            # of the ranks that a 1 ms step notices), so a signal ends the run within
-            # SIGNAL_EVERY steps
+            # every SIGNAL_EVERY steps (an allreduce every step would add a
+            # synchronisation of the ranks to a step of about 1 ms), so a signal ends the
+            # run within SIGNAL_EVERY steps
             sig = 0
             if n % SIGNAL_EVERY == 0 or n == steps:
                 sig = caught[-1] if caught else 0
