@@ -36,7 +36,9 @@ C_DASHPOT = 0.28
 BASE_BYTES = 95 * 2 ** 20
 CELL_BYTES = 700
 #: on several ranks a cell costs more: the parallel fast solver's transposes (measured
-#: 890-970 bytes a cell from 1000 x 200 to 4000 x 800 on 2 ranks)
+#: 890-970 bytes a cell from 1000 x 200 to 4000 x 800 on 2 ranks), since session 4 its
+#: partition solve's spikes (flow alone, 4000 x 800 on 2 ranks: peak 1577 MiB a rank
+#: against 1527 with the transposes, 970 bytes a cell; this model gives 1545)
 CELL_BYTES_PARALLEL = 950
 BEAD_BYTES = 8 * 2 ** 10
 CLOT_FIXED_BYTES = 16 * 2 ** 20
