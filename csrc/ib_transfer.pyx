@@ -421,20 +421,22 @@ def csr_interp_pair(const long[::1] up, const long[::1] ui, const double[::1] ud
 def csr_spread_pair(const long[::1] up, const long[::1] ui, const double[::1] ud,
                     const long[::1] vp, const long[::1] vi, const double[::1] vd,
                     const double[::1] G, double[::1] fu, double[::1] fv):
-    """fu = Ju^T G[0::2], fv = Jv^T G[1::2] (overwritten), from the CSR arrays of the
-    transposes (owned faces x markers); see :func:`csr_interp_pair`."""
-    cdef Py_ssize_t mu = up.shape[0] - 1, mv = vp.shape[0] - 1, f, p
-    cdef double s
-    if fu.shape[0] != mu or fv.shape[0] != mv:
-        raise ValueError("csr_spread_pair: transposes and outputs differ in size")
+    """fu += Ju^T G[0::2], fv += Jv^T G[1::2], from the CSR arrays of Ju, Jv themselves
+    (markers x owned faces); the caller zeroes fu, fv first.
+
+    A scatter over the markers' few nonzeros, not a pass over every owned face: on a
+    2000 x 400 grid the transposes' rows (one per face) cost a millisecond a product.
+    Each face still sums its markers in increasing order, as ``Ju.T @ G[0::2]`` does.
+    """
+    cdef Py_ssize_t n = up.shape[0] - 1, k, p
+    cdef double gu, gv
+    if vp.shape[0] != n + 1 or G.shape[0] != 2 * n:
+        raise ValueError("csr_spread_pair: Ju, Jv and G sizes differ")
     with nogil:
-        for f in range(mu):
-            s = 0.0
-            for p in range(up[f], up[f + 1]):
-                s = s + ud[p] * G[2 * ui[p]]
-            fu[f] = s
-        for f in range(mv):
-            s = 0.0
-            for p in range(vp[f], vp[f + 1]):
-                s = s + vd[p] * G[2 * vi[p] + 1]
-            fv[f] = s
+        for k in range(n):
+            gu = G[2 * k]
+            gv = G[2 * k + 1]
+            for p in range(up[k], up[k + 1]):
+                fu[ui[p]] = fu[ui[p]] + ud[p] * gu
+            for p in range(vp[k], vp[k + 1]):
+                fv[vi[p]] = fv[vi[p]] + vd[p] * gv

@@ -173,15 +173,10 @@ class ImplicitForce:
         Jv = delta_matrix(X, g, "v", self.kernel)
         self.Ju_loc = Ju[:, self._owned_cols].tocsr()
         self.Jv_loc = Jv[:, self._owned_cols].tocsr()
-        # the spreading operators, transposed once per rebuild: a transpose made inside
-        # every product re-validates a new sparse matrix each step
-        self.JuT_loc = self.Ju_loc.T.tocsr()
-        self.JvT_loc = self.Jv_loc.T.tocsr()
-        # the same four as raw CSR arrays with 64-bit indices, for the C products
+        # as raw CSR arrays with 64-bit indices, for the C products (both directions)
         self._csr = {name: (M.indptr.astype(np.int64), M.indices.astype(np.int64),
                             np.ascontiguousarray(M.data, dtype=np.float64))
-                     for name, M in (("Ju", self.Ju_loc), ("Jv", self.Jv_loc),
-                                     ("JuT", self.JuT_loc), ("JvT", self.JvT_loc))}
+                     for name, M in (("Ju", self.Ju_loc), ("Jv", self.Jv_loc))}
         return Ju, Jv
 
     def stale(self, X, K=None):
@@ -403,11 +398,14 @@ class ImplicitForce:
         """du, dv = J^T G on the owned faces (G bead-major (2n,)); the dummy v row 0.
 
         (J^T / (hx hy) is the spreading operator.)  The products run in C on the CSR
-        arrays (``_ib_transfer.csr_spread_pair``): same sums as ``JuT_loc @ G[0::2]``.
+        arrays of J (``_ib_transfer.csr_spread_pair``): the sums of ``Ju_loc.T @
+        G[0::2]``, in the same order.
         """
         g = self.grid
         c = self._csr
-        _ib_transfer.csr_spread_pair(*c["JuT"], *c["JvT"],
+        du.set(0.0)
+        dv.set(0.0)
+        _ib_transfer.csr_spread_pair(*c["Ju"], *c["Jv"],
                                      np.ascontiguousarray(G, dtype=np.float64),
                                      du.getArray(), dv.getArray())
         g.zero_dummy_v(dv)
