@@ -184,27 +184,54 @@ def test_extrapolated_first_guess_saves_newton_iterations():
     np.testing.assert_allclose(final[True], final[False], atol=1e-9)
 
 
-def test_large_interiors_factorised_by_mumps(monkeypatch):
-    # above MUMPS_FROM unknowns the Jacobian goes to MUMPS's symmetric LDL^T (when PETSc
-    # has it); the equilibrium is the one of the built-in LU
+def test_large_interiors_factorised_by_cholmod_or_mumps(monkeypatch):
+    # above MUMPS_FROM unknowns minus the Jacobian goes to CHOLMOD's Cholesky (PETSc with
+    # SuiteSparse), or with ``ldlt`` to MUMPS's symmetric LDL^T; the equilibrium is the
+    # one of the built-in LU either way
     from petsc4py import PETSc
     import clot_petsc.clot.equilibrium as E
     if not PETSc.Sys.hasExternalPackage("mumps"):
         pytest.skip("PETSc without MUMPS")
     out = {}
-    for limit in (10 ** 9, 1):
+    for limit, ldlt in ((10 ** 9, False), (1, False), (1, True)):
         monkeypatch.setattr(E, "MUMPS_FROM", limit)
         net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
         law = BondLaw(net, kappa=3.4, eta=96.0, dt=1e-3)
         eq = Equilibrium(law)
+        eq.ldlt = ldlt
         lprev = law.lengths()
         net.X[net.kind == BOUNDARY, 0] += 0.01 * net.X[net.kind == BOUNDARY, 1]
         eq.solve(lprev)
-        assert eq.residual_norm <= eq.tolerance
+        assert eq.residual_norm <= eq.tolerance and eq.ldlt == ldlt
         pc = eq.snes.getKSP().getPC()
-        out[limit] = (pc.getType(), pc.getFactorSolverType(), net.X.copy())
-    assert out[1][:2] == ("cholesky", "mumps") and out[10 ** 9][1] != "mumps"
-    np.testing.assert_allclose(out[1][2], out[10 ** 9][2], atol=1e-12)
+        out[(limit, ldlt)] = (pc.getType(), pc.getFactorSolverType(), net.X.copy())
+    first = "cholmod" if PETSc.Sys.hasExternalPackage("suitesparse") else "mumps"
+    assert out[(1, False)][:2] == ("cholesky", first)
+    assert out[(1, True)][:2] == ("cholesky", "mumps") and out[(10 ** 9, False)][1] != "mumps"
+    for key in ((1, False), (1, True)):
+        np.testing.assert_allclose(out[key][2], out[(10 ** 9, False)][2], atol=1e-12)
+
+
+def test_indefinite_jacobian_switches_cholmod_to_ldlt(monkeypatch):
+    # compressed springs (the clot's boundary squeezed to 80 % of its width, no dashpot)
+    # make minus the Jacobian indefinite on the way: CHOLMOD's Cholesky fails, the solve
+    # switches to MUMPS LDL^T for good and still finds the static equilibrium
+    from petsc4py import PETSc
+    import clot_petsc.clot.equilibrium as E
+    if not (PETSc.Sys.hasExternalPackage("suitesparse")
+            and PETSc.Sys.hasExternalPackage("mumps")):
+        pytest.skip("PETSc without SuiteSparse or MUMPS")
+    monkeypatch.setattr(E, "MUMPS_FROM", 1)
+    net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
+    law = BondLaw(net, kappa=3.4, eta=0.0, dt=1e-3)
+    lprev = law.lengths()
+    b = net.kind == BOUNDARY
+    net.X[b, 0] = 1.0 + 0.8 * (net.X[b, 0] - 1.0)
+    eq = Equilibrium(law, lag=1)
+    eq.solve(lprev)
+    assert eq.ldlt and eq.snap_through is None and eq.residual_norm <= eq.tolerance
+    assert eq.snes.getKSP().getPC().getFactorSolverType() == "mumps"
+    assert eq.state()["ldlt"] == 1
 
 
 def test_mumps_ldlt_solves_an_indefinite_jacobian(monkeypatch):
@@ -219,6 +246,7 @@ def test_mumps_ldlt_solves_an_indefinite_jacobian(monkeypatch):
     net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
     law = BondLaw(net, kappa=3.4, eta=0.0, dt=1e-3)
     eq = Equilibrium(law)
+    eq.ldlt = True                                   # (else CHOLMOD from MUMPS_FROM on)
     eq.solve(law.lengths())                          # builds the solver
     X = net.X.copy()
     X[:, 0] = 1.0 + 0.5 * (X[:, 0] - 1.0)
@@ -234,6 +262,7 @@ def test_mumps_ldlt_solves_an_indefinite_jacobian(monkeypatch):
     b.setArray(np.linspace(-1.0, 1.0, eq.N))
     ksp.solve(b, y)
     assert ksp.getPC().getType() == "cholesky"
+    assert ksp.getPC().getFactorSolverType() == "mumps"
     r = A @ y.getArray() - b.getArray()
     assert np.linalg.norm(r) <= 1e-10 * np.linalg.norm(b.getArray())
 

@@ -2,12 +2,17 @@
 
 The thesis (eq. 2.2.14, section 3.3) places the interior beads one by one with MATLAB's
 fsolve.  Here all interior beads are the unknowns of one nonlinear system R(x) = 0, where
-R is the net bond force on each interior bead (boundary beads and anchors held where
-they are), solved by Newton's method with a backtracking line search and the analytic
-Jacobian (2x2 blocks per bond from ``clot_petsc._bonds``).  dR/dx is symmetric; the
-default linear solve is a direct LU (``preonly`` + ``lu``; MUMPS LDL^T from ``MUMPS_FROM``
-unknowns), the robust choice for the possibly indefinite systems that compressed bonds
-produce.
+R is minus the net bond force on each interior bead (boundary beads and anchors held
+where they are), solved by Newton's method with a backtracking line search and the
+analytic Jacobian (2x2 blocks per bond from ``clot_petsc._bonds``).
+
+**Sign.**  R = -F, the gradient of the network's elastic energy for conservative springs,
+so dR/dx = -dF/dx is symmetric and positive definite at a stable equilibrium (it can be
+indefinite on the way, where bonds are compressed).  The linear solve is a direct LU
+(``preonly`` + ``lu``) for small interiors; from ``MUMPS_FROM`` unknowns CHOLMOD's
+supernodal Cholesky (SuiteSparse), whose triangular solves were 3x faster than MUMPS's
+LDL^T here, and once a Jacobian is not positive definite (CHOLMOD fails loudly) MUMPS's
+symmetric-indefinite LDL^T for good (``ldlt``).
 
 Design decisions
 ----------------
@@ -62,7 +67,8 @@ from .network import INTERIOR
 ATOL_SCALED = 1e-12
 #: ... but at least this many times the estimated round-off of the residual (see _build)
 FLOOR_FACTOR = 2.0
-#: Unknowns (2 x interior beads) from which the Jacobian is factorised by MUMPS
+#: Unknowns (2 x interior beads) from which the Jacobian is factorised by CHOLMOD (or
+#: MUMPS) rather than PETSc's own LU
 MUMPS_FROM = 5000
 #: Diagonal shift of the tension-only Jacobian, relative to kappa + eta/dt (see below).
 SLACK_SHIFT = 1e-10
@@ -128,6 +134,10 @@ class Equilibrium:
         self._x0 = None
         #: s of the last solve's snap-through step (None: it found a static equilibrium)
         self.snap_through = None
+        #: factorise large Jacobians by MUMPS LDL^T (set for good once CHOLMOD's Cholesky
+        #: met a Jacobian that is not positive definite; part of :meth:`state`)
+        self.ldlt = False
+        self._cholmod = False
         self.network = law.network
         #: the positions' magnitude in the round-off floor of the tolerance: fixed at the
         #: network's construction (a restart rebuilds the same tolerance)
@@ -211,7 +221,23 @@ class Equilibrium:
         ksp = snes.getKSP()
         ksp.setType(PETSc.KSP.Type.PREONLY)
         ksp.getPC().setType(PETSc.PC.Type.LU)
-        if self.N >= MUMPS_FROM and PETSc.Sys.hasExternalPackage("mumps"):
+        if self.N >= MUMPS_FROM and not self.ldlt and PETSc.Sys.hasExternalPackage(
+                "suitesparse"):
+            # -dF/dx is symmetric positive definite at a stable equilibrium: CHOLMOD's
+            # supernodal Cholesky.  On the 13,200 unknowns of the 2000x400 clot its
+            # triangular solve took 1.0 ms against MUMPS LDL^T's 3.2 (ad hoc, session 4).
+            # A Jacobian that is not positive definite (compressed bonds on the way)
+            # makes it fail loudly; solve() then switches to MUMPS LDL^T for good.
+            self.J.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+            ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
+            ksp.getPC().setFactorSolverType("cholmod")
+            # supernodal LL^T always: CHOLMOD's simplicial LDL^T (its choice for some
+            # sparsity patterns) has no pivoting and would not fail on an indefinite
+            # Jacobian, only lose accuracy
+            opts = PETSc.Options(self.prefix)
+            if not opts.hasName("mat_cholmod_factor"):
+                opts["mat_cholmod_factor"] = "SUPERNODAL"
+        elif self.N >= MUMPS_FROM and PETSc.Sys.hasExternalPackage("mumps"):
             # PETSc's own LU factorised the 1.6e5-unknown interior of a 1e5-bead clot in
             # 44 s, MUMPS in 2.4 s (docs/benchmarks/large.md); on the 13,200 unknowns of
             # the 7.5k-bead clot of bench/scaling.py the solve averaged 33 ms a step with
@@ -231,11 +257,14 @@ class Equilibrium:
         snes.setFromOptions()
         self.rtol, self.atol = snes.getTolerances()[:2]
         self.snes = snes
+        pc = ksp.getPC()
+        self._cholmod = (pc.getType() == PETSc.PC.Type.CHOLESKY
+                         and pc.getFactorSolverType() == "cholmod")
 
     def state(self):
         """The previous positions of the first guess; where the reused Jacobian was
         assembled and how often it has been used."""
-        st = {}
+        st = {"ldlt": int(self.ldlt)} if self.ldlt else {}
         if self._xprev is not None:
             st["xprev_free"], st["xprev_1"], st["xprev_2"] = self._xprev
         if self._jac_at is None or self.lag <= 1:
@@ -248,6 +277,7 @@ class Equilibrium:
 
     def set_state(self, st):
         """Rebuild the solver for the current network and reassemble the saved Jacobian."""
+        self.ldlt = bool(st.get("ldlt", 0))
         if "xprev_free" in st:
             self._xprev = (np.array(st["xprev_free"], dtype=np.int64),
                            np.array(st["xprev_1"]), np.array(st["xprev_2"]))
@@ -281,10 +311,12 @@ class Equilibrium:
         _bonds.interior_residual(x.getArray(readonly=True), f.getArray(), self._Xw,
                                  self.free, self._bonds, self._L0, self._lprev, law.kappa,
                                  law.eta, law.dt, law.tension_only, self._Fw, self._scale_act)
+        fa = f.getArray()
         if self._drag:
             # overdamped step of a snap-through: F(x) - (zeta/dt) (x - x0)
-            fa = f.getArray()
             fa -= self._drag * (x.getArray(readonly=True) - self._x0)
+        # the residual is minus the net force (see "Sign" in the module docstring)
+        np.negative(fa, out=fa)
         f.stateIncrease()  # written through the array view: drop any cached norm
 
     def _jacobian(self, snes, x, J, P):
@@ -304,12 +336,13 @@ class Equilibrium:
         K = np.empty((len(self.active), 2, 2))
         _bonds.bond_jacobian(Xw, self._bonds, self._L0, lprev, self._ones,
                              law.kappa, law.eta, law.dt, law.tension_only, K, scale)
-        vals = _SIGN[:, None, None, None] * K.transpose(1, 2, 0)[None]
+        # minus dF/dx: the Jacobian of the residual -F (module docstring, "Sign")
+        vals = -_SIGN[:, None, None, None] * K.transpose(1, 2, 0)[None]
         data = np.bincount(self._pos, weights=vals[self._mask], minlength=self._nnz)
         if law.tension_only:
-            data[self._diag] -= SLACK_SHIFT * law.stiffness
+            data[self._diag] += SLACK_SHIFT * law.stiffness
         if self._drag:
-            data[self._diag] -= self._drag
+            data[self._diag] += self._drag
         P.setValuesCSR(self._indptr, self._indices, data)
         P.assemble()
         if J != P:
@@ -362,7 +395,21 @@ class Equilibrium:
             start = start + (self._xprev[2] - self._xprev[1])
         self.x.setArray(start)
         try:
-            self.snes.solve(None, self.x)
+            try:
+                self.snes.solve(None, self.x)
+                failed = self.snes.getConvergedReason() < 0
+            except PETSc.Error:
+                if not self._cholmod:
+                    raise
+                failed = True   # CHOLMOD: the Jacobian is not positive definite
+            if failed and self._cholmod:
+                # compressed bonds made -dF/dx indefinite (or CHOLMOD's factor was poor):
+                # symmetric-indefinite LDL^T from here on, and this solve again
+                self.ldlt = True
+                self._build()
+                self._Xw[self.free] = cur.reshape(-1, 2)
+                self.x.setArray(start)
+                self.snes.solve(None, self.x)
             if self.snes.getConvergedReason() < 0 and self.lag > 1:
                 # the reused Jacobian was too stale: once more with full Newton
                 # (from the last solution, not the extrapolated guess)
