@@ -24,11 +24,13 @@ sys.path.insert(0, str(ROOT / "bench"))
 WARM, STEPS = 5, 60
 
 #: (label, PETSc options, jacobian lag)
+_MUMPS = {"clot_pc_factor_mat_solver_type": "mumps"}
 CONFIGS_LARGE = [
-    ("MUMPS LU, lag 10 (session 2 default)", {"clot_pc_type": "lu", "clot_pc_factor_mat_solver_type": "mumps"}, 10),
-    ("MUMPS LDL^T, lag 10", {}, 10),
-    ("MUMPS LDL^T, lag 30 (default)", {}, 30),
-    ("MUMPS LDL^T, lag 1 (full Newton)", {}, 1),
+    ("MUMPS LU, lag 10 (session 2 default)", {"clot_pc_type": "lu", **_MUMPS}, 10),
+    ("MUMPS LDL^T, lag 10", _MUMPS, 10),
+    ("MUMPS LDL^T, lag 30 (session 3 default)", _MUMPS, 30),
+    ("CHOLMOD Cholesky, lag 30 (default)", {}, 30),
+    ("CHOLMOD Cholesky, lag 1 (full Newton)", {}, 1),
 ]
 CONFIGS_SMALL = [
     ("PETSc LU, lag 1 (full Newton)", {}, 1),
@@ -119,12 +121,14 @@ def main():
                      f"{r['mean_ms']:.3g} | {r['median_ms']:.3g} | {r['its']:.2f} | "
                      f"{r['factorisations']} | {r['factor_ms']:.3g} | {r['solve_ms']:.3g} |")
             print(L[-1], flush=True)
-    L += ["", "Reading: the Jacobian dR/dx is symmetric, so MUMPS's LDL^T (symmetric-"
-          "indefinite, 2x2 pivots) replaces its LU on large interiors: cheaper triangular "
-          "solves and factorisations.  Reusing a factorisation for 30 Newton iterations "
-          "instead of 10 costs about one more chord iteration every few steps and saves "
-          "two thirds of the factorisations.  The thesis clot is too small for either to "
-          "matter much (its solves are dominated by per-call overhead)."]
+    L += ["", "Reading: the Jacobian of the residual -F is symmetric, and positive definite "
+          "at a stable equilibrium, so large interiors are factorised by CHOLMOD's "
+          "supernodal Cholesky (the default; MUMPS's symmetric-indefinite LDL^T, which "
+          "replaced its LU in session 3, takes over for good once a Jacobian is not "
+          "positive definite).  Reusing a factorisation for 30 Newton iterations instead of "
+          "10 costs about one more chord iteration every few steps and saves two thirds of "
+          "the factorisations.  The thesis clot is too small for any of this to matter "
+          "much (its solves are dominated by per-call overhead)."]
     out = ROOT / "docs" / "benchmarks" / "equilibrium.md"
     out.write_text("\n".join(L) + "\n")
     print("wrote", out)
