@@ -1,9 +1,10 @@
 """The whole thesis case on 2 ranks (issue 3): wall time and per-phase profile.
 
 Runs the default scene (thesis case: Re 346, factor 1e5, 250x50, dt 1e-3) for 10,000
-steps on 2 ranks exactly as a user does (`python -m clot_petsc run`, no plots), ``--repeats``
-times (default 5) for the wall time, then once more under PETSc's ``-log_view`` for the per-phase
-(log stage) profile, whose own overhead makes that run slower.  Writes
+steps on 2 ranks exactly as a user does (`python -m clot_petsc run`, no plots),
+``--repeats`` times (default 5) for the wall time, then once more under PETSc's
+``-log_view`` for the per-phase (log stage) profile, whose own overhead makes that run
+slower.  Writes
 docs/benchmarks/fullrun.md and the raw log to docs/benchmarks/fullrun_logview_2ranks.txt.
 
     .venv/bin/python bench/fullrun.py            # ~2 min on 2 cores

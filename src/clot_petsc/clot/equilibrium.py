@@ -32,9 +32,9 @@ Design decisions
   update normally turns them into BOUNDARY beads before this matters).
 * **Slack beads.**  With tension-only bonds, a bead whose bonds are all slack has a zero
   Jacobian block (any nearby position balances it) and LU would meet a zero pivot.  In
-  that mode the Jacobian is shifted by -SLACK_SHIFT (kappa + eta/dt) I: the slack bead's
-  Newton step is then zero (its force is zero) and it stays where it is, while the
-  shift's effect on the other beads is a relative 1e-10 per iteration.
+  that mode the Jacobian (of -F) is shifted by SLACK_SHIFT (kappa + eta/dt) I: the slack
+  bead's Newton step is then zero (its force is zero) and it stays where it is, while
+  the shift's effect on the other beads is a relative 1e-10 per iteration.
 * **Snap-through.**  Past a limit point of the network (a stretched, softening clot:
   the Jacobian's smallest eigenvalue goes to zero) no static equilibrium exists near the
   last one, and Newton fails with a fresh Jacobian too.  A real clot then moves
@@ -48,11 +48,12 @@ Design decisions
   that still fails is an error as before.
 * **Options.**  Prefix ``clot_``; the defaults (newtonls + bt, rtol 1e-10, stol 1e-14,
   max_it 50, preonly + lu) are set first and ``setFromOptions`` is called after, so
-  ``-clot_snes_rtol``, ``-clot_snes_monitor``, ``-clot_pc_type`` ... override them.  ``atol`` is scaled by a typical bond force, (kappa + eta/dt) median(L0),
-  so the test "residual below tolerance" means the same at every stiffness factor; and
-  it is kept at least ``FLOOR_FACTOR`` times above the residual's round-off,
-  eps (kappa + eta/dt) max|X| sqrt(N), below which no iteration can go (large clots
-  otherwise spent an iteration a step there).
+  ``-clot_snes_rtol``, ``-clot_snes_monitor``, ``-clot_pc_type`` ... override them.
+  ``atol`` is scaled by a typical bond force, (kappa + eta/dt) median(L0), so the test
+  "residual below tolerance" means the same at every stiffness factor; and it is kept at
+  least ``FLOOR_FACTOR`` times above the residual's round-off, eps (kappa + eta/dt)
+  max|X| sqrt(N), below which no iteration can go (large clots otherwise spent an
+  iteration a step there).
 """
 from __future__ import annotations
 
@@ -393,31 +394,15 @@ class Equilibrium:
             # is an O(dt^2) first guess where the current position is O(dt); measured on
             # the thesis clot it turns the two-iteration solves into one-iteration solves
             start = start + (self._xprev[2] - self._xprev[1])
-        self.x.setArray(start)
         try:
-            try:
-                self.snes.solve(None, self.x)
-                failed = self.snes.getConvergedReason() < 0
-            except PETSc.Error:
-                if not self._cholmod:
-                    raise
-                failed = True   # CHOLMOD: the Jacobian is not positive definite
-            if failed and self._cholmod:
-                # compressed bonds made -dF/dx indefinite (or CHOLMOD's factor was poor):
-                # symmetric-indefinite LDL^T from here on, and this solve again
-                self.ldlt = True
-                self._build()
-                self._Xw[self.free] = cur.reshape(-1, 2)
-                self.x.setArray(start)
-                self.snes.solve(None, self.x)
+            self._run_snes(start)
             if self.snes.getConvergedReason() < 0 and self.lag > 1:
                 # the reused Jacobian was too stale: once more with full Newton
                 # (from the last solution, not the extrapolated guess)
                 lag, self.lag, self._jac_at = self.lag, 1, None
                 self._Xw[self.free] = cur.reshape(-1, 2)
-                self.x.setArray(cur)
                 try:
-                    self.snes.solve(None, self.x)
+                    self._run_snes(cur)
                 finally:
                     self.lag = lag
             if self.snes.getConvergedReason() < 0:
@@ -446,6 +431,21 @@ class Equilibrium:
                        and self.snap_through is None else (self.free.copy(), sol, sol))
         return self.iterations
 
+    def _run_snes(self, x0):
+        """SNES from the flat start x0.  Where CHOLMOD meets a Jacobian that is not
+        positive definite (compressed bonds; it raises), switch to MUMPS's symmetric-
+        indefinite LDL^T for good (``ldlt``) and solve again from x0."""
+        self.x.setArray(x0)
+        try:
+            self.snes.solve(None, self.x)
+        except PETSc.Error:
+            if not self._cholmod:
+                raise
+            self.ldlt = True
+            self._build()      # same topology, a fresh SNES with the other factorisation
+            self.x.setArray(x0)
+            self.snes.solve(None, self.x)
+
     def _snap_through(self, x0):
         """No static equilibrium near x0: one overdamped step, the least drag that works.
 
@@ -458,8 +458,7 @@ class Equilibrium:
             for s in SNAP_THROUGH_DRAG:
                 self._drag, self._x0, self._jac_at = s * self.law.stiffness, x0, None
                 self._Xw[self.free] = x0.reshape(-1, 2)
-                self.x.setArray(x0)
-                self.snes.solve(None, self.x)
+                self._run_snes(x0)
                 if self.snes.getConvergedReason() > 0:
                     self.snap_through = s
                     break

@@ -35,8 +35,9 @@ serial one by round-off only).
 subset of modes, the solves run locally, and a second all-to-all transposes back.  It
 moves the whole field twice per solve: on 2 ranks of this machine (cProfile) its
 Alltoallv and packing took about 0.3 ms of a 2.9 ms step at 250 x 50 and 8 ms of a
-2000 x 400 step (docs/notes/session3.md, session4.md).  Kept for rank counts beyond ``PARTITION_MAX_RANKS`` (the
-reduced system's inverse rows grow as P per mode).
+2000 x 400 step (docs/notes/session3.md, session4.md).  Kept for rank counts beyond
+``PARTITION_MAX_RANKS``: the partition set-up forms the dense (2P, 2P) reduced system of
+every mode (26 MB at 32 ranks and ny = 800) and its per-solve gather grows as P ny.
 """
 from __future__ import annotations
 
@@ -45,8 +46,8 @@ import scipy.fft as sfft
 
 from .._tridiag import factor, solve as tri_solve, spike_correct
 
-#: the partition solve is used up to this many ranks (its reduced-system rows grow as P)
-PARTITION_MAX_RANKS = 64
+#: the partition solve is used up to this many ranks (module docstring)
+PARTITION_MAX_RANKS = 32
 PARALLEL = ("auto", "partition", "transpose")
 
 _TRANSFORMS = {
@@ -148,8 +149,9 @@ class FastTransformPC:
         xs, xe = grid.owned.xs, grid.owned.xe
         ny = op.n_y
         cols = slice(xs, xe)
-        lower = np.array(np.broadcast_to((w * op.beta_x * lx_)[cols], (ny, xe - xs)), order="C")
-        upper = np.array(np.broadcast_to((w * op.beta_x * ux_)[cols], (ny, xe - xs)), order="C")
+        shape = (ny, xe - xs)
+        lower = np.array(np.broadcast_to((w * op.beta_x * lx_)[cols], shape), order="C")
+        upper = np.array(np.broadcast_to((w * op.beta_x * ux_)[cols], shape), order="C")
         diag = np.ascontiguousarray(
             (w * (op.alpha + op.beta_x * dx_))[None, cols] + (w * op.beta_y)[None, cols]
             * lam[:, None])
@@ -185,10 +187,13 @@ class FastTransformPC:
             if q < P - 1:
                 M[:, a, 2 * q + 2] = allends[q, 2]
                 M[:, b, 2 * q + 2] = allends[q, 3]
-        Minv = np.linalg.inv(M)
-        # this rank needs the left rank's last unknown and the right rank's first only
+        # this rank needs the left rank's last unknown and the right rank's first only:
+        # two rows of M^-1 per mode, i.e. M^T Y = (e_left, e_right)
         need = [2 * r - 1 if self._has_left else 0, 2 * r + 2 if self._has_right else 0]
-        self._rows = np.ascontiguousarray(Minv[:, need, :])            # (ny, 2, 2P)
+        E = np.zeros((ny, 2 * P, 2))
+        E[:, need[0], 0] = E[:, need[1], 1] = 1.0
+        Y = np.linalg.solve(M.transpose(0, 2, 1), E)                      # (ny, 2P, 2)
+        self._rows = np.ascontiguousarray(Y.transpose(0, 2, 1))          # (ny, 2, 2P)
         self._ends_recv = np.empty((P, ny, 2))
         self._P = P
 
