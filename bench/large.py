@@ -24,7 +24,6 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = 3
-MUMPS = ["-clot_pc_factor_mat_solver_type", "mumps"]   # SNES LU of 1e5 beads: 44 s -> 2.5 s
 
 DEV = ["flow.inflow=poiseuille", "output.plots=false"]
 T1E4_500 = ["domain.nx=500", "domain.ny=100", "clot.n_boundary=180",
@@ -43,9 +42,9 @@ CASES = [
      STEPS),
     ("1e4 beads", "thesis_re346_f1e5", T1E4_1000 + ["clot.implicit_solver=krylov"], 1, [],
      STEPS),
-    ("1e5 beads", "thesis_re346_f1e5", T1E5_1000 + ["clot.implicit_solver=dense"], 1, MUMPS,
+    ("1e5 beads", "thesis_re346_f1e5", T1E5_1000 + ["clot.implicit_solver=dense"], 1, [],
      2),
-    ("1e5 beads", "thesis_re346_f1e5", T1E5_1000 + ["clot.implicit_solver=krylov"], 1, MUMPS,
+    ("1e5 beads", "thesis_re346_f1e5", T1E5_1000 + ["clot.implicit_solver=krylov"], 1, [],
      2),
     ("three clots", "three_clots", [], 1, [], 10),
     ("three clots", "three_clots", [], 2, [], 10),
@@ -182,8 +181,9 @@ def main():
          "median of the next steps (2-10); *fluid/marker ms*: per step, the stepper's phases "
          "and the clot's (incl. the coupling's projections); *peak RSS*: VmHWM, largest rank; "
          "*check's estimate*: what `python -m clot_petsc check` prints for that scene and "
-         "rank count.  The 1e5-bead cases add `-clot_pc_factor_mat_solver_type mumps` (the "
-         "interior-equilibrium SNES; see below).  Raw numbers: `large.json`.", ""]
+         "rank count.  Default solvers throughout (since session 4 the 1e5-bead interior is "
+         "factorised by CHOLMOD by default; sessions 2-3 passed "
+         "`-clot_pc_factor_mat_solver_type mumps` here).  Raw numbers: `large.json`.", ""]
     L += table(rows)
     L += ["", f"1 and 2 ranks give the same beads (largest difference): {diffs}.", ""]
     kd = by.get(("1e4 beads", "1000x200", 1, "dense"))
