@@ -10,7 +10,7 @@ analytic Jacobian (2x2 blocks per bond from ``clot_petsc._bonds``).
 so dR/dx = -dF/dx is symmetric and positive definite at a stable equilibrium (it can be
 indefinite on the way, where bonds are compressed).  The linear solve is a direct LU
 (``preonly`` + ``lu``) for small interiors; from ``MUMPS_FROM`` unknowns CHOLMOD's
-supernodal Cholesky (SuiteSparse), whose triangular solves were 3x faster than MUMPS's
+supernodal Cholesky (SuiteSparse), whose triangular solves took half the time of MUMPS's
 LDL^T here, and once a Jacobian is not positive definite (CHOLMOD fails loudly) MUMPS's
 symmetric-indefinite LDL^T for good (``ldlt``).
 
@@ -226,7 +226,8 @@ class Equilibrium:
                 "suitesparse"):
             # -dF/dx is symmetric positive definite at a stable equilibrium: CHOLMOD's
             # supernodal Cholesky.  On the 13,200 unknowns of the 2000x400 clot its
-            # triangular solve took 1.0 ms against MUMPS LDL^T's 3.2 (ad hoc, session 4).
+            # triangular solve took 1.15 ms against MUMPS LDL^T's 2.45, a time step 8.1
+            # against 13.2 ms (median; docs/benchmarks/equilibrium.md).
             # A Jacobian that is not positive definite (compressed bonds on the way)
             # makes it fail loudly; solve() then switches to MUMPS LDL^T for good.
             self.J.setOption(PETSc.Mat.Option.SYMMETRIC, True)
