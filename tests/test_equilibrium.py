@@ -342,3 +342,25 @@ def test_tolerance_kept_above_the_residuals_round_off(monkeypatch):
     _, _, without = sheared(0.0)
     # without the floor SNES can only stop on a small step, the residual above its tolerance
     assert all(r[0] == "CONVERGED_SNORM_RELATIVE" and r[1] > r[2] for r in without), without
+
+
+def test_switch_to_ldlt_is_reported_once(caplog):
+    # the model says (once) that the equilibrium left CHOLMOD for MUMPS LDL^T, to explain
+    # CHOLMOD's own warning; here the switch is simulated on a small clot scene
+    import logging
+    from clot_petsc import scene as sc
+    from clot_petsc.simulation import Simulation
+    sim = Simulation(sc.resolve("clot_quick", ["time.steps=3"]))
+    eq = sim.clot.equilibrium
+    solve = eq.solve
+
+    def switching(*args, **kw):
+        out = solve(*args, **kw)
+        eq.ldlt = True
+        return out
+    eq.solve = switching
+    with caplog.at_level(logging.INFO, logger="clot_petsc"):
+        for _ in range(3):
+            sim.step()
+    said = [r.getMessage() for r in caplog.records if "LDL^T replaces" in r.getMessage()]
+    assert len(said) == 1 and said[0].startswith("clot_petsc: step 1:")

@@ -20,6 +20,8 @@ so the clot evolves identically everywhere; only the grid work is distributed.
 """
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from .. import _bonds
@@ -34,6 +36,7 @@ from .network import ANCHOR, BOUNDARY
 from .stiffness import BoundaryResponse
 
 COUPLINGS = ("implicit", "explicit")
+log = logging.getLogger("clot_petsc")
 
 
 class ClotModel:
@@ -245,8 +248,14 @@ class ClotModel:
                 f"step {step}: boundary bead {mv[k]} left the channel, at ({X1[k, 0]:.4g}, "
                 f"{X1[k, 1]:.4g}); the clot has blown up" + self._hint())
         net.X[mv] = X1
+        ldlt = self.equilibrium.ldlt
         with self._ph["clot equilibrium"]:
             self.equilibrium.solve(self._l_now, step=step)
+        if self.equilibrium.ldlt and not ldlt:
+            # (CHOLMOD prints its own "not positive definite" warning: say what follows)
+            log.info(f"clot_petsc: step {step}: the interior's Jacobian is not positive "
+                     "definite (compressed bonds): MUMPS LDL^T replaces CHOLMOD's Cholesky "
+                     "for the rest of the run")
         if self.equilibrium.snap_through is not None:
             # no static equilibrium: the interior took one overdamped step (equilibrium.py)
             self._event(step, stepper.t, "snap_through", drag=self.equilibrium.snap_through)
