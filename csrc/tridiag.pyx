@@ -62,31 +62,22 @@ def solve(const double[:, ::1] lower, const double[:, ::1] inv_piv,
 
 
 def spike_correct(double[:, ::1] y, const double[:, ::1] v, const double[:] left,
-                  const double[:, ::1] w, const double[:] right, bint has_left,
-                  bint has_right):
+                  const double[:, ::1] w, const double[:] right):
     """``y -= v * left[:, None] + w * right[:, None]`` in one pass, in place.
 
     The last step of the partition solve (clot_petsc.fluid.fastsolve): each rank's
-    local solution y plus its two spikes v, w times the neighbouring interface unknowns.
-    One fused pass instead of numpy's two passes and a temporary of the field's size.
-    ``has_left`` / ``has_right`` are false on the first / last rank (no neighbour).
+    local solution y plus its two spikes v, w times the neighbouring interface unknowns
+    (a spike is zero on the side without a neighbour).  One fused pass instead of
+    numpy's passes and temporaries of the field's size.
     """
     cdef Py_ssize_t m = y.shape[0], n = y.shape[1], k, i
     cdef double a, b
-    if has_left and (v.shape[0] != m or v.shape[1] != n or left.shape[0] != m):
-        raise ValueError("spike_correct: left spike and solution shapes differ")
-    if has_right and (w.shape[0] != m or w.shape[1] != n or right.shape[0] != m):
-        raise ValueError("spike_correct: right spike and solution shapes differ")
+    if (v.shape[0] != m or v.shape[1] != n or w.shape[0] != m or w.shape[1] != n
+            or left.shape[0] != m or right.shape[0] != m):
+        raise ValueError("spike_correct: spikes, interface values and solution differ")
     with nogil:
         for k in range(m):
-            a = left[k] if has_left else 0.0
-            b = right[k] if has_right else 0.0
-            if has_left and has_right:
-                for i in range(n):
-                    y[k, i] = y[k, i] - v[k, i] * a - w[k, i] * b
-            elif has_left:
-                for i in range(n):
-                    y[k, i] = y[k, i] - v[k, i] * a
-            elif has_right:
-                for i in range(n):
-                    y[k, i] = y[k, i] - w[k, i] * b
+            a = left[k]
+            b = right[k]
+            for i in range(n):
+                y[k, i] = y[k, i] - v[k, i] * a - w[k, i] * b

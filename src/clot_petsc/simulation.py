@@ -42,6 +42,7 @@ def choose_solvers(scene, grid):
 #: how often (steps) the ranks agree on whether a signal arrived
 SIGNAL_EVERY = 10
 
+
 class Simulation:
     """A run of one resolved scene.
 

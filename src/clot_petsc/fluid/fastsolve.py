@@ -69,6 +69,19 @@ def supports(grid, op):
     return None
 
 
+def _x_systems(op, lam, cols):
+    """(lower, diag, upper), each (len(lam), len(cols)) and C-contiguous: the x-direction
+    tridiagonal systems of the y-modes with eigenvalues ``lam``, rows ``cols`` of x."""
+    lx_, dx_, ux_ = op.x_part()
+    w = op.row_weight
+    shape = (len(lam), cols.stop - cols.start)
+    lower = np.array(np.broadcast_to((w * op.beta_x * lx_)[cols], shape), order="C")
+    upper = np.array(np.broadcast_to((w * op.beta_x * ux_)[cols], shape), order="C")
+    diag = np.ascontiguousarray((w * (op.alpha + op.beta_x * dx_))[None, cols]
+                                + (w * op.beta_y)[None, cols] * lam[:, None])
+    return lower, diag, upper
+
+
 class FastTransformPC:
     """PETSc ``PCPYTHON`` context that applies the exact inverse of an :class:`Operator2D`.
 
@@ -98,8 +111,6 @@ class FastTransformPC:
         comm = grid.comm.tompi4py()
         self._mpi = comm if comm.Get_size() > 1 else None
         P, r = comm.Get_size(), comm.Get_rank()
-        lx_, dx_, ux_ = op.x_part()
-        w = op.row_weight
         if parallel == "auto":
             # (every rank has at least 3 columns -- MACGrid's rule -- so each block has a
             # distinct first and last unknown, as the reduced system needs)
@@ -107,21 +118,17 @@ class FastTransformPC:
         #: how the x-systems are solved across ranks ('serial' on one rank)
         self.parallel = "serial" if P == 1 else parallel
         if self.parallel == "partition":
-            self._setup_partition(grid, op, lam, lx_, dx_, ux_, w, comm)
+            self._setup_partition(grid, op, lam, comm)
             return
         # this rank's share of the modes for the x-solves
         counts = [ny // P + (1 if q < ny % P else 0) for q in range(P)]
         self._kstart = np.concatenate([[0], np.cumsum(counts)]).astype(int)
         k0, k1 = self._kstart[r], self._kstart[r + 1]
         self._xr = grid.comm.tompi4py().allgather((grid.owned.xs, grid.owned.xe))
-        m = k1 - k0
-        lower = np.array(np.broadcast_to(w * op.beta_x * lx_, (m, op.nx)), order="C")
-        upper = np.array(np.broadcast_to(w * op.beta_x * ux_, (m, op.nx)), order="C")
-        diag = np.ascontiguousarray(
-            w[None, :] * (op.alpha + op.beta_x * dx_[None, :] + op.beta_y * lam[k0:k1, None]))
+        lower, diag, upper = _x_systems(op, lam[k0:k1], slice(0, op.nx))
         factor(lower, diag, upper)
         self._lower, self._ipiv, self._cp = lower, diag, upper
-        self._nmodes = m
+        self._nmodes = k1 - k0
 
     # PETSc PCPYTHON protocol -------------------------------------------------------
     def setUp(self, pc):
@@ -143,31 +150,26 @@ class FastTransformPC:
             out[ny:] = b[ny:] / op.dummy_diag if op.dummy_diag else 0.0
 
     # partition (spike) solve ----------------------------------------------------------
-    def _setup_partition(self, grid, op, lam, lx_, dx_, ux_, w, comm):
+    def _setup_partition(self, grid, op, lam, comm):
         """Factor this rank's blocks, compute the spikes and the reduced system's rows."""
         P, r = comm.Get_size(), comm.Get_rank()
         xs, xe = grid.owned.xs, grid.owned.xe
         ny = op.n_y
-        cols = slice(xs, xe)
-        shape = (ny, xe - xs)
-        lower = np.array(np.broadcast_to((w * op.beta_x * lx_)[cols], shape), order="C")
-        upper = np.array(np.broadcast_to((w * op.beta_x * ux_)[cols], shape), order="C")
-        diag = np.ascontiguousarray(
-            (w * (op.alpha + op.beta_x * dx_))[None, cols] + (w * op.beta_y)[None, cols]
-            * lam[:, None])
+        lower, diag, upper = _x_systems(op, lam, slice(xs, xe))
         # the couplings to the neighbours' unknowns: the block's first row's sub-diagonal
         # and its last row's super-diagonal (the Thomas sweeps never read these two)
-        self._has_left, self._has_right = r > 0, r < P - 1
+        has_left, has_right = r > 0, r < P - 1
         cl, cu = lower[:, 0].copy(), upper[:, -1].copy()
         factor(lower, diag, upper)
         self._lower, self._ipiv, self._cp = lower, diag, upper
         m = xe - xs
+        # (a missing neighbour's spike stays zero, so the correction needs no special case)
         v = np.zeros((ny, m))
         wsp = np.zeros((ny, m))
-        if self._has_left:
+        if has_left:
             v[:, 0] = cl
             tri_solve(lower, diag, upper, v)
-        if self._has_right:
+        if has_right:
             wsp[:, -1] = cu
             tri_solve(lower, diag, upper, wsp)
         self._v, self._w = v, wsp
@@ -189,7 +191,7 @@ class FastTransformPC:
                 M[:, b, 2 * q + 2] = allends[q, 3]
         # this rank needs the left rank's last unknown and the right rank's first only:
         # two rows of M^-1 per mode, i.e. M^T Y = (e_left, e_right)
-        need = [2 * r - 1 if self._has_left else 0, 2 * r + 2 if self._has_right else 0]
+        need = [2 * r - 1 if has_left else 0, 2 * r + 2 if has_right else 0]
         E = np.zeros((ny, 2 * P, 2))
         E[:, need[0], 0] = E[:, need[1], 1] = 1.0
         Y = np.linalg.solve(M.transpose(0, 2, 1), E)                      # (ny, 2P, 2)
@@ -204,7 +206,7 @@ class FastTransformPC:
         self._mpi.Allgather(ends, self._ends_recv)
         g = self._ends_recv.transpose(1, 0, 2).reshape(bhat.shape[0], 2 * self._P)
         lr = np.einsum("kij,kj->ik", self._rows, g)                      # (2, ny)
-        spike_correct(bhat, self._v, lr[0], self._w, lr[1], self._has_left, self._has_right)
+        spike_correct(bhat, self._v, lr[0], self._w, lr[1])
         return bhat
 
     # transposes ---------------------------------------------------------------------
