@@ -440,3 +440,83 @@ def csr_spread_pair(const long[::1] up, const long[::1] ui, const double[::1] ud
                 fu[ui[p]] = fu[ui[p]] + ud[p] * gu
             for p in range(vp[k], vp[k + 1]):
                 fv[vi[p]] = fv[vi[p]] + vd[p] * gv
+
+
+# ------------------------------------------------------------ spreading into owned faces
+cdef inline int owned_stencil(int kid, double half, Py_ssize_t npts, double s,
+                              Py_ssize_t o0, Py_ssize_t o1, double* w, Py_ssize_t* lo,
+                              Py_ssize_t* a0, Py_ssize_t* a1) noexcept nogil:
+    """Weights of the npts points from i0 = floor(s - half) + 1, and the range [a0, a1)
+    of them inside the owned index range [o0, o1); lo = i0 - o0.  0 if none is inside."""
+    cdef Py_ssize_t i0, m
+    i0 = <Py_ssize_t>floor(s - half) + 1
+    lo[0] = i0 - o0
+    a0[0] = 0 if i0 >= o0 else o0 - i0
+    a1[0] = npts if i0 + npts <= o1 else o1 - i0
+    if a0[0] >= a1[0]:
+        return 0
+    for m in range(a0[0], a1[0]):
+        w[m] = phi_of(kid, s - <double>(i0 + m))
+    return 1
+
+
+def spread_owned(const double[:, ::1] X, const double[:, ::1] F, double[:, ::1] FU,
+                 double[:, ::1] FV, Py_ssize_t xs, Py_ssize_t ys, Py_ssize_t nyv,
+                 double hx, double hy, int kernel_id):
+    """Add every marker's force, times the discrete delta, to this rank's OWNED faces.
+
+    The markers are replicated, so each rank can add every marker's contribution to the
+    faces it owns itself: no ghosted arrays, no ``localToGlobal`` (two full-grid passes
+    and a neighbour exchange a step) and no ownership of markers.  Each face sums its
+    markers in marker order on every rank count, so the result does not depend on the
+    decomposition at all.  Faces outside the channel belong to no rank and are skipped
+    (the force a marker near a wall spreads beyond it is dropped, as before).
+
+    Parameters
+    ----------
+    X, F : (n, 2) float64
+        All markers' positions and forces; their supports must lie within the ghosted
+        grid (the caller checks that, with ``locate``, before calling).
+    FU, FV : (ym, xm) float64
+        The owned ``[j, i]`` blocks of the global u- and v-face arrays (global (i, j) at
+        [j - ys, i - xs]), added to (not zeroed here).
+    xs, ys : int
+        Global indices of the owned block's first point.
+    nyv : int
+        v rows below this global index take force: ``ny - 1`` (the last v row is the
+        dummy upper-wall row, which stays untouched).
+    hx, hy, kernel_id
+        As for :func:`spread`.
+    """
+    cdef double half = 0.0, sx, sy, fk, fj, inv = 1.0 / (hx * hy)
+    cdef Py_ssize_t npts = 0, n = X.shape[0], ym = FU.shape[0], xm = FU.shape[1]
+    cdef Py_ssize_t k, a, b, il = 0, jl = 0, ax0 = 0, ax1 = 0, by0 = 0, by1 = 0
+    cdef Py_ssize_t vye = ys + ym if ys + ym < nyv else nyv
+    cdef double wx[MAXPTS]
+    cdef double wy[MAXPTS]
+    check_shapes(X, F, FU, FV, "spread_owned")
+    kernel_size(kernel_id, &half, &npts)
+    with nogil:
+        for k in range(n):
+            sx = X[k, 0] / hx
+            sy = X[k, 1] / hy
+            # u faces: x = (i + 1) hx, y = (j + 1/2) hy
+            if (owned_stencil(kernel_id, half, npts, sx - 1.0, xs, xs + xm, wx, &il,
+                              &ax0, &ax1)
+                    and owned_stencil(kernel_id, half, npts, sy - 0.5, ys, ys + ym, wy,
+                                      &jl, &by0, &by1)):
+                fk = F[k, 0] * inv
+                for b in range(by0, by1):
+                    fj = fk * wy[b]
+                    for a in range(ax0, ax1):
+                        FU[jl + b, il + a] += fj * wx[a]
+            # v faces: x = (i + 1/2) hx, y = (j + 1) hy
+            if (owned_stencil(kernel_id, half, npts, sx - 0.5, xs, xs + xm, wx, &il,
+                              &ax0, &ax1)
+                    and owned_stencil(kernel_id, half, npts, sy - 1.0, ys, vye, wy,
+                                      &jl, &by0, &by1)):
+                fk = F[k, 1] * inv
+                for b in range(by0, by1):
+                    fj = fk * wy[b]
+                    for a in range(ax0, ax1):
+                        FV[jl + b, il + a] += fj * wx[a]

@@ -3,9 +3,11 @@
 Run as ``run/mpiexec -n 2 python tests/mpi/ib_transfer_check.py`` (tests/test_ib_parallel.py
 does).  For the process layouts (2, 1) and (1, 2), every kernel and both interpolations,
 markers straddling the rank boundary are spread and interpolated on the distributed grid
-and on a one-rank copy (PETSc.COMM_SELF) on every rank; any difference beyond 1e-12
-relative (spreading: summation order) or any difference at all between the ranks'
-interpolated velocities makes every rank exit with status 1.
+and on a one-rank copy (PETSc.COMM_SELF) on every rank; any difference at all in the
+spread forces (every rank sums all markers in marker order), beyond 1e-12 relative in
+the ghosted reference spreading (summation order) or in the interpolation, or any
+difference between the ranks' interpolated velocities makes every rank exit with
+status 1.
 """
 import sys
 import traceback
@@ -68,12 +70,21 @@ def check(layout, comm, log):
             if not np.all(owners == 1):
                 log(f"{layout} {name}: markers without exactly one owner")
                 fails += 1
-            # spreading: same force densities up to summation order
-            for a, b in zip(tp.spread(X, F, par.create_vec(), par.create_vec()),
-                            ts.spread(X, F, ser.create_vec(), ser.create_vec())):
-                e = relerr(par.gather(a), ser.gather(b))
+            # spreading: every rank sums all markers into its owned faces in marker
+            # order, so the distributed result equals the one-rank result bit for bit;
+            # the ghosted reference path (ADD_VALUES) up to summation order
+            ref = [ser.gather(b) for b in
+                   ts.spread(X, F, ser.create_vec(), ser.create_vec())]
+            for a, b in zip(tp.spread(X, F, par.create_vec(), par.create_vec()), ref):
+                if not np.array_equal(par.gather(a), b):
+                    e = relerr(par.gather(a), b)
+                    log(f"{layout} {name}: spread differs from one rank, relative {e:.3g}")
+                    fails += 1
+            for a, b in zip(tp.spread_ghosted(X, F, par.create_vec(), par.create_vec()),
+                            ref):
+                e = relerr(par.gather(a), b)
                 if e > RTOL:
-                    log(f"{layout} {name}: spread differs, relative {e:.3g}")
+                    log(f"{layout} {name}: spread_ghosted differs, relative {e:.3g}")
                     fails += 1
             # interpolation: one owner per marker, so equal to round-off of one sum
             Up = tp.interpolate(ghosted_field(par, "u", fu), ghosted_field(par, "v", fv), X)

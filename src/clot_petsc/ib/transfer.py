@@ -8,9 +8,13 @@ cell of the marker (x in [xs hx, xe hx) and y in [ys hy, ye hy); markers left of
 the domain belong to the first rank in that direction, right of / above it to the last).
 A rank spreads and interpolates only its owned markers:
 
-* spreading writes into the rank's ghosted local arrays, and ``localToGlobal`` with
-  ``ADD_VALUES`` sums the contributions that fall into neighbours' ghost layers; the
-  result differs between rank counts only by summation order (round-off);
+* spreading: each rank adds every marker whose support reaches its owned faces to those
+  faces, directly in the global vector (the markers are replicated, so no exchange is
+  needed); each face sums its markers in marker order, so the result is the same on
+  every rank count.  The first design, owned markers into the ghosted local arrays and
+  ``localToGlobal`` with ``ADD_VALUES``, stays as :meth:`Transfer.spread_ghosted` (the
+  reference in the tests): it cost two full-grid passes and a neighbour exchange a
+  call, half of the clot's spreading time at 250x50;
 * interpolation reads the ghosted local velocities and an ``Allreduce(SUM)`` gives every
   rank every marker's velocity; with one owner per marker it adds zeros only, so the
   result is identical for every rank count.
@@ -75,8 +79,7 @@ class Transfer:
             raise SceneError(f"unknown interpolation {interpolation!r}; allowed: "
                              + ", ".join(INTERPOLATIONS))
         self.interpolation = interpolation
-        self._fu_loc = grid.da.createLocalVec()
-        self._fv_loc = grid.da.createLocalVec()
+        self._fu_loc = self._fv_loc = None   # ghosted work arrays of spread_ghosted
         self._mpi = grid.comm.tompi4py()
 
     def __repr__(self):
@@ -132,8 +135,34 @@ class Transfer:
         F = _markers(F, "F")
         if F.shape != X.shape:
             raise ValueError(f"spread: F has shape {F.shape}, X has {X.shape}")
+        self._locate(X, self.kernel.support, self.kernel.npoints)   # raises if outside
+        g, o = self.grid, self.grid.owned
+        fu_vec.set(0.0)
+        fv_vec.set(0.0)
+        # every rank adds all (replicated) markers to the faces it owns: no ghosted
+        # arrays, no localToGlobal, the same sums on every rank count (see the kernel)
+        _ib_transfer.spread_owned(X, F, g.owned_array(fu_vec), g.owned_array(fv_vec),
+                                  o.xs, o.ys, g.ny - 1, g.hx, g.hy, self.kernel.kid)
+        g.modified(fu_vec, fv_vec)
+        return fu_vec, fv_vec
+
+    def spread_ghosted(self, X, F, fu_vec, fv_vec):
+        """:meth:`spread` the way the issue first described it: each rank spreads the
+        markers it owns into its ghosted local arrays, and ``localToGlobal`` with
+        ``ADD_VALUES`` adds the parts that fall into neighbours' ghost layers.
+
+        Kept as the reference for :meth:`spread` (tests: both agree to round-off on 1
+        and 2 ranks); :meth:`spread` does without the ghosted arrays, which cost two
+        full-grid passes and a neighbour exchange per call.
+        """
+        X = _markers(X, check=False)
+        F = _markers(F, "F")
+        if F.shape != X.shape:
+            raise ValueError(f"spread: F has shape {F.shape}, X has {X.shape}")
         m = self._locate(X, self.kernel.support, self.kernel.npoints)
         g, gh = self.grid, self.grid.ghosted
+        if self._fu_loc is None:
+            self._fu_loc, self._fv_loc = g.da.createLocalVec(), g.da.createLocalVec()
         self._fu_loc.set(0.0)
         self._fv_loc.set(0.0)
         FU = self._fu_loc.getArray().reshape(gh.shape)
