@@ -292,3 +292,211 @@ def triangle_area_sum(const double[:, ::1] X, const int64_t[:, ::1] tri):
             raise ValueError(f"triangle_area_sum: triangle {k} indexes a bead out of range")
         s += (X[b, 0] - X[a, 0]) * (X[c, 1] - X[a, 1]) - (X[b, 1] - X[a, 1]) * (X[c, 0] - X[a, 0])
     return 0.5 * s
+
+
+cdef bint _bonds_in_range(const int64_t[::1] idx, const int64_t[:, ::1] bonds,
+                          Py_ssize_t n) noexcept nogil:
+    """Whether every bond idx[q] exists and both its beads lie in 0..n-1."""
+    cdef Py_ssize_t q, k, m = bonds.shape[0]
+    for q in range(idx.shape[0]):
+        k = idx[q]
+        if k < 0 or k >= m or bonds[k, 0] < 0 or bonds[k, 0] >= n or bonds[k, 1] < 0 \
+                or bonds[k, 1] >= n:
+            return False
+    return True
+
+
+def network_diagnostics(const double[:, ::1] X, const int64_t[:, ::1] bonds,
+                        const double[::1] L0, const double[::1] lprev,
+                        const int64_t[::1] alive_idx, const int64_t[::1] anchor_bonds,
+                        const uint8_t[::1] is_anchor, const int64_t[::1] edges,
+                        double kappa, double eta, double dt, bint tension_only,
+                        const double[::1] scale=None):
+    """The per-step bond diagnostics of a clot in one pass over the bonds that matter.
+
+    Parameters
+    ----------
+    X : (n, 2) float64
+        Bead positions.
+    bonds, L0, lprev : (m, 2) int64, (m,), (m,)
+        As for :func:`bond_forces`.
+    alive_idx : (a,) int64
+        The alive bonds (their largest stretch is reported).
+    anchor_bonds : (b,) int64
+        The alive bonds with an anchor bead at one end or both.
+    is_anchor : (n,) uint8
+        1 for anchor beads.
+    edges : (e,) int64
+        The boundary edges (bonds) whose largest length is reported.
+    kappa, eta, dt, tension_only, scale
+        The bond law, as for :func:`bond_forces`.
+
+    Returns
+    -------
+    (max_stretch, max_edge_length, adhesion_x, adhesion_y) : floats
+        max l / L0 over ``alive_idx`` (0 if none); max l over ``edges`` (0 if none); the
+        net Kelvin-Voigt force of the bonds on the anchor beads (what the wall holds),
+        the sum ``bond_forces(...)[anchors].sum(axis=0)`` up to summation order.
+
+    Why one kernel: the diagnostics run every step, and the numpy version (all bond
+    forces and lengths, then four gathers and reductions) cost more than the flow's
+    velocity correction at 250x50.  Zero-length bonds add no force here (the force
+    kernels raise on them; a diagnostic must not).
+    """
+    cdef Py_ssize_t n = X.shape[0], m = bonds.shape[0], q, k, i, j
+    cdef double rx, ry, l, s, smax = 0.0, emax = 0.0, fx = 0.0, fy = 0.0, t
+    cdef double eta_dt
+    cdef bint scaled = scale is not None
+    if (X.shape[1] != 2 or bonds.shape[1] != 2 or L0.shape[0] != m or lprev.shape[0] != m
+            or is_anchor.shape[0] != n or (scaled and scale.shape[0] != m)):
+        raise ValueError("network_diagnostics: inconsistent shapes")
+    if not dt > 0.0:
+        raise ValueError(f"network_diagnostics: dt must be positive, got {dt}")
+    if not (_bonds_in_range(alive_idx, bonds, n) and _bonds_in_range(anchor_bonds, bonds, n)
+            and _bonds_in_range(edges, bonds, n)):
+        raise ValueError("network_diagnostics: bond index out of range")
+    eta_dt = eta / dt
+    with nogil:
+        for q in range(alive_idx.shape[0]):
+            k = alive_idx[q]
+            s = _bond_vector(X, bonds, k, &rx, &ry) / L0[k]
+            if s > smax:
+                smax = s
+        for q in range(edges.shape[0]):
+            l = _bond_vector(X, bonds, edges[q], &rx, &ry)
+            if l > emax:
+                emax = l
+        for q in range(anchor_bonds.shape[0]):
+            k = anchor_bonds[q]
+            l = _bond_vector(X, bonds, k, &rx, &ry)
+            if l == 0.0:
+                continue
+            t = _bracket(l, L0[k], lprev[k], kappa, eta_dt, tension_only)
+            t = t * (scale[k] if scaled else 1.0) / l
+            i, j = bonds[k, 0], bonds[k, 1]
+            if is_anchor[i]:        # force on i: T r / l
+                fx += t * rx
+                fy += t * ry
+            if is_anchor[j]:        # force on j: -T r / l
+                fx -= t * rx
+                fy -= t * ry
+    return smax, emax, fx, fy
+
+
+cdef class InteriorResidual:
+    """The SNES residual of the interior equilibrium, R = -F(x)[free] (+ a drag term),
+    as a callable ``(snes, x, f)`` for ``SNES.setFunction``.
+
+    The same arithmetic as :func:`interior_residual` followed by the negation and the
+    snap-through drag of clot_petsc.clot.equilibrium, in one C pass and without a
+    Python frame: SNES evaluates the residual twice per time step, and the Python
+    callback's own overhead (attribute lookups, three array views, the argument
+    parsing of a 13-argument call, a numpy negation) cost twice the bond loop on the
+    thesis clot.  The index arrays are validated once, here; the object owns copies.
+
+    Parameters
+    ----------
+    Xw : (n, 2) float64
+        Work positions, shared with the caller (fixed beads must hold their positions;
+        the free beads' rows are overwritten with x on every call).
+    free : (nf,) int64
+        The unknown beads.
+    bonds, L0 : (m, 2) int64, (m,) float64
+        The bonds that touch an unknown.
+    kappa, eta, dt : float
+    tension_only : bool
+    """
+    cdef double[:, ::1] Xw
+    cdef double[:, ::1] Fw
+    cdef int64_t[::1] free
+    cdef int64_t[:, ::1] bonds
+    cdef double[::1] L0
+    cdef double[::1] lprev
+    cdef double[::1] scale
+    cdef double[::1] x0
+    cdef bint scaled
+    cdef bint tension_only
+    cdef double kappa, eta_dt, drag
+
+    def __init__(self, double[:, ::1] Xw, free, bonds, L0, double kappa, double eta,
+                 double dt, bint tension_only):
+        import numpy as np
+        cdef Py_ssize_t n = Xw.shape[0], q, k
+        self.Xw = Xw
+        self.Fw = np.zeros((n, 2))
+        self.free = np.array(free, dtype=np.int64)
+        self.bonds = np.array(bonds, dtype=np.int64).reshape(-1, 2)
+        self.L0 = np.array(L0, dtype=np.float64)
+        m = self.bonds.shape[0]
+        if Xw.shape[1] != 2 or self.L0.shape[0] != m:
+            raise ValueError("InteriorResidual: inconsistent shapes")
+        if not dt > 0.0:
+            raise ValueError(f"InteriorResidual: dt must be positive, got {dt}")
+        for q in range(self.free.shape[0]):
+            if self.free[q] < 0 or self.free[q] >= n:
+                raise ValueError("InteriorResidual: free index out of range")
+        for k in range(m):
+            if not (0 <= self.bonds[k, 0] < n and 0 <= self.bonds[k, 1] < n):
+                raise ValueError("InteriorResidual: bond index out of range")
+        self.lprev = np.array(self.L0)
+        self.kappa, self.eta_dt, self.tension_only = kappa, eta / dt, tension_only
+        self.scaled, self.drag = False, 0.0
+
+    def set_lprev(self, lprev):
+        """The bonds' lengths at the last step (m,), copied."""
+        cdef double[::1] lp = lprev
+        if lp.shape[0] != self.bonds.shape[0]:
+            raise ValueError("InteriorResidual: lprev must have one entry per bond")
+        self.lprev[:] = lp
+
+    def set_scale(self, scale):
+        """Per-bond factor on kappa and eta (m,), or None for all 1 (copied)."""
+        import numpy as np
+        if scale is None:
+            self.scaled = False
+            return
+        s = np.array(scale, dtype=np.float64)
+        if s.shape != (self.bonds.shape[0],):
+            raise ValueError("InteriorResidual: scale must have one entry per bond")
+        self.scale, self.scaled = s, True
+
+    def set_drag(self, double drag, x0=None):
+        """R = -F(x) + drag (x - x0) (the overdamped snap-through step); drag 0: off."""
+        import numpy as np
+        if drag != 0.0:
+            x = np.array(x0, dtype=np.float64)
+            if x.shape != (2 * self.free.shape[0],):
+                raise ValueError("InteriorResidual: x0 must have one entry per unknown")
+            self.x0 = x
+        self.drag = drag
+
+    def __call__(self, snes, x, f):
+        cdef const double[::1] xv = x.getArray(readonly=True)
+        cdef double[::1] r = f.getArray()
+        cdef Py_ssize_t nf = self.free.shape[0], q, k
+        cdef Py_ssize_t bad = -1
+        cdef double t
+        if xv.shape[0] != 2 * nf or r.shape[0] != 2 * nf:
+            raise ValueError("InteriorResidual: x and f must have 2 entries per free bead")
+        with nogil:
+            for q in range(nf):
+                self.Xw[self.free[q], 0] = xv[2 * q]
+                self.Xw[self.free[q], 1] = xv[2 * q + 1]
+            self.Fw[:, :] = 0.0
+            for k in range(self.bonds.shape[0]):
+                if _add_bond_force(self.Xw, self.bonds[k, 0], self.bonds[k, 1], self.L0[k],
+                                   self.lprev[k], self.kappa, self.eta_dt,
+                                   self.tension_only,
+                                   self.scale[k] if self.scaled else 1.0, self.Fw, &t):
+                    bad = k
+                    break
+            # the residual is minus the net force (clot_petsc.clot.equilibrium, "Sign")
+            for q in range(nf):
+                r[2 * q] = -self.Fw[self.free[q], 0]
+                r[2 * q + 1] = -self.Fw[self.free[q], 1]
+            if self.drag != 0.0:
+                for q in range(2 * nf):
+                    r[q] += self.drag * (xv[q] - self.x0[q])
+        f.stateIncrease()  # written through the array view: drop any cached norm
+        if bad >= 0:
+            raise ValueError(f"interior residual: bond {bad} has zero length (beads coincide)")

@@ -149,3 +149,36 @@ def test_interior_residual_kernel_matches_bond_forces(tension_only, scaled):
     with pytest.raises(ValueError, match="shapes"):
         _bonds.interior_residual(x[:-2], r, Xw, free, net.bonds, net.L0, lprev, 1.3, 0.2,
                                  1e-2, tension_only, Fw, scale)
+
+
+@pytest.mark.parametrize("tension_only,scaled", [(False, False), (True, False), (False, True)])
+def test_network_diagnostics_kernel_matches_numpy(tension_only, scaled):
+    # the per-step diagnostics pass against bond_forces and numpy lengths, with a dead
+    # bond (it neither counts for the stretch nor pulls on an anchor)
+    net = semi_ellipse(0.0, 0.3, 0.2, n_boundary=20, n_interior=15, seed=3)
+    rng = np.random.default_rng(2)
+    X = net.X + 0.01 * rng.standard_normal(net.X.shape)
+    lprev = net.L0 * rng.uniform(0.9, 1.1, net.n_bonds)
+    scale = rng.uniform(0.5, 1.0, net.n_bonds) if scaled else None
+    anchor = (net.kind == 2).astype(np.uint8)
+    alive = np.ones(net.n_bonds, np.uint8)
+    dead = int(np.flatnonzero(anchor[net.bonds].any(axis=1))[0])
+    alive[dead] = 0
+    F = np.zeros_like(X)
+    _bonds.bond_forces(X, net.bonds, net.L0, lprev, alive, 1.3, 0.2, 1e-2, tension_only, F,
+                       np.empty(net.n_bonds), scale)
+    L = np.linalg.norm(X[net.bonds[:, 1]] - X[net.bonds[:, 0]], axis=1)
+    idx = np.flatnonzero(alive)
+    touch = idx[anchor[net.bonds[idx]].any(axis=1)]
+    edges = np.arange(0, net.n_bonds, 3)
+    smax, emax, fx, fy = _bonds.network_diagnostics(
+        X, net.bonds, net.L0, lprev, idx, touch, anchor, edges, 1.3, 0.2, 1e-2,
+        tension_only, scale)
+    assert anchor.sum() > 0 and abs(fx) > 1e-6
+    assert smax == (L / net.L0)[idx].max()
+    assert emax == L[edges].max()
+    assert (fx, fy) == pytest.approx(tuple(F[anchor > 0].sum(axis=0)), rel=1e-12, abs=1e-15)
+    with pytest.raises(ValueError, match="out of range"):
+        _bonds.network_diagnostics(X, net.bonds, net.L0, lprev, idx, touch, anchor,
+                                   np.array([net.n_bonds]), 1.3, 0.2, 1e-2, tension_only,
+                                   scale)

@@ -139,6 +139,30 @@ def test_condensed_stiffness_matches_the_dense_schur_complement(clot):
     assert K.dense_known and np.allclose(K @ u, ref @ u, atol=1e-9 * np.abs(ref @ u).max())
 
 
+def test_condensed_force_kernel_matches_dense_schur_force(clot):
+    # F0 = F_b - S_bi S_ii^{-1} F_i: the one-pass C kernel (on SuperLU's factors) against
+    # dense numpy; its triangular solves against SuperLU's own; its argument checks
+    from clot_petsc import _condense
+    net, moving = clot
+    r = BoundaryResponse(net, 7.0)
+    r.update(net.X, net.alive, moving)
+    assert r._fast is not None                     # a small interior: the C path
+    S = material_stiffness(net, net.X, 7.0, net.alive).toarray()
+    interior = np.flatnonzero(net.kind == INTERIOR)
+    bi = np.stack([2 * moving, 2 * moving + 1], axis=1).ravel()
+    ii = np.stack([2 * interior, 2 * interior + 1], axis=1).ravel()
+    F = np.random.default_rng(4).standard_normal((net.n_beads, 2))
+    ref = F.ravel()[bi] - S[np.ix_(bi, ii)] @ np.linalg.solve(S[np.ix_(ii, ii)], F.ravel()[ii])
+    got = r.force(F).ravel()
+    assert np.allclose(got, ref, rtol=0, atol=1e-10 * np.abs(ref).max())
+    b = F.ravel()[ii]
+    assert np.allclose(r._fast.solve(b), r.lu.solve(b), rtol=1e-12, atol=0)
+    with pytest.raises(ValueError, match="F must be"):
+        r._fast.boundary_force(F[:3], np.empty((len(moving), 2)))
+    with pytest.raises(ValueError, match="S_bi must be"):
+        _condense.CondensedForce(r.lu.lu, r.SibT[:, :-1], moving, interior)
+
+
 def test_dense_condensation_in_blocks_equals_one_block(clot, monkeypatch):
     import clot_petsc.clot.stiffness as st
     net, moving = clot

@@ -154,16 +154,17 @@ class Equilibrium:
     # ------------------------------------------------------------ set-up
 
     def _topology_changed(self):
+        # (bytes of the flags: a comparison of two short strings, ~1 us, where
+        # np.array_equal's checks and temporaries cost ten times that every step)
         net = self.network
-        return (self._key is None or not np.array_equal(self._key[0], net.alive)
-                or not np.array_equal(self._key[1], net.kind))
+        return self._key != (net.alive.tobytes(), net.kind.tobytes())
 
     def _build(self):
         """(Re)create index maps, Jacobian pattern, Vecs and SNES for the current topology."""
         self.destroy()
         self._jac_at = None
         net = self.network
-        self._key = (net.alive.copy(), net.kind.copy())
+        self._key = (net.alive.tobytes(), net.kind.tobytes())
         degree = np.bincount(net.bonds[net.alive].ravel(), minlength=net.n_beads)
         self.free = np.flatnonzero((net.kind == INTERIOR) & (degree > 0))
         uidx = np.full(net.n_beads, -1, dtype=np.int64)
@@ -174,9 +175,14 @@ class Equilibrium:
         self._bonds = np.ascontiguousarray(net.bonds[self.active])
         self._L0 = np.ascontiguousarray(net.L0[self.active])
         self._ones = np.ones(len(self.active), dtype=np.uint8)
-        self._Fw = np.empty((net.n_beads, 2))   # the residual's work array
+        #: work positions: the fixed beads' current positions, the unknowns' iterate
+        #: (shared with the residual, so only ever written in place)
+        self._Xw = np.array(net.X, dtype=np.float64, order="C")
         if self.N == 0:
             return
+        law = self.law
+        self._res = _bonds.InteriorResidual(self._Xw, self.free, self._bonds, self._L0,
+                                            law.kappa, law.eta, law.dt, law.tension_only)
         # COO triplets of all 4 blocks x 4 entries of every active bond, shape (4, 2, 2, b)
         u = ends[self.active].T                          # (2, b) unknown index or -1
         rb, cb = u[_ROW][:, None, None, :], u[_COL][:, None, None, :]
@@ -253,7 +259,7 @@ class Equilibrium:
             self.J.setOption(PETSc.Mat.Option.SYMMETRIC, True)
             ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
             ksp.getPC().setFactorSolverType("mumps")
-        snes.setFunction(self._residual, self.r)
+        snes.setFunction(self._res, self.r)   # a C callable (csrc/bonds.pyx)
         snes.setJacobian(self._jacobian, self.J, self.J)
         snes.setConvergenceHistory(reset=True)
         snes.setFromOptions()
@@ -305,21 +311,6 @@ class Equilibrium:
 
     def _set_positions(self, x):
         self._Xw[self.free] = x.getArray(readonly=True).reshape(-1, 2)
-
-    def _residual(self, snes, x, f):
-        # one C pass: scatter x into the work positions, sum the bond forces, gather the
-        # free beads' net force into f (see _bonds.interior_residual)
-        law = self.law
-        _bonds.interior_residual(x.getArray(readonly=True), f.getArray(), self._Xw,
-                                 self.free, self._bonds, self._L0, self._lprev, law.kappa,
-                                 law.eta, law.dt, law.tension_only, self._Fw, self._scale_act)
-        fa = f.getArray()
-        if self._drag:
-            # overdamped step of a snap-through: F(x) - (zeta/dt) (x - x0)
-            fa -= self._drag * (x.getArray(readonly=True) - self._x0)
-        # the residual is minus the net force (see "Sign" in the module docstring)
-        np.negative(fa, out=fa)
-        f.stateIncrease()  # written through the array view: drop any cached norm
 
     def _jacobian(self, snes, x, J, P):
         if self._jac_at is not None and self._age < self.lag:
@@ -383,14 +374,13 @@ class Equilibrium:
             self.residual_norm, self.iterations, self.reason = 0.0, 0, "CONVERGED_ITS"
             self.tolerance = self.atol
             return 0
-        self._lprev = np.ascontiguousarray(lprev[self.active])
-        self._Xw = np.array(net.X, dtype=np.float64, order="C")
-        self._scale_act = (None if self.law.scale is None
-                           else np.ascontiguousarray(self.law.scale[self.active]))
-        start = self._Xw[self.free].ravel()   # (fancy indexing: a copy)
+        self._lprev = lprev[self.active]          # (fancy indexing: a copy)
+        self._res.set_lprev(self._lprev)
+        self._res.set_scale(None if self.law.scale is None else self.law.scale[self.active])
+        np.copyto(self._Xw, net.X)                # in place: the residual holds _Xw
+        start = self._Xw[self.free].ravel()
         cur = start.copy()
-        if (self.extrapolate and self._xprev is not None
-                and np.array_equal(self._xprev[0], self.free)):
+        if self.extrapolate and self._same_free():
             # the interior moves smoothly: adding the last step's motion of the solution
             # is an O(dt^2) first guess where the current position is O(dt); measured on
             # the thesis clot it turns the two-iteration solves into one-iteration solves
@@ -427,10 +417,19 @@ class Equilibrium:
         # (free beads, the solution before last, the last solution); after a snap-through
         # the motion is no smooth continuation: extrapolate again from the next solutions
         last = self._xprev
-        self._xprev = ((self.free.copy(), last[2], sol)
-                       if last is not None and np.array_equal(last[0], self.free)
-                       and self.snap_through is None else (self.free.copy(), sol, sol))
+        self._xprev = ((self.free, last[2], sol) if self._same_free()
+                       and self.snap_through is None else (self.free, sol, sol))
         return self.iterations
+
+    def _same_free(self):
+        """Whether the last solutions kept in ``_xprev`` are of the current unknowns.
+
+        ``_xprev`` holds the ``free`` array object it was made with (never changed in
+        place; a rebuild makes a new one), so identity answers without a comparison
+        on all but the first step after a rebuild or a restart."""
+        last = self._xprev
+        return last is not None and (last[0] is self.free
+                                     or np.array_equal(last[0], self.free))
 
     def _run_snes(self, x0):
         """SNES from the flat start x0.  Where CHOLMOD meets a Jacobian that is not
@@ -444,6 +443,10 @@ class Equilibrium:
                 raise
             self.ldlt = True
             self._build()      # same topology, a fresh SNES with the other factorisation
+            self._res.set_lprev(self._lprev)   # (and a fresh residual: its data again)
+            self._res.set_scale(None if self.law.scale is None
+                                else self.law.scale[self.active])
+            self._res.set_drag(self._drag, self._x0)
             self.x.setArray(x0)
             self.snes.solve(None, self.x)
 
@@ -458,6 +461,7 @@ class Equilibrium:
         try:
             for s in SNAP_THROUGH_DRAG:
                 self._drag, self._x0, self._jac_at = s * self.law.stiffness, x0, None
+                self._res.set_drag(self._drag, x0)
                 self._Xw[self.free] = x0.reshape(-1, 2)
                 self._run_snes(x0)
                 if self.snes.getConvergedReason() > 0:
@@ -465,3 +469,4 @@ class Equilibrium:
                     break
         finally:
             self.lag, self._drag, self._x0, self._jac_at = lag, 0.0, None, None
+            self._res.set_drag(0.0)

@@ -358,12 +358,16 @@ class ClotModel:
         # areas move with the beads: the surviving triangles of anchored fragments
         tri = np.flatnonzero(self._tri_alive)
         tri = tri[frags.anchored[frags.labels[net.triangles[tri, 0]]]]
+        anchor = (net.kind == ANCHOR).view(np.uint8)
+        alive = np.flatnonzero(net.alive)
+        ends = anchor[net.bonds[alive]]
         self._rec = dict(
             fragments=int(np.count_nonzero(present)),
             emboli=int(np.count_nonzero(present & frags.embolus)),
-            anchors=np.flatnonzero(net.kind == ANCHOR),
+            is_anchor=np.ascontiguousarray(anchor),
+            anchor_bonds=alive[(ends[:, 0] | ends[:, 1]) > 0],
             triangles=np.ascontiguousarray(net.triangles[tri], dtype=np.int64),
-            stretch_bonds=np.flatnonzero(net.alive),
+            stretch_bonds=alive,
             edges=np.flatnonzero(self._bedges))
         self._rec_key = key
         return self._rec
@@ -373,25 +377,25 @@ class ClotModel:
         c = self._record_cache(frags)
         d = X1 - self._X0
         speed = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2) / dt
-        F_full = self.law.forces(net.X, self.lprev)
-        lengths = net.lengths()
-        sb, e = c["stretch_bonds"], c["edges"]
-        stretch = float((lengths[sb] / net.L0[sb]).max()) if sb.size else 0.0
-        spacing = float(lengths[e].max() / min(g.hx, g.hy)) if e.size else 0.0
+        law = self.law
+        stretch, edge, ax, ay = _bonds.network_diagnostics(
+            net.X, net.bonds, net.L0, self.lprev, c["stretch_bonds"], c["anchor_bonds"],
+            c["is_anchor"], c["edges"], law.kappa, law.eta, law.dt, law.tension_only,
+            law.scale)
+        spacing = edge / min(g.hx, g.hy)
         area = _bonds.triangle_area_sum(net.X, c["triangles"])
         Fs = self._F_applied.sum(axis=0)
-        Fa = F_full[c["anchors"]].sum(axis=0)
         eq = self.equilibrium
         self.history.append(dict(
             step=int(step), t=float(t), t_phys=float(self.scales.physical_time(t)),
             mean_boundary_speed=float(speed.mean()) if speed.size else 0.0,
-            bonds_alive=int(sb.size),
+            bonds_alive=int(c["stretch_bonds"].size),
             fragments=c["fragments"],
             emboli=c["emboli"],
             emboli_exited=int(self.emboli_exited),
             max_stretch=stretch,
             force_x=float(Fs[0]), force_y=float(Fs[1]),
-            adhesion_x=float(Fa[0]), adhesion_y=float(Fa[1]),
+            adhesion_x=ax, adhesion_y=ay,
             area=area,
             spacing_ratio=spacing,
             snes_iterations=int(eq.iterations),

@@ -33,6 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .. import _condense
 from .network import INTERIOR
 
 #: Interior systems with at least this many unknowns are factorised by PETSc (see above).
@@ -220,6 +221,7 @@ class BoundaryResponse:
     def __init__(self, net, kmat):
         self.net, self.kmat = net, kmat
         self.K = None
+        self._fast = None
         self.builds = 0
 
     def update(self, X, active_bonds, moving):
@@ -241,13 +243,21 @@ class BoundaryResponse:
             self.K = CondensedStiffness(Sbb, Sb[:, ii], Sii)
             self.lu = self.K.factor
             self.SibT = self.K.Sbi
+            # SuperLU's factors (small interiors): the whole condensation in one C pass
+            self._fast = (None if self.lu.ksp is not None else
+                          _condense.CondensedForce(self.lu.lu, self.SibT, moving, interior))
         else:
             self.K = CondensedStiffness(Sbb)
+            self._fast = None
         self.builds += 1
         return self.K
 
     def force(self, F):
         """F0 = F_b - S_bi S_ii^{-1} F_i for bead forces F (n, 2)."""
+        if self._fast is not None:
+            out = np.empty((len(self.moving), 2))
+            self._fast.boundary_force(np.ascontiguousarray(F, dtype=np.float64), out)
+            return out
         Fb = F[self.moving].ravel()
         if self.lu is not None:
             Fb -= self.SibT @ self.lu.solve(F[self.interior].ravel())
