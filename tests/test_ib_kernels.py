@@ -353,3 +353,17 @@ def test_csr_marker_products_match_scipy():
     assert abs(z @ G - (u @ fu + v @ fv)) <= 1e-12 * np.abs(z).sum() * np.abs(G).max()
     with pytest.raises(ValueError, match="sizes differ"):
         _ib_transfer.csr_interp_pair(*csr[0], u, *csr[1], v, np.empty(2 * n + 1))
+
+
+@pytest.mark.parametrize("m,n", [(1, 1), (7, 5), (200, 200), (402, 201)])
+def test_dense_matvec_kernel_matches_numpy(m, n):
+    # the marker-space product of the implicit coupling (csrc/linalg.pyx): rows in
+    # blocks of four and the remainder, against numpy to round-off; shape errors
+    from clot_petsc import _linalg
+    rng = np.random.default_rng(m + n)
+    A, x = rng.standard_normal((m, n)), rng.standard_normal(n)
+    y = np.full(m, np.nan)
+    _linalg.matvec(A, x, y)
+    assert np.allclose(y, A @ x, rtol=0, atol=1e-13 * np.abs(A).sum(axis=1).max())
+    with pytest.raises(ValueError, match="matvec"):
+        _linalg.matvec(A, x[:-1] if n > 1 else np.zeros(2), y)

@@ -65,7 +65,7 @@ import scipy.linalg as la
 import scipy.sparse as sp
 from mpi4py import MPI
 
-from .. import _ib_transfer
+from .. import _ib_transfer, _linalg
 from ..errors import SimulationError
 from ..timing import phases
 from .kernels import get_kernel
@@ -160,7 +160,7 @@ class ImplicitForce:
         self.n = 0
         self.rebuilds = 0
         self.mode = self.N = None
-        self._rows = None
+        self._rows = self._maps = None
         self.iterations, self.residual, self.total_iterations = 0, 0.0, 0
         #: wall seconds of the correction's projection (a pressure solve: fluid-solver work
         #: that the implicit coupling adds), apart from the marker-space arithmetic
@@ -228,10 +228,15 @@ class ImplicitForce:
             # N and K (hence C) are both lagged, so the whole marker-space map
             # z -> C U = C (I + N C)^{-1} z is one dense matrix per rebuild: one product
             # per step instead of a triangular solve and a product
-            self._CA = la.solve((np.eye(2 * n) + self.N @ self.C).T, self.C.T).T
+            self._CA = np.ascontiguousarray(
+                la.solve((np.eye(2 * n) + self.N @ self.C).T, self.C.T).T)
             self._rows = None   # the row split of _apply_CA, for this n
+            # few markers: one product a step gives C U and N C U (then U = z - N C U,
+            # see correct), from the stacked map [CA; N CA]
+            self._maps = (np.ascontiguousarray(np.vstack([self._CA, self.N @ self._CA]))
+                          if n < SPLIT_FROM else None)
         else:
-            self.N = self._CA = None
+            self.N = self._CA = self._maps = None
             Ju, Jv = self._build_J(X)
             with self._keep_phi2(stepper):
                 self._build_preconditioner(Ks, Ju, Jv, stepper)
@@ -441,7 +446,12 @@ class ImplicitForce:
         u, v = stepper.u, stepper.v
         z = self.interpolate(u, v)
         #: C U of this step, U the end-of-step marker velocity the force assumed
-        if self.mode == "dense":
+        NCU = None
+        if self.mode == "dense" and self._maps is not None:
+            y = np.empty(4 * self.n)
+            _linalg.matvec(self._maps, z, y)
+            self.CU, NCU = y[:2 * self.n], y[2 * self.n:]
+        elif self.mode == "dense":
             self.CU = self._apply_CA(z)
         else:
             with self._keep_phi2(stepper):
@@ -451,12 +461,12 @@ class ImplicitForce:
             stepper.project_increment(self._du, self._dv)
         u.axpy(1.0, self._du)
         v.axpy(1.0, self._dv)
-        if self.mode == "dense" and self.n < SPLIT_FROM:
+        if NCU is not None:
             # J u^{n+1} = J u_p - J P J^T C U = z - N C U: N was built with this J and
             # this (exact) projection, so this equals interpolating u^{n+1} to round-off,
             # without the interpolation's grid pass and its sum over ranks (for few
             # markers; the dense product costs 4 n^2, the interpolation O(n) + a sum)
-            return (z - self.N @ self.CU).reshape(-1, 2)
+            return (z - NCU).reshape(-1, 2)
         return self.interpolate(u, v).reshape(-1, 2)
 
     def _apply_CA(self, z):
@@ -469,7 +479,9 @@ class ImplicitForce:
         """
         P = self._mpi.Get_size()
         if P == 1 or self.n < SPLIT_FROM:
-            return self._CA @ z
+            out = np.empty(2 * self.n)
+            _linalg.matvec(self._CA, z, out)
+            return out
         if self._rows is None:
             n2 = 2 * self.n
             counts = [n2 // P + (1 if q < n2 % P else 0) for q in range(P)]
@@ -477,7 +489,7 @@ class ImplicitForce:
             r = self._mpi.Get_rank()
             self._rows = (starts[r], starts[r + 1], counts, starts[:-1].tolist())
         a, b, counts, displs = self._rows
-        out = np.empty(2 * self.n)
-        self._mpi.Allgatherv(np.ascontiguousarray(self._CA[a:b] @ z),
-                             [out, counts, displs, MPI.DOUBLE])
+        out, part = np.empty(2 * self.n), np.empty(b - a)
+        _linalg.matvec(self._CA[a:b], z, part)     # (a block of rows of a C array)
+        self._mpi.Allgatherv(part, [out, counts, displs, MPI.DOUBLE])
         return out
