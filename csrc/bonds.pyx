@@ -500,3 +500,46 @@ cdef class InteriorResidual:
         f.stateIncrease()  # written through the array view: drop any cached norm
         if bad >= 0:
             raise ValueError(f"interior residual: bond {bad} has zero length (beads coincide)")
+
+
+def spring_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
+                  const double[::1] L0, const uint8_t[::1] alive, double kappa,
+                  bint tension_only, double[:, ::1] F, double[::1] lengths,
+                  const double[::1] scale=None):
+    """Every bond's length, and the spring forces of the alive bonds, in one pass.
+
+    ``lengths[k] = |X[j] - X[i]|`` for every bond (alive or not), and F (zeroed first) the
+    net force of the alive bonds with the dashpot at rest (lprev = l): exactly
+    :func:`bond_forces` with ``lprev = lengths``, the known part of the implicit
+    coupling's force that is taken every step (clot_petsc.clot.model).  Raises
+    ValueError on an alive bond of zero length, like :func:`bond_forces`.
+    """
+    cdef Py_ssize_t m = _check(X, bonds, L0, lengths.shape[0]), k, i, j
+    cdef Py_ssize_t bad = -1
+    cdef double rx, ry, l, t
+    cdef bint scaled = scale is not None
+    if alive.shape[0] != m or F.shape[0] != X.shape[0] or F.shape[1] != 2:
+        raise ValueError("spring_forces: alive must be (m,) and F (n, 2)")
+    if scaled and scale.shape[0] != m:
+        raise ValueError("spring_forces: scale must be (m,)")
+    with nogil:
+        F[:, :] = 0.0
+        for k in range(m):
+            l = _bond_vector(X, bonds, k, &rx, &ry)
+            lengths[k] = l
+            if not alive[k]:
+                continue
+            if l == 0.0:
+                bad = k
+                break
+            # the bracket of _add_bond_force with lprev = l (its dashpot term is 0)
+            t = _bracket(l, L0[k], l, kappa, 0.0, tension_only) * (scale[k] if scaled
+                                                                    else 1.0)
+            t = t / l
+            i, j = bonds[k, 0], bonds[k, 1]
+            F[i, 0] += t * rx
+            F[i, 1] += t * ry
+            F[j, 0] -= t * rx
+            F[j, 1] -= t * ry
+    if bad >= 0:
+        raise ValueError(f"spring_forces: bond {bad} has zero length (beads coincide)")

@@ -182,3 +182,23 @@ def test_network_diagnostics_kernel_matches_numpy(tension_only, scaled):
         _bonds.network_diagnostics(X, net.bonds, net.L0, lprev, idx, touch, anchor,
                                    np.array([net.n_bonds]), 1.3, 0.2, 1e-2, tension_only,
                                    scale)
+
+
+@pytest.mark.parametrize("tension_only,scaled", [(False, False), (True, False), (False, True)])
+def test_spring_forces_equal_forces_with_dashpots_at_rest(tension_only, scaled):
+    # the implicit coupling's one-pass known force: forces(X, l) and lengths(X), bit for
+    # bit, with a dead bond (its length still reported, no force)
+    net = semi_ellipse(0.0, 0.3, 0.2, n_boundary=20, n_interior=15, seed=3)
+    rng = np.random.default_rng(5)
+    net.X[...] += 0.01 * rng.standard_normal(net.X.shape)
+    net.alive[3] = False
+    law = BondLaw(net, kappa=1.3, eta=0.2, dt=1e-2, tension_only=tension_only)
+    if scaled:
+        law.scale = rng.uniform(0.5, 1.0, net.n_bonds)
+    F, l = law.spring_forces()
+    assert np.array_equal(l, law.lengths())
+    assert np.array_equal(F, law.forces(None, l))
+    assert np.abs(F).max() > 1e-3
+    net.X[net.bonds[5, 1]] = net.X[net.bonds[5, 0]]       # an alive bond of zero length
+    with pytest.raises(ValueError, match="zero length"):
+        law.spring_forces()

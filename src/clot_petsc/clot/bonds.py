@@ -112,6 +112,20 @@ class BondLaw:
                            self.kappa, self.eta, self.dt, self.tension_only, F, T, self.scale)
         return (F, T) if return_tension else F
 
+    def spring_forces(self, X=None):
+        """(F, l): the net force with every dashpot at rest, and all bond lengths.
+
+        Equal, bit for bit, to ``(forces(X, l), lengths(X))`` -- the known part of the
+        implicit coupling's end-of-step force -- in one pass over the bonds.
+        """
+        X = self._X(X)
+        net = self.network
+        F = np.empty_like(X)
+        lengths = np.empty(net.n_bonds)
+        _bonds.spring_forces(X, net.bonds, net.L0, net.alive.view(np.uint8), self.kappa,
+                             self.tension_only, F, lengths, self.scale)
+        return F, lengths
+
     def jacobian_blocks(self, X, lprev):
         """K (m, 2, 2) = dF_i / dX_j of every bond (i, j); dF_i / dX_i gets -K.
 

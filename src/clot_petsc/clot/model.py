@@ -184,9 +184,8 @@ class ClotModel:
         self._X0 = net.X[mv].copy()
         if self.coupling == "explicit":
             self._U0 = self._interp(stepper, self._X0)
-        l_now = net.lengths()
         if self.coupling == "implicit":
-            F = self.law.forces(net.X, l_now)          # spring part: l = lprev
+            F, l_now = self.law.spring_forces(net.X)   # the dashpots at rest: l = lprev
             if self._topology_changed or self.implicit.stale(self._X0) or self._lysis_drift():
                 base = self.law.kappa + self.law.eta / dt
                 self.response.kmat = base if self.law.scale is None else base * self.law.scale
@@ -194,10 +193,11 @@ class ClotModel:
                 self.response.update(net.X, net.alive, mv)
                 self._K_built = (net.X.copy(), net.kind.copy(), net.alive.copy(), mv.copy())
                 self._topology_changed = False
-            K = self.response.K
-            self.implicit.prepare(self._X0, K, dt, stepper)
+                # (only here: between rebuilds K and the markers' J, N stay as they are)
+                self.implicit.prepare(self._X0, self.response.K, dt, stepper)
             self._F_explicit = self.response.force(F)
         else:
+            l_now = net.lengths()
             F = self.law.forces(net.X, self.lprev)     # thesis: dashpot of the last step
             self._F_explicit = F[mv]
         if self.brownian is not None:
