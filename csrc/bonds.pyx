@@ -311,7 +311,8 @@ def network_diagnostics(const double[:, ::1] X, const int64_t[:, ::1] bonds,
                         const int64_t[::1] alive_idx, const int64_t[::1] anchor_bonds,
                         const uint8_t[::1] is_anchor, const int64_t[::1] edges,
                         double kappa, double eta, double dt, bint tension_only,
-                        const double[::1] scale=None):
+                        const double[::1] scale, const double[:, ::1] X0,
+                        const double[:, ::1] X1, const double[:, ::1] Fm):
     """The per-step bond diagnostics of a clot in one pass over the bonds that matter.
 
     Parameters
@@ -329,14 +330,19 @@ def network_diagnostics(const double[:, ::1] X, const int64_t[:, ::1] bonds,
     edges : (e,) int64
         The boundary edges (bonds) whose largest length is reported.
     kappa, eta, dt, tension_only, scale
-        The bond law, as for :func:`bond_forces`.
+        The bond law, as for :func:`bond_forces` (scale None: all 1).
+    X0, X1 : (nb, 2) float64
+        The moving beads' positions at the start and the end of the step.
+    Fm : (nb, 2) float64
+        The force the moving beads applied to the fluid in the step.
 
     Returns
     -------
-    (max_stretch, max_edge_length, adhesion_x, adhesion_y) : floats
+    (max_stretch, max_edge_length, adhesion_x, adhesion_y, mean_speed, force_x, force_y)
         max l / L0 over ``alive_idx`` (0 if none); max l over ``edges`` (0 if none); the
         net Kelvin-Voigt force of the bonds on the anchor beads (what the wall holds),
-        the sum ``bond_forces(...)[anchors].sum(axis=0)`` up to summation order.
+        the sum ``bond_forces(...)[anchors].sum(axis=0)`` up to summation order; the mean
+        of |X1 - X0| / dt (0 without moving beads); the sum of Fm.
 
     Why one kernel: the diagnostics run every step, and the numpy version (all bond
     forces and lengths, then four gathers and reductions) cost more than the flow's
@@ -347,8 +353,12 @@ def network_diagnostics(const double[:, ::1] X, const int64_t[:, ::1] bonds,
     cdef double rx, ry, l, s, smax = 0.0, emax = 0.0, fx = 0.0, fy = 0.0, t
     cdef double eta_dt
     cdef bint scaled = scale is not None
+    cdef Py_ssize_t nb = X0.shape[0]
+    cdef double sp = 0.0, gx = 0.0, gy = 0.0, dx, dy
     if (X.shape[1] != 2 or bonds.shape[1] != 2 or L0.shape[0] != m or lprev.shape[0] != m
-            or is_anchor.shape[0] != n or (scaled and scale.shape[0] != m)):
+            or is_anchor.shape[0] != n or (scaled and scale.shape[0] != m)
+            or X0.shape[1] != 2 or X1.shape[0] != nb or X1.shape[1] != 2
+            or Fm.shape[0] != nb or Fm.shape[1] != 2):
         raise ValueError("network_diagnostics: inconsistent shapes")
     if not dt > 0.0:
         raise ValueError(f"network_diagnostics: dt must be positive, got {dt}")
@@ -380,7 +390,13 @@ def network_diagnostics(const double[:, ::1] X, const int64_t[:, ::1] bonds,
             if is_anchor[j]:        # force on j: -T r / l
                 fx -= t * rx
                 fy -= t * ry
-    return smax, emax, fx, fy
+        for q in range(nb):
+            dx = X1[q, 0] - X0[q, 0]
+            dy = X1[q, 1] - X0[q, 1]
+            sp += sqrt(dx * dx + dy * dy)
+            gx += Fm[q, 0]
+            gy += Fm[q, 1]
+    return smax, emax, fx, fy, (sp / nb / dt if nb else 0.0), gx, gy
 
 
 cdef class InteriorResidual:

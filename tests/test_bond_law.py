@@ -171,9 +171,14 @@ def test_network_diagnostics_kernel_matches_numpy(tension_only, scaled):
     idx = np.flatnonzero(alive)
     touch = idx[anchor[net.bonds[idx]].any(axis=1)]
     edges = np.arange(0, net.n_bonds, 3)
-    smax, emax, fx, fy = _bonds.network_diagnostics(
+    mv = np.flatnonzero(net.kind == 1)
+    X0, Fm = X[mv] - 0.003 * rng.standard_normal((len(mv), 2)), rng.standard_normal((len(mv), 2))
+    smax, emax, fx, fy, speed, gx, gy = _bonds.network_diagnostics(
         X, net.bonds, net.L0, lprev, idx, touch, anchor, edges, 1.3, 0.2, 1e-2,
-        tension_only, scale)
+        tension_only, scale, X0, np.ascontiguousarray(X[mv]), Fm)
+    assert speed == pytest.approx(np.linalg.norm((X[mv] - X0) / 1e-2, axis=1).mean(),
+                                  rel=1e-13)
+    assert (gx, gy) == pytest.approx(tuple(Fm.sum(axis=0)), rel=1e-13, abs=1e-13)
     assert anchor.sum() > 0 and abs(fx) > 1e-6
     assert smax == (L / net.L0)[idx].max()
     assert emax == L[edges].max()
@@ -181,7 +186,10 @@ def test_network_diagnostics_kernel_matches_numpy(tension_only, scaled):
     with pytest.raises(ValueError, match="out of range"):
         _bonds.network_diagnostics(X, net.bonds, net.L0, lprev, idx, touch, anchor,
                                    np.array([net.n_bonds]), 1.3, 0.2, 1e-2, tension_only,
-                                   scale)
+                                   scale, X0, X0, Fm)
+    with pytest.raises(ValueError, match="shapes"):
+        _bonds.network_diagnostics(X, net.bonds, net.L0, lprev, idx, touch, anchor, edges,
+                                   1.3, 0.2, 1e-2, tension_only, scale, X0, X0[1:], Fm)
 
 
 @pytest.mark.parametrize("tension_only,scaled", [(False, False), (True, False), (False, True)])

@@ -375,29 +375,25 @@ class ClotModel:
     def _record(self, step, t, X1, frags):
         net, g, dt = self.net, self.grid, self.dt
         c = self._record_cache(frags)
-        d = X1 - self._X0
-        speed = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2) / dt
         law = self.law
-        stretch, edge, ax, ay = _bonds.network_diagnostics(
+        stretch, edge, ax, ay, speed, fx, fy = _bonds.network_diagnostics(
             net.X, net.bonds, net.L0, self.lprev, c["stretch_bonds"], c["anchor_bonds"],
             c["is_anchor"], c["edges"], law.kappa, law.eta, law.dt, law.tension_only,
-            law.scale)
-        spacing = edge / min(g.hx, g.hy)
+            law.scale, self._X0, X1, np.ascontiguousarray(self._F_applied))
         area = _bonds.triangle_area_sum(net.X, c["triangles"])
-        Fs = self._F_applied.sum(axis=0)
         eq = self.equilibrium
         self.history.append(dict(
             step=int(step), t=float(t), t_phys=float(self.scales.physical_time(t)),
-            mean_boundary_speed=float(speed.mean()) if speed.size else 0.0,
+            mean_boundary_speed=speed,
             bonds_alive=int(c["stretch_bonds"].size),
             fragments=c["fragments"],
             emboli=c["emboli"],
             emboli_exited=int(self.emboli_exited),
             max_stretch=stretch,
-            force_x=float(Fs[0]), force_y=float(Fs[1]),
+            force_x=fx, force_y=fy,
             adhesion_x=ax, adhesion_y=ay,
             area=area,
-            spacing_ratio=spacing,
+            spacing_ratio=edge / min(g.hx, g.hy),
             snes_iterations=int(eq.iterations),
             snes_residual=float(eq.residual_norm),
             snes_tolerance=float(eq.tolerance),
