@@ -60,7 +60,7 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
-from .. import _bonds
+from .. import _bonds, _clot_step
 from ..errors import SimulationError
 from .network import INTERIOR
 
@@ -377,14 +377,15 @@ class Equilibrium:
         self._lprev = lprev[self.active]          # (fancy indexing: a copy)
         self._res.set_lprev(self._lprev)
         self._res.set_scale(None if self.law.scale is None else self.law.scale[self.active])
-        np.copyto(self._Xw, net.X)                # in place: the residual holds _Xw
-        start = self._Xw[self.free].ravel()
-        cur = start.copy()
-        if self.extrapolate and self._same_free():
-            # the interior moves smoothly: adding the last step's motion of the solution
-            # is an O(dt^2) first guess where the current position is O(dt); measured on
-            # the thesis clot it turns the two-iteration solves into one-iteration solves
-            start = start + (self._xprev[2] - self._xprev[1])
+        # Xw = X in place (the residual holds _Xw), cur = X[free]; the interior moves
+        # smoothly: adding the last step's motion of the solution is an O(dt^2) first
+        # guess where the current position is O(dt); measured on the thesis clot it
+        # turns the two-iteration solves into one-iteration solves
+        cur, start = np.empty(self.N), np.empty(self.N)
+        extrapolate = self.extrapolate and self._same_free()
+        _clot_step.start_guess(net.X, self.free, self._Xw, cur, start,
+                               self._xprev[1] if extrapolate else cur,
+                               self._xprev[2] if extrapolate else cur, extrapolate)
         try:
             self._run_snes(start)
             if self.snes.getConvergedReason() < 0 and self.lag > 1:
@@ -413,7 +414,7 @@ class Equilibrium:
                 f"{self.iterations} Newton iterations, |F| = {self.residual_norm:.3e} "
                 f"(atol {self.atol:.3e}, {len(self.free)} interior beads)")
         sol = self.x.getArray(readonly=True).copy()
-        net.X[self.free] = sol.reshape(-1, 2)
+        _clot_step.scatter_rows(sol, self.free, net.X)
         # (free beads, the solution before last, the last solution); after a snap-through
         # the motion is no smooth continuation: extrapolate again from the next solutions
         last = self._xprev

@@ -24,7 +24,7 @@ import logging
 
 import numpy as np
 
-from .. import _bonds
+from .. import _bonds, _clot_step
 from ..errors import SimulationError
 from ..ib.implicit import ImplicitForce
 from ..ib.transfer import Transfer
@@ -231,23 +231,20 @@ class ClotModel:
         net, dt, mv = self.net, self.dt, self._mv
         step = stepper.step_count
         if self.coupling == "implicit":
-            X1 = self._X0 + dt * self._U_end
+            U = self._U_end
         else:
             Xt = self._X0 + dt * self._U0
-            X1 = self._X0 + 0.5 * dt * (self._U0 + self._interp(stepper, Xt))
+            U = 0.5 * (self._U0 + self._interp(stepper, Xt))
         g = self.grid
-        lo, hi = (X1.min(axis=0), X1.max(axis=0)) if len(X1) else (np.zeros(2), np.zeros(2))
-        # (NaN propagates through min/max and fails the test below)
-        if not (lo[0] > -g.hx and lo[1] > -g.hy and hi[0] < g.lx + g.hx
-                and hi[1] < g.ly + g.hy):
-            outside = ~(np.isfinite(X1).all(axis=1) & (X1[:, 0] > -g.hx) &
-                        (X1[:, 0] < g.lx + g.hx) & (X1[:, 1] > -g.hy) &
-                        (X1[:, 1] < g.ly + g.hy))
-            k = int(np.flatnonzero(outside)[0])
+        # X1 = X0 + dt U into X1 and net.X[mv], unless a bead left the channel (with
+        # one cell to spare) or is not finite
+        X1 = np.empty_like(self._X0)
+        k = _clot_step.move_boundary(net.X, mv, self._X0, np.ascontiguousarray(U), dt, X1,
+                                     -g.hx, g.lx + g.hx, -g.hy, g.ly + g.hy)
+        if k >= 0:
             raise SimulationError(
                 f"step {step}: boundary bead {mv[k]} left the channel, at ({X1[k, 0]:.4g}, "
                 f"{X1[k, 1]:.4g}); the clot has blown up" + self._hint())
-        net.X[mv] = X1
         ldlt = self.equilibrium.ldlt
         with self._ph["clot equilibrium"]:
             self.equilibrium.solve(self._l_now, step=step)

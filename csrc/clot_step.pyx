@@ -1,0 +1,98 @@
+# cython: language_level=3
+"""The clot's per-step array passes between its solvers (clot_petsc.clot.model and
+clot_petsc.clot.equilibrium), each in one C loop.
+
+Why Cython: each of these is a handful of numpy expressions on a few hundred beads --
+gathers, scatters, an update, a bounds test -- whose call overheads (a few microseconds
+each inside a time step, with the flow's arrays in the caches) added up to a sizeable
+part of the marker work at 250x50 (issue 3's 25 % budget).  The arithmetic is the one
+of the numpy expressions they replace, so the results are the same bit for bit.
+"""
+from libc.math cimport isfinite
+from libc.stdint cimport int64_t
+
+
+def move_boundary(double[:, ::1] X, const int64_t[::1] moving, const double[:, ::1] X0,
+                  const double[:, ::1] U, double dt, double[:, ::1] X1, double xlo,
+                  double xhi, double ylo, double yhi):
+    """X1 = X0 + dt U, and X[moving] = X1 unless a bead leaves the box.
+
+    Parameters
+    ----------
+    X : (n, 2) float64
+        All bead positions; the moving beads' rows receive X1.
+    moving : (nb,) int64
+        Rows of X of the moving beads.
+    X0, U : (nb, 2) float64
+        Start-of-step positions and the velocities to move with.
+    dt : float
+    X1 : (nb, 2) float64, output
+        The new positions.
+    xlo, xhi, ylo, yhi : float
+        The open box the beads must stay in (exclusive bounds).
+
+    Returns
+    -------
+    int
+        -1 when every new position is finite and inside the box (X updated); else the
+        index (into ``moving``) of the first bead that is not (X left as it was).
+    """
+    cdef Py_ssize_t nb = moving.shape[0], k, n = X.shape[0], bad = -1
+    cdef double x, y
+    if (X0.shape[0] != nb or U.shape[0] != nb or X1.shape[0] != nb or X.shape[1] != 2
+            or X0.shape[1] != 2 or U.shape[1] != 2 or X1.shape[1] != 2):
+        raise ValueError("move_boundary: inconsistent shapes")
+    for k in range(nb):
+        if moving[k] < 0 or moving[k] >= n:
+            raise ValueError("move_boundary: bead index out of range")
+    with nogil:
+        for k in range(nb):
+            x = X0[k, 0] + dt * U[k, 0]
+            y = X0[k, 1] + dt * U[k, 1]
+            X1[k, 0] = x
+            X1[k, 1] = y
+            # (NaN fails every comparison: not inside)
+            if bad < 0 and not (isfinite(x) and isfinite(y) and x > xlo and x < xhi
+                                and y > ylo and y < yhi):
+                bad = k
+        if bad < 0:
+            for k in range(nb):
+                X[moving[k], 0] = X1[k, 0]
+                X[moving[k], 1] = X1[k, 1]
+    return bad
+
+
+def start_guess(const double[:, ::1] X, const int64_t[::1] free, double[:, ::1] Xw,
+                double[::1] cur, double[::1] start, const double[::1] x1,
+                const double[::1] x2, bint extrapolate):
+    """The interior solve's first guess: Xw = X, cur = X[free] (flat), start = cur or
+    cur + (x2 - x1) (linear extrapolation of the last two solutions)."""
+    cdef Py_ssize_t nf = free.shape[0], q, n = X.shape[0]
+    if (Xw.shape[0] != n or X.shape[1] != 2 or Xw.shape[1] != 2 or cur.shape[0] != 2 * nf
+            or start.shape[0] != 2 * nf
+            or (extrapolate and (x1.shape[0] != 2 * nf or x2.shape[0] != 2 * nf))):
+        raise ValueError("start_guess: inconsistent shapes")
+    for q in range(nf):
+        if free[q] < 0 or free[q] >= n:
+            raise ValueError("start_guess: bead index out of range")
+    with nogil:
+        Xw[:, :] = X
+        for q in range(nf):
+            cur[2 * q] = X[free[q], 0]
+            cur[2 * q + 1] = X[free[q], 1]
+        for q in range(2 * nf):
+            start[q] = cur[q] + (x2[q] - x1[q]) if extrapolate else cur[q]
+
+
+def scatter_rows(const double[::1] x, const int64_t[::1] free, double[:, ::1] X):
+    """X[free] = x.reshape(-1, 2)."""
+    cdef Py_ssize_t nf = free.shape[0], q, n = X.shape[0]
+    if x.shape[0] != 2 * nf or X.shape[1] != 2:
+        raise ValueError("scatter_rows: inconsistent shapes")
+    for q in range(nf):
+        if free[q] < 0 or free[q] >= n:
+            raise ValueError("scatter_rows: bead index out of range")
+    with nogil:
+        for q in range(nf):
+            X[free[q], 0] = x[2 * q]
+            X[free[q], 1] = x[2 * q + 1]
