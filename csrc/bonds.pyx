@@ -21,6 +21,7 @@ Index arrays are int64 and the alive flags uint8 (pass ``alive.view(np.uint8)``)
 buffer formats of numpy's bool and of a platform ``long`` are not portable across
 Cython 0.29 / 3 and numpy 1 / 2.
 """
+import numpy as np
 from libc.math cimport sqrt
 from libc.stdint cimport int64_t, uint8_t
 
@@ -458,6 +459,37 @@ cdef class InteriorResidual:
         self.kappa, self.eta_dt, self.tension_only = kappa, eta / dt, tension_only
         self.scaled, self.drag = False, 0.0
 
+    def load(self, const double[::1] lprev, const int64_t[::1] active, scale=None):
+        """This step's data from the whole network's arrays: lprev[active] (and
+        scale[active], or all 1 for None), gathered in C; ``active`` maps the residual's
+        bonds to the network's (m bonds in all)."""
+        cdef Py_ssize_t q, nb = self.bonds.shape[0], m = lprev.shape[0]
+        cdef const double[::1] sc
+        if active.shape[0] != nb:
+            raise ValueError("InteriorResidual.load: active must list the residual's bonds")
+        for q in range(nb):
+            if active[q] < 0 or active[q] >= m:
+                raise ValueError(f"InteriorResidual.load: lprev has {m} entries, "
+                                 f"bond index {active[q]} is out of range")
+        for q in range(nb):
+            self.lprev[q] = lprev[active[q]]
+        if scale is None:
+            self.scaled = False
+            return
+        sc = scale
+        if sc.shape[0] != m:
+            raise ValueError("InteriorResidual.load: scale must have one entry per bond")
+        if self.scale is None or self.scale.shape[0] != nb:
+            self.scale = np.empty(nb)
+        for q in range(nb):
+            self.scale[q] = sc[active[q]]
+        self.scaled = True
+
+    @property
+    def lprev_array(self):
+        """The residual's lprev (a view: valid until the next :meth:`load`)."""
+        return np.asarray(self.lprev)
+
     def set_lprev(self, lprev):
         """The bonds' lengths at the last step (m,), copied."""
         cdef double[::1] lp = lprev
@@ -486,9 +518,8 @@ cdef class InteriorResidual:
             self.x0 = x
         self.drag = drag
 
-    def __call__(self, snes, x, f):
-        cdef const double[::1] xv = x.getArray(readonly=True)
-        cdef double[::1] r = f.getArray()
+    cdef Py_ssize_t _eval(self, const double[::1] xv, double[::1] r) except -2:
+        """r = R(x); the first zero-length bond's index, or -1."""
         cdef Py_ssize_t nf = self.free.shape[0], q, k
         cdef Py_ssize_t bad = -1
         cdef double t
@@ -513,6 +544,16 @@ cdef class InteriorResidual:
             if self.drag != 0.0:
                 for q in range(2 * nf):
                     r[q] += self.drag * (xv[q] - self.x0[q])
+        return bad
+
+    def evaluate(self, const double[::1] x, double[::1] r):
+        """r = R(x) on plain arrays (2 nf,): what :meth:`__call__` does for SNES."""
+        cdef Py_ssize_t bad = self._eval(x, r)
+        if bad >= 0:
+            raise ValueError(f"interior residual: bond {bad} has zero length (beads coincide)")
+
+    def __call__(self, snes, x, f):
+        cdef Py_ssize_t bad = self._eval(x.getArray(readonly=True), f.getArray())
         f.stateIncrease()  # written through the array view: drop any cached norm
         if bad >= 0:
             raise ValueError(f"interior residual: bond {bad} has zero length (beads coincide)")

@@ -60,18 +60,19 @@ cdef class CondensedForce:
         self.nbeads_min = 1 + max(int(np.max(mv, initial=-1)), int(np.max(it, initial=-1)))
 
     def solve(self, b):
-        """S_ii^{-1} b (2 ni,): the triangular solves alone (for tests)."""
+        """S_ii^{-1} b (2 ni,): the triangular solves alone."""
         cdef double[::1] bv = np.array(b, dtype=np.float64)
         if bv.shape[0] != self.n:
             raise ValueError("CondensedForce.solve: b must have 2 ni entries")
         out = np.empty(self.n)
         cdef double[::1] o = out
         cdef Py_ssize_t i
-        for i in range(self.n):
-            self.c[self.pr[i]] = bv[i]
-        self._triangular()
-        for i in range(self.n):
-            o[i] = self.y[self.pc[i]]
+        with nogil:    # (attribute memoryviews cost a reference count per access outside)
+            for i in range(self.n):
+                self.c[self.pr[i]] = bv[i]
+            self._triangular()
+            for i in range(self.n):
+                o[i] = self.y[self.pc[i]]
         return out
 
     cdef void _triangular(self) noexcept nogil:

@@ -277,6 +277,7 @@ def test_snap_through_takes_one_overdamped_step(options):
     net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
     law = BondLaw(net, kappa=3.4, eta=96.0, dt=1e-3)
     eq = Equilibrium(law, lag=1)
+    eq.predictor = False   # (its chord step makes this shear solvable in 8 iterations)
     lprev = law.lengths()
     net.X[net.kind == BOUNDARY, 0] += 0.4 * net.X[net.kind == BOUNDARY, 1]
     free = net.kind == INTERIOR

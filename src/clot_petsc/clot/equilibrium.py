@@ -26,7 +26,17 @@ Design decisions
 * **First guess.**  Newton starts from the current positions plus the last step's motion
   of the solution (linear extrapolation in time, O(dt^2) off instead of O(dt)); on the
   thesis clot this makes nearly every step a one-iteration solve.  It is restarted after
-  a topology change and is part of :meth:`state` (restarts stay bit-for-bit).
+  a topology change and is part of :meth:`state` (restarts stay bit-for-bit).  Where the
+  caller has a factorised approximation S of the Jacobian (``chord``: the implicit
+  coupling's interior stiffness, the bonds' kappa + eta/dt along their lagged
+  directions, which dominates dR/dx because eta/dt >> T/l), the guess then takes one
+  chord step x0 - S^{-1} R(x0) in C before SNES starts.  Measured on the thesis clot
+  (1,500 steps): the residual at the extrapolated guess is 2.7e-5 (median), after the
+  chord step 5e-9, below the tolerance 2.0e-8 on every step, so SNES finds the start
+  converged (one residual evaluation; no Jacobian, linear solve or line search) where
+  it took a Newton iteration before.  SNES still decides: a start above the tolerance
+  gets its Newton iterations as before, and a failed solve restarts from the
+  positions, not from the predicted guess.
 * **Isolated interior beads** (INTERIOR kind but no alive bond) are not unknowns: nothing
   acts on them, they would only add zero rows.  They stay where they are (the topology
   update normally turns them into BOUNDARY beads before this matters).
@@ -73,6 +83,12 @@ FLOOR_FACTOR = 2.0
 MUMPS_FROM = 5000
 #: Diagonal shift of the tension-only Jacobian, relative to kappa + eta/dt (see below).
 SLACK_SHIFT = 1e-10
+#: The chord predictor (see "First guess") is used below this many unknowns (SuperLU's
+#: factorisation and C triangular solves) ...
+CHORD_MAX = MUMPS_FROM
+#: ... and refactorised, at the current positions, after a solve that still needed a
+#: Newton iteration, but at most once in this many solves
+CHORD_REFRESH_MIN = 50
 #: Drag coefficients (zeta / dt relative to kappa + eta/dt) tried in turn when no static
 #: equilibrium is found (a snap-through: see the module docstring).
 SNAP_THROUGH_DRAG = (1e-4, 1e-3, 1e-2, 1e-1, 1.0)
@@ -147,9 +163,19 @@ class Equilibrium:
         self.snes = None
         self.residual_norm = 0.0
         self.iterations = 0
-        self.reason = "CONVERGED_ITS"
+        self._reason = PETSc.SNES.ConvergedReason.CONVERGED_ITS
         self.atol = self.rtol = self.tolerance = 0.0
         self._key = None
+        #: take one chord step (the material stiffness) before SNES; see "First guess"
+        self.predictor = True
+        self._chord = self._chord_X = None   # its factorisation, where it was made
+        self._chord_age = 0                  # solves since
+        self._chord_failed = False           # S_ii singular for this topology
+
+    @property
+    def reason(self):
+        """SNES converged reason of the last solve, by name."""
+        return reason_name(self._reason)
 
     # ------------------------------------------------------------ set-up
 
@@ -163,6 +189,7 @@ class Equilibrium:
         """(Re)create index maps, Jacobian pattern, Vecs and SNES for the current topology."""
         self.destroy()
         self._jac_at = None
+        self._chord, self._chord_failed = None, False   # new unknowns: a new predictor
         net = self.network
         self._key = (net.alive.tobytes(), net.kind.tobytes())
         degree = np.bincount(net.bonds[net.alive].ravel(), minlength=net.n_beads)
@@ -183,6 +210,9 @@ class Equilibrium:
         law = self.law
         self._res = _bonds.InteriorResidual(self._Xw, self.free, self._bonds, self._L0,
                                             law.kappa, law.eta, law.dt, law.tension_only)
+        #: lprev of the active bonds: a view of the residual's own array, which
+        #: ``load`` fills in place every solve (the Jacobian reads it too)
+        self._lprev = self._res.lprev_array
         # COO triplets of all 4 blocks x 4 entries of every active bond, shape (4, 2, 2, b)
         u = ends[self.active].T                          # (2, b) unknown index or -1
         rb, cb = u[_ROW][:, None, None, :], u[_COL][:, None, None, :]
@@ -275,6 +305,10 @@ class Equilibrium:
         st = {"ldlt": int(self.ldlt)} if self.ldlt else {}
         if self._xprev is not None:
             st["xprev_free"], st["xprev_1"], st["xprev_2"] = self._xprev
+        if self._chord is not None:
+            st["chord_X"], st["chord_age"] = self._chord_X, self._chord_age
+            if self._chord_scale is not None:
+                st["chord_scale"] = self._chord_scale
         if self._jac_at is None or self.lag <= 1:
             return st
         st.update({"jac_X": self._jac_at[0], "jac_lprev": self._jac_at[1],
@@ -289,14 +323,19 @@ class Equilibrium:
         if "xprev_free" in st:
             self._xprev = (np.array(st["xprev_free"], dtype=np.int64),
                            np.array(st["xprev_1"]), np.array(st["xprev_2"]))
-        if "jac_X" not in st:
-            return
-        self._build()
-        if self.N:
-            scale = np.array(st["jac_scale"]) if "jac_scale" in st else None
-            self._assemble(np.array(st["jac_X"]), np.array(st["jac_lprev"]), self.J, self.J,
-                           scale)
-            self._age = int(st["jac_age"])
+        if "jac_X" in st:
+            self._build()
+            if self.N:
+                scale = np.array(st["jac_scale"]) if "jac_scale" in st else None
+                self._assemble(np.array(st["jac_X"]), np.array(st["jac_lprev"]), self.J,
+                               self.J, scale)
+                self._age = int(st["jac_age"])
+        if "chord_X" in st:
+            if self._topology_changed():
+                self._build()
+            self._make_chord(np.array(st["chord_X"]),
+                             np.array(st["chord_scale"]) if "chord_scale" in st else None)
+            self._chord_age = int(st["chord_age"])
 
     def destroy(self):
         """Free the PETSc objects (rebuilt on the next solve)."""
@@ -371,12 +410,12 @@ class Equilibrium:
         if self._topology_changed():
             self._build()
         if self.N == 0:
-            self.residual_norm, self.iterations, self.reason = 0.0, 0, "CONVERGED_ITS"
+            self.residual_norm, self.iterations = 0.0, 0
+            self._reason = PETSc.SNES.ConvergedReason.CONVERGED_ITS
             self.tolerance = self.atol
             return 0
-        self._lprev = lprev[self.active]          # (fancy indexing: a copy)
-        self._res.set_lprev(self._lprev)
-        self._res.set_scale(None if self.law.scale is None else self.law.scale[self.active])
+        # lprev[active] and scale[active] into the residual, in C; _lprev views them
+        self._res.load(lprev, self.active, self.law.scale)
         # Xw = X in place (the residual holds _Xw), cur = X[free]; the interior moves
         # smoothly: adding the last step's motion of the solution is an O(dt^2) first
         # guess where the current position is O(dt); measured on the thesis clot it
@@ -387,6 +426,13 @@ class Equilibrium:
                                self._xprev[1] if extrapolate else cur,
                                self._xprev[2] if extrapolate else cur, extrapolate)
         try:
+            chord = None if not self.predictor else (
+                self._chord if self._chord is not None else self._chord_solver())
+            if chord is not None:
+                # one chord step with the material stiffness (module docstring)
+                r = np.empty(self.N)
+                self._res.evaluate(start, r)
+                start -= chord.solve(r)
             self._run_snes(start)
             if self.snes.getConvergedReason() < 0 and self.lag > 1:
                 # the reused Jacobian was too stale: once more with full Newton
@@ -401,18 +447,24 @@ class Equilibrium:
                 self._snap_through(cur)
         except (ValueError, PETSc.Error) as exc:
             raise SimulationError(f"clot equilibrium failed at step {step}: {exc}") from exc
-        reason = self.snes.getConvergedReason()
-        self.reason = reason_name(reason)
+        reason = self._reason = self.snes.getConvergedReason()
         self.iterations = self.snes.getIterationNumber()
         self.residual_norm = float(self.snes.getFunctionNorm())
-        history = self.snes.getConvergenceHistory()[0]
-        start = float(history[0]) if len(history) else self.residual_norm
+        if self.iterations:   # (with none, the start's norm is the final one)
+            history = self.snes.getConvergenceHistory()[0]
+            start = float(history[0]) if len(history) else self.residual_norm
+        else:
+            start = self.residual_norm
         self.tolerance = max(self.atol, self.rtol * start)
         if reason < 0:
             raise SimulationError(
                 f"clot equilibrium failed at step {step}: SNES {self.reason} after "
                 f"{self.iterations} Newton iterations, |F| = {self.residual_norm:.3e} "
                 f"(atol {self.atol:.3e}, {len(self.free)} interior beads)")
+        if chord is not None:
+            self._chord_age += 1
+            if self.iterations > 0 and self._chord_age >= CHORD_REFRESH_MIN:
+                self._chord = None   # too stale to reach the tolerance: a new one next time
         sol = self.x.getArray(readonly=True).copy()
         _clot_step.scatter_rows(sol, self.free, net.X)
         # (free beads, the solution before last, the last solution); after a snap-through
@@ -421,6 +473,39 @@ class Equilibrium:
         self._xprev = ((self.free, last[2], sol) if self._same_free()
                        and self.snap_through is None else (self.free, sol, sol))
         return self.iterations
+
+    def _chord_solver(self):
+        """The predictor's factorised S_ii (made at the current positions if there is
+        none), or None (too many unknowns, or S_ii singular for this topology)."""
+        if self._chord is None and not self._chord_failed and self.N < CHORD_MAX:
+            self._make_chord(self.network.X, self.law.scale)
+        return self._chord
+
+    def _make_chord(self, X, scale):
+        """Factorise the material stiffness S_ii of the unknowns at positions X: the
+        bonds' kappa + eta/dt (times their lysis scale) along their directions, the
+        dominant part of dR/dx (module docstring, "First guess").  ``scale``: the
+        bonds' lysis factors (None: all 1), kept with X for a restart."""
+        import scipy.sparse as sp
+        import scipy.sparse.linalg as spla
+        from .. import _condense
+        from .stiffness import material_stiffness
+        law, net = self.law, self.network
+        kmat = law.stiffness if scale is None else law.stiffness * scale
+        ii = np.stack([2 * self.free, 2 * self.free + 1], axis=1).ravel()
+        with np.errstate(invalid="ignore", divide="ignore"):   # (coincident beads)
+            S = material_stiffness(net, X, kmat, net.alive)[ii][:, ii]
+        try:
+            if not np.isfinite(S.data).all():
+                raise RuntimeError("coincident beads")
+            lu = spla.splu(S.tocsc())
+        except RuntimeError:   # singular (a bead held along one direction only) or NaN
+            self._chord, self._chord_failed = None, True
+            return
+        self._chord = _condense.CondensedForce(lu, sp.csr_matrix((0, self.N)),
+                                               np.zeros(0, np.int64), self.free)
+        self._chord_X, self._chord_age = np.array(X, dtype=np.float64), 0
+        self._chord_scale = None if scale is None else np.array(scale, dtype=np.float64)
 
     def _same_free(self):
         """Whether the last solutions kept in ``_xprev`` are of the current unknowns.
@@ -444,7 +529,9 @@ class Equilibrium:
                 raise
             self.ldlt = True
             self._build()      # same topology, a fresh SNES with the other factorisation
-            self._res.set_lprev(self._lprev)   # (and a fresh residual: its data again)
+            lp = self._lprev
+            self._lprev = self._res.lprev_array  # (a fresh residual: its data again)
+            self._res.set_lprev(lp)
             self._res.set_scale(None if self.law.scale is None
                                 else self.law.scale[self.active])
             self._res.set_drag(self._drag, self._x0)
