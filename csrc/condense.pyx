@@ -75,6 +75,18 @@ cdef class CondensedForce:
                 o[i] = self.y[self.pc[i]]
         return out
 
+    def subtract_solve(self, const double[::1] b, double[::1] x):
+        """x -= S_ii^{-1} b in place (2 ni,): the equilibrium's chord step."""
+        cdef Py_ssize_t i
+        if b.shape[0] != self.n or x.shape[0] != self.n:
+            raise ValueError("CondensedForce.subtract_solve: b and x must have 2 ni entries")
+        with nogil:
+            for i in range(self.n):
+                self.c[self.pr[i]] = b[i]
+            self._triangular()
+            for i in range(self.n):
+                x[i] -= self.y[self.pc[i]]
+
     cdef void _triangular(self) noexcept nogil:
         """y = U^{-1} L^{-1} c (c is overwritten with w = L^{-1} c)."""
         cdef Py_ssize_t j, p, n = self.n

@@ -365,3 +365,51 @@ def test_switch_to_ldlt_is_reported_once(caplog):
             sim.step()
     said = [r.getMessage() for r in caplog.records if "LDL^T replaces" in r.getMessage()]
     assert len(said) == 1 and said[0].startswith("clot_petsc: step 1:")
+
+
+def _pulled_clot(predictor):
+    """A clot whose boundary moves a little each step (as in a run); its solver."""
+    net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
+    law = BondLaw(net, kappa=3.4, eta=96.0, dt=1e-3)
+    eq = Equilibrium(law, lag=30)
+    eq.predictor = predictor
+    return net, law, eq
+
+
+def test_chord_predictor_lands_within_tolerance_and_agrees_with_newton():
+    # the chord step with the material stiffness brings the guess below SNES's tolerance,
+    # so SNES accepts it with no Newton iteration; the equilibria agree with the ones
+    # Newton finds without the predictor to within the tolerance (over the stiffness)
+    runs = {}
+    for predictor in (True, False):
+        net, law, eq = _pulled_clot(predictor)
+        its, X = [], []
+        bnd = net.kind == BOUNDARY
+        for k in range(12):
+            lprev = law.lengths()
+            net.X[bnd, 0] += 2e-6 * net.X[bnd, 1]          # a slow shear
+            its.append(eq.solve(lprev, step=k))
+            assert eq.residual_norm <= eq.tolerance
+            X.append(net.X.copy())
+        runs[predictor] = (its, np.array(X), eq.tolerance / law.stiffness)
+    its_p, X_p, tol = runs[True]
+    its_n, X_n, _ = runs[False]
+    assert sum(its_n) >= 11 and sum(its_p) <= 2     # Newton every step / hardly ever
+    assert np.abs(X_p - X_n).max() <= 10 * tol
+
+
+def test_stale_chord_is_refactorised_after_a_newton_iteration(monkeypatch):
+    import clot_petsc.clot.equilibrium as E
+    monkeypatch.setattr(E, "CHORD_REFRESH_MIN", 1)
+    net, law, eq = _pulled_clot(True)
+    bnd = net.kind == BOUNDARY
+    eq.solve(law.lengths())
+    made = eq._chord_X.copy()
+    lprev = law.lengths()
+    net.X[bnd, 0] += 0.05 * net.X[bnd, 1]                  # a big jump: Newton needed
+    assert eq.solve(lprev) >= 1
+    assert eq._chord is None                               # dropped as too stale ...
+    lprev = law.lengths()
+    eq.solve(lprev)
+    assert not np.array_equal(eq._chord_X, made)           # ... and made again, here
+    assert np.array_equal(eq._chord_X[bnd], net.X[bnd])

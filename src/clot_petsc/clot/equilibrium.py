@@ -432,7 +432,7 @@ class Equilibrium:
                 # one chord step with the material stiffness (module docstring)
                 r = np.empty(self.N)
                 self._res.evaluate(start, r)
-                start -= chord.solve(r)
+                chord.subtract_solve(r, start)
             self._run_snes(start)
             if self.snes.getConvergedReason() < 0 and self.lag > 1:
                 # the reused Jacobian was too stale: once more with full Newton
