@@ -54,6 +54,11 @@ def test_end_of_step_marker_velocity_is_the_interpolated_velocity():
         measured = imp.interpolate(sim.stepper.u, sim.stepper.v).reshape(-1, 2)
         U = sim.clot._U_end
         assert np.abs(U - measured).max() <= 1e-10 * np.abs(measured).max()
+        # the correction J^T C U reaches no dummy v face (the upper-wall row stays 0)
+        g = sim.grid
+        if g.owned.ye == g.ny:
+            assert np.all(g.owned_array(imp._dv)[-1] == 0.0)
+            assert np.all(g.owned_array(sim.stepper.v)[-1] == 0.0)
     assert imp.rebuilds > 2
 
 

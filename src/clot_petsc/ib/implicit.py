@@ -413,7 +413,7 @@ class ImplicitForce:
         _ib_transfer.csr_spread_pair(*c["Ju"], *c["Jv"],
                                      np.ascontiguousarray(G, dtype=np.float64),
                                      du.getArray(), dv.getArray())
-        g.zero_dummy_v(dv)
+        # (the dummy v row stays zero: delta_matrix gives J no column there)
         g.modified(du, dv)
 
     def interpolate(self, u, v):
