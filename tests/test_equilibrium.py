@@ -413,3 +413,19 @@ def test_stale_chord_is_refactorised_after_a_newton_iteration(monkeypatch):
     eq.solve(lprev)
     assert not np.array_equal(eq._chord_X, made)           # ... and made again, here
     assert np.array_equal(eq._chord_X[bnd], net.X[bnd])
+
+
+def test_chord_that_never_helps_is_switched_off_until_the_topology_changes(monkeypatch):
+    import clot_petsc.clot.equilibrium as E
+    monkeypatch.setattr(E, "CHORD_TRIAL", 2)
+    net, law, eq = _pulled_clot(True)
+    bnd = net.kind == BOUNDARY
+    for k in range(3):                       # big jumps: Newton on every solve
+        lprev = law.lengths()
+        net.X[bnd, 0] += 0.02 * net.X[bnd, 1]
+        assert eq.solve(lprev) >= 1
+    assert eq._chord is None and eq._chord_failed
+    assert eq.state()["chord_off"] == 1      # (a restart keeps it off)
+    net.alive[np.flatnonzero(net.alive)[0]] = False      # a bond snaps: a new topology
+    eq.solve(law.lengths())
+    assert not eq._chord_failed and eq._chord is not None

@@ -87,8 +87,13 @@ SLACK_SHIFT = 1e-10
 #: factorisation and C triangular solves) ...
 CHORD_MAX = MUMPS_FROM
 #: ... and refactorised, at the current positions, after a solve that still needed a
-#: Newton iteration, but at most once in this many solves
+#: Newton iteration, but at most once in this many solves.  A fresh factorisation that
+#: lets SNES start converged in none of its first CHORD_TRIAL solves does not suit the
+#: clot (measured: the Re 100, factor-10 clot of the detachment map still needed two
+#: Newton iterations a step, and refactorising every 50 steps made its equilibrium 1.6x
+#: slower): the predictor is switched off until the topology changes.
 CHORD_REFRESH_MIN = 50
+CHORD_TRIAL = 5
 #: Drag coefficients (zeta / dt relative to kappa + eta/dt) tried in turn when no static
 #: equilibrium is found (a snap-through: see the module docstring).
 SNAP_THROUGH_DRAG = (1e-4, 1e-3, 1e-2, 1e-1, 1.0)
@@ -169,8 +174,9 @@ class Equilibrium:
         #: take one chord step (the material stiffness) before SNES; see "First guess"
         self.predictor = True
         self._chord = self._chord_X = None   # its factorisation, where it was made
-        self._chord_age = 0                  # solves since
-        self._chord_failed = False           # S_ii singular for this topology
+        self._chord_age = self._chord_hits = 0   # solves since, and those SNES found
+        #                                          converged at the start
+        self._chord_failed = False           # off for this topology (see CHORD_TRIAL)
 
     @property
     def reason(self):
@@ -305,8 +311,11 @@ class Equilibrium:
         st = {"ldlt": int(self.ldlt)} if self.ldlt else {}
         if self._xprev is not None:
             st["xprev_free"], st["xprev_1"], st["xprev_2"] = self._xprev
+        if self._chord_failed:
+            st["chord_off"] = 1
         if self._chord is not None:
             st["chord_X"], st["chord_age"] = self._chord_X, self._chord_age
+            st["chord_hits"] = self._chord_hits
             if self._chord_scale is not None:
                 st["chord_scale"] = self._chord_scale
         if self._jac_at is None or self.lag <= 1:
@@ -336,6 +345,11 @@ class Equilibrium:
             self._make_chord(np.array(st["chord_X"]),
                              np.array(st["chord_scale"]) if "chord_scale" in st else None)
             self._chord_age = int(st["chord_age"])
+            self._chord_hits = int(st["chord_hits"])
+        if "chord_off" in st:
+            if self._topology_changed():
+                self._build()
+            self._chord_failed = True
 
     def destroy(self):
         """Free the PETSc objects (rebuilt on the next solve)."""
@@ -463,7 +477,11 @@ class Equilibrium:
                 f"(atol {self.atol:.3e}, {len(self.free)} interior beads)")
         if chord is not None:
             self._chord_age += 1
-            if self.iterations > 0 and self._chord_age >= CHORD_REFRESH_MIN:
+            if self.iterations == 0:
+                self._chord_hits += 1
+            elif self._chord_hits == 0 and self._chord_age >= CHORD_TRIAL:
+                self._chord, self._chord_failed = None, True   # no use for this clot
+            elif self._chord_age >= CHORD_REFRESH_MIN:
                 self._chord = None   # too stale to reach the tolerance: a new one next time
         sol = self.x.getArray(readonly=True).copy()
         _clot_step.scatter_rows(sol, self.free, net.X)
@@ -505,6 +523,7 @@ class Equilibrium:
         self._chord = _condense.CondensedForce(lu, sp.csr_matrix((0, self.N)),
                                                np.zeros(0, np.int64), self.free)
         self._chord_X, self._chord_age = np.array(X, dtype=np.float64), 0
+        self._chord_hits = 0
         self._chord_scale = None if scale is None else np.array(scale, dtype=np.float64)
 
     def _same_free(self):
