@@ -63,7 +63,7 @@ cdef inline int _add_bond_force(const double[:, ::1] X, Py_ssize_t i, Py_ssize_t
                                 double* T) noexcept nogil:
     """Add bond (i, j)'s Kelvin-Voigt force to F[i] and F[j]; its bracket into T[0].
 
-    The one per-bond formula of :func:`bond_forces` and :func:`interior_residual`.
+    The one per-bond formula of :func:`bond_forces` and :class:`InteriorResidual`.
     Returns 1 for a zero-length bond (no direction; nothing added), else 0.
     """
     cdef double rx = X[j, 0] - X[i, 0], ry = X[j, 1] - X[i, 1]
@@ -203,55 +203,6 @@ def bond_jacobian(const double[:, ::1] X, const int64_t[:, ::1] bonds,
             K[k, 1, 1] = a * ey * ey + b * (1.0 - ey * ey)
     if bad >= 0:
         raise ValueError(f"bond_jacobian: bond {bad} has zero length (beads coincide)")
-
-
-def interior_residual(const double[::1] x, double[::1] r, double[:, ::1] Xw,
-                      const int64_t[::1] free, const int64_t[:, ::1] bonds,
-                      const double[::1] L0, const double[::1] lprev, double kappa, double eta,
-                      double dt, bint tension_only, double[:, ::1] Fw,
-                      const double[::1] scale=None):
-    """The SNES residual of the interior equilibrium in one pass: r = F(Xw)[free].
-
-    Scatters the unknowns ``x`` (2 nf,) into the work positions ``Xw[free]``, sums the
-    Kelvin-Voigt forces of ``bonds`` (all taken as alive: the caller passes the bonds
-    that touch an unknown) into the zeroed work array ``Fw`` (n, 2), and gathers the
-    net force on the free beads into ``r`` (2 nf,).  Why one kernel: SNES calls the
-    residual two or three times per time step, and the numpy scatter / zero / gather
-    around :func:`bond_forces` cost several times the force loop itself.
-    Raises ValueError on a zero-length bond, like :func:`bond_forces`.
-    """
-    cdef Py_ssize_t nf = free.shape[0], m = bonds.shape[0], n = Xw.shape[0], q, k
-    cdef Py_ssize_t bad = -1
-    cdef double t, eta_dt
-    cdef bint scaled = scale is not None
-    if (x.shape[0] != 2 * nf or r.shape[0] != 2 * nf or Fw.shape[0] != n or Fw.shape[1] != 2
-            or Xw.shape[1] != 2 or bonds.shape[1] != 2 or L0.shape[0] != m
-            or lprev.shape[0] != m or (scaled and scale.shape[0] != m)):
-        raise ValueError("interior_residual: inconsistent shapes")
-    if not dt > 0.0:
-        raise ValueError(f"interior_residual: dt must be positive, got {dt}")
-    for q in range(nf):
-        if free[q] < 0 or free[q] >= n:
-            raise ValueError("interior_residual: free index out of range")
-    for k in range(m):
-        if bonds[k, 0] < 0 or bonds[k, 0] >= n or bonds[k, 1] < 0 or bonds[k, 1] >= n:
-            raise ValueError("interior_residual: bond index out of range")
-    eta_dt = eta / dt
-    with nogil:
-        for q in range(nf):
-            Xw[free[q], 0] = x[2 * q]
-            Xw[free[q], 1] = x[2 * q + 1]
-        Fw[:, :] = 0.0
-        for k in range(m):
-            if _add_bond_force(Xw, bonds[k, 0], bonds[k, 1], L0[k], lprev[k], kappa, eta_dt,
-                               tension_only, scale[k] if scaled else 1.0, Fw, &t):
-                bad = k
-                break
-        for q in range(nf):
-            r[2 * q] = Fw[free[q], 0]
-            r[2 * q + 1] = Fw[free[q], 1]
-    if bad >= 0:
-        raise ValueError(f"interior_residual: bond {bad} has zero length (beads coincide)")
 
 
 def snap_bonds(const double[:, ::1] X, const int64_t[:, ::1] bonds, const double[::1] L0,
@@ -404,12 +355,13 @@ cdef class InteriorResidual:
     """The SNES residual of the interior equilibrium, R = -F(x)[free] (+ a drag term),
     as a callable ``(snes, x, f)`` for ``SNES.setFunction``.
 
-    The same arithmetic as :func:`interior_residual` followed by the negation and the
-    snap-through drag of clot_petsc.clot.equilibrium, in one C pass and without a
-    Python frame: SNES evaluates the residual twice per time step, and the Python
-    callback's own overhead (attribute lookups, three array views, the argument
-    parsing of a 13-argument call, a numpy negation) cost twice the bond loop on the
-    thesis clot.  The index arrays are validated once, here; the object owns copies.
+    Scatter the unknowns x into the work positions ``Xw[free]``, sum the Kelvin-Voigt
+    forces of the bonds that touch an unknown, gather minus the net force on the free
+    beads (and add the snap-through drag of clot_petsc.clot.equilibrium), in one C pass
+    and without a Python frame: SNES evaluates the residual once or twice per time step,
+    and a Python callback's own overhead (attribute lookups, three array views, the
+    argument parsing, a numpy negation) cost twice the bond loop on the thesis clot.
+    The index arrays are validated once, here; the object owns copies.
 
     Parameters
     ----------
@@ -437,7 +389,6 @@ cdef class InteriorResidual:
 
     def __init__(self, double[:, ::1] Xw, free, bonds, L0, double kappa, double eta,
                  double dt, bint tension_only):
-        import numpy as np
         cdef Py_ssize_t n = Xw.shape[0], q, k
         self.Xw = Xw
         self.Fw = np.zeros((n, 2))
@@ -499,7 +450,6 @@ cdef class InteriorResidual:
 
     def set_scale(self, scale):
         """Per-bond factor on kappa and eta (m,), or None for all 1 (copied)."""
-        import numpy as np
         if scale is None:
             self.scaled = False
             return
@@ -510,7 +460,6 @@ cdef class InteriorResidual:
 
     def set_drag(self, double drag, x0=None):
         """R = -F(x) + drag (x - x0) (the overdamped snap-through step); drag 0: off."""
-        import numpy as np
         if drag != 0.0:
             x = np.array(x0, dtype=np.float64)
             if x.shape != (2 * self.free.shape[0],):

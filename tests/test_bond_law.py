@@ -128,7 +128,8 @@ def test_kernel_errors():
 
 @pytest.mark.parametrize("tension_only,scaled", [(False, False), (True, False), (False, True)])
 def test_interior_residual_kernel_matches_bond_forces(tension_only, scaled):
-    # the one-pass SNES residual equals scatter -> bond_forces -> gather, bit for bit
+    # the SNES residual (a C callable) equals -(scatter -> bond_forces -> gather), bit
+    # for bit; with the snap-through drag; its checks
     net = semi_ellipse(0.0, 0.3, 0.2, n_boundary=20, n_interior=15, seed=3)
     rng = np.random.default_rng(1)
     free = np.flatnonzero(net.kind == 0)
@@ -140,15 +141,20 @@ def test_interior_residual_kernel_matches_bond_forces(tension_only, scaled):
     Fref = np.zeros_like(Xref)
     _bonds.bond_forces(Xref, net.bonds, net.L0, lprev, np.ones(net.n_bonds, np.uint8),
                        1.3, 0.2, 1e-2, tension_only, Fref, np.empty(net.n_bonds), scale)
-    Xw, Fw, r = net.X.copy(), np.empty_like(net.X), np.empty(x.size)
-    _bonds.interior_residual(x, r, Xw, free, net.bonds, net.L0, lprev, 1.3, 0.2, 1e-2,
-                             tension_only, Fw, scale)
+    Xw, r = net.X.copy(), np.empty(x.size)
+    res = _bonds.InteriorResidual(Xw, free, net.bonds, net.L0, 1.3, 0.2, 1e-2, tension_only)
+    res.load(lprev, np.arange(net.n_bonds), scale)
+    res.evaluate(x, r)
     assert np.abs(r).max() > 1e-3
-    assert np.array_equal(r, Fref[free].ravel())
+    assert np.array_equal(r, -Fref[free].ravel())        # the residual is minus the force
     assert np.array_equal(Xw, Xref)
-    with pytest.raises(ValueError, match="shapes"):
-        _bonds.interior_residual(x[:-2], r, Xw, free, net.bonds, net.L0, lprev, 1.3, 0.2,
-                                 1e-2, tension_only, Fw, scale)
+    res.set_drag(2.5, x - 0.1)                           # the snap-through's drag term
+    res.evaluate(x, r)
+    assert np.array_equal(r, -Fref[free].ravel() + 2.5 * (x - (x - 0.1)))
+    with pytest.raises(ValueError, match="2 entries per free bead"):
+        res.evaluate(x[:-2], r)
+    with pytest.raises(ValueError, match="out of range"):
+        res.load(lprev[:-1], np.arange(net.n_bonds), None)
 
 
 @pytest.mark.parametrize("tension_only,scaled", [(False, False), (True, False), (False, True)])

@@ -26,17 +26,21 @@ Design decisions
 * **First guess.**  Newton starts from the current positions plus the last step's motion
   of the solution (linear extrapolation in time, O(dt^2) off instead of O(dt)); on the
   thesis clot this makes nearly every step a one-iteration solve.  It is restarted after
-  a topology change and is part of :meth:`state` (restarts stay bit-for-bit).  Where the
-  caller has a factorised approximation S of the Jacobian (``chord``: the implicit
-  coupling's interior stiffness, the bonds' kappa + eta/dt along their lagged
-  directions, which dominates dR/dx because eta/dt >> T/l), the guess then takes one
-  chord step x0 - S^{-1} R(x0) in C before SNES starts.  Measured on the thesis clot
-  (1,500 steps): the residual at the extrapolated guess is 2.7e-5 (median), after the
-  chord step 5e-9, below the tolerance 2.0e-8 on every step, so SNES finds the start
-  converged (one residual evaluation; no Jacobian, linear solve or line search) where
-  it took a Newton iteration before.  SNES still decides: a start above the tolerance
-  gets its Newton iterations as before, and a failed solve restarts from the
-  positions, not from the predicted guess.
+  a topology change and is part of :meth:`state` (restarts stay bit-for-bit).  The guess
+  then takes one chord step x0 - S^{-1} R(x0) (``predictor``), S the interior's
+  material stiffness: each bond's kappa + eta/dt along its direction, which dominates
+  dR/dx because eta/dt >> T/l.  S is factorised by SuperLU (below ``CHORD_MAX``
+  unknowns) and applied by C triangular solves; it is refactorised at the current
+  positions after a solve that still needed a Newton iteration (at most every
+  ``CHORD_REFRESH_MIN`` solves), and switched off for the topology where a fresh one
+  lets SNES start converged in none of its first ``CHORD_TRIAL`` solves.  Measured on
+  the thesis clot (1,500 steps, ad hoc): the residual at the extrapolated guess is
+  2.7e-5 (median), after the chord step 5e-9, below the tolerance 2.0e-8, so SNES finds
+  its start converged (one residual evaluation; no Jacobian, linear solve or line
+  search) where it took a Newton iteration before: 2,999 of 3,000 steps.  SNES still
+  decides: a start above the tolerance gets its Newton iterations as before, and a
+  failed solve restarts from the positions, not from the predicted guess.  The
+  factorisation's positions (and lysis scale) are part of :meth:`state`.
 * **Isolated interior beads** (INTERIOR kind but no alive bond) are not unknowns: nothing
   acts on them, they would only add zero rows.  They stay where they are (the topology
   update normally turns them into BOUNDARY beads before this matters).
