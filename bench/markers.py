@@ -3,7 +3,6 @@ per-phase profile of the thesis clot step (marker work against the fluid step).
 
     .venv/bin/python bench/markers.py                    # -> docs/benchmarks/markers_1rank.json
     run/mpiexec -n 2 .venv/bin/python bench/markers.py --clot-only --ranks-label 2
-    run/mpiexec -n 2 .venv/bin/python bench/markers.py --full-run   # the 10k-step run
     .venv/bin/python bench/markers.py --report           # the JSONs -> markers.md
 
 Spreading and interpolation: N random markers in the 250 x 50 channel (away from the
@@ -73,33 +72,13 @@ def bench_clot(steps=300, warm=20):
                 rebuilds=int(sim.clot.implicit.rebuilds))
 
 
-def full_run(steps=10000):
-    """The default scene as users run it (results written, figures off); rank 0 saves
-    the stepping wall time from summary.json."""
-    import tempfile
-    from mpi4py import MPI
-    from clot_petsc import scene as sc
-    from clot_petsc.simulation import Simulation
-    comm = MPI.COMM_WORLD
-    scene = sc.resolve("thesis_re346_f1e5", [f"time.steps={steps}", "output.plots=false"])
-    out = comm.bcast(tempfile.mkdtemp(prefix="clot_fullrun_") if comm.rank == 0 else None)
-    summary = Simulation(scene).run(Path(out))
-    if comm.rank == 0:
-        res = dict(command=f"run/mpiexec -n {comm.size} python -m clot_petsc run "
-                   f"time.steps={steps} output.plots=false", steps=summary["steps"],
-                   wall_seconds=summary["wall_seconds"], ranks=comm.size)
-        (ROOT / "docs" / "benchmarks" / "markers_fullrun.json").write_text(
-            json.dumps(res, indent=1) + "\n")
-        print(json.dumps(res, indent=1))
-
-
 def report():
     """docs/benchmarks/markers.md from the 1- and 2-rank JSON results."""
     B = ROOT / "docs" / "benchmarks"
     d1 = json.loads((B / "markers_1rank.json").read_text())
     d2 = json.loads((B / "markers_2rank.json").read_text())
     L = ["# Marker work: spreading, interpolation, and the clot step", "",
-         f"Made by `bench/markers.py` (see its docstring for the three commands) on "
+         f"Made by `bench/markers.py` (see its docstring for the commands) on "
          f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, 2-core Xeon, PETSc 3.18.  Raw "
          "numbers: `markers_1rank.json`, `markers_2rank.json`.", "",
          "## Spreading and interpolating N markers (Peskin 4-point, 250 x 50 grid, 1 rank)",
@@ -135,13 +114,9 @@ def report():
           f"Marker work / fluid step: {100 * m1 / f1:.0f} % on 1 rank (target 25 %); with "
           f"the extra projection {100 * (m1 + p1) / f1:.0f} %.  "
           f"10,000 steps on 2 ranks: {c2['ms_per_step'] * 10:.1f} s from this profile "
-          "(target 20 s)."]
-    full = B / "markers_fullrun.json"
-    if full.exists():
-        r = json.loads(full.read_text())
-        L += ["", f"Whole thesis case as users run it (`{r['command']}`): "
-              f"{r['steps']:,} steps in {r['wall_seconds']:.1f} s of stepping on "
-              f"{r['ranks']} ranks (target 20 s)."]
+          "(target 20 s; the Python timers of this profile include their own overhead)."]
+    L += ["", "The whole thesis case as users run it, 10,000 steps on 2 ranks, and its "
+          "per-phase profile from PETSc's log stages: `fullrun.md` (`bench/fullrun.py`)."]
     (B / "markers.md").write_text("\n".join(L) + "\n")
 
 
@@ -150,13 +125,9 @@ def main():
     ap.add_argument("--clot-only", action="store_true")
     ap.add_argument("--ranks-label", default="1")
     ap.add_argument("--report", action="store_true")
-    ap.add_argument("--full-run", action="store_true",
-                    help="time the whole default run (10,000 steps) instead")
     a = ap.parse_args()
     if a.report:
         return report()
-    if a.full_run:
-        return full_run()
     from mpi4py import MPI
     rank = MPI.COMM_WORLD.Get_rank()
     res = {}

@@ -53,6 +53,7 @@ class BondLaw:
         self.snap_ratio = float(snap_ratio)
         #: per-bond factor on kappa and eta (1 = intact); lysis lowers it; None = all 1
         self.scale = None
+        self._snapped = None   # snap()'s work array
 
     def __repr__(self):
         return (f"BondLaw(kappa={self.kappa:g}, eta={self.eta:g}, dt={self.dt:g}, "
@@ -148,7 +149,8 @@ class BondLaw:
             Indices of the bonds that snapped in this call (in increasing order).
         """
         net = self.network
-        out = np.empty(net.n_bonds, dtype=np.int64)
+        if self._snapped is None or self._snapped.shape[0] != net.n_bonds:
+            self._snapped = np.empty(net.n_bonds, dtype=np.int64)   # (kept: every step)
         k = _bonds.snap_bonds(self._X(X), net.bonds, net.L0, net.alive.view(np.uint8),
-                              self.snap_ratio, out)
-        return out[:k].copy()
+                              self.snap_ratio, self._snapped)
+        return self._snapped[:k].copy()

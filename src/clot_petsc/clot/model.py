@@ -181,7 +181,7 @@ class ClotModel:
     def _force(self, stepper):
         net, dt = self.net, self.dt
         self._mv = mv = self.moving()
-        self._X0 = net.X[mv].copy()
+        self._X0 = net.X[mv]                 # (fancy indexing: a copy)
         if self.coupling == "explicit":
             self._U0 = self._interp(stepper, self._X0)
         if self.coupling == "implicit":
