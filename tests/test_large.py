@@ -157,6 +157,9 @@ def test_condensed_force_kernel_matches_dense_schur_force(clot):
     assert np.allclose(got, ref, rtol=0, atol=1e-10 * np.abs(ref).max())
     b = F.ravel()[ii]
     assert np.allclose(r._fast.solve(b), r.lu.solve(b), rtol=1e-12, atol=0)
+    x = np.linspace(-1.0, 1.0, b.size)
+    r._fast.subtract_solve(b, x)                   # the equilibrium's chord step, in place
+    assert np.array_equal(x, np.linspace(-1.0, 1.0, b.size) - r._fast.solve(b))
     with pytest.raises(ValueError, match="F must be"):
         r._fast.boundary_force(F[:3], np.empty((len(moving), 2)))
     with pytest.raises(ValueError, match="S_bi must be"):
