@@ -11,7 +11,8 @@ docs/benchmarks/fullrun.md and the raw log to docs/benchmarks/fullrun_logview_2r
     .venv/bin/python bench/fullrun.py --steps 2000 --repeats 1   # a quick look
 
 Marker work = the 'clot ...' stages (forces, spreading, the implicit marker-space solve,
-interior equilibrium, topology and diagnostics); fluid step = advection, velocity
+interior equilibrium, topology), the issue's list; the per-step diagnostics ('clot
+diagnostics') are reported beside it; fluid step = advection, velocity
 solves, pressure solve, correction.  The implicit coupling's extra projection
 ('ib projection', a pressure solve that the coupling adds to the flow) is listed apart.
 """
@@ -82,7 +83,10 @@ def main():
     lv_wall, lv_loop = run_once(a.steps, tmp / "logview", logview=log)
     st = stages(log)
     fluid = sum(st.get(k, 0.0) for k in FLUID)
-    marker = sum(v for k, v in st.items() if k.startswith("clot"))
+    # the issue's list of the marker work; the per-step diagnostics (its own stage since
+    # session 5: before, they were part of 'clot topology') are reported beside it
+    diag = st.get("clot diagnostics", 0.0)
+    marker = sum(v for k, v in st.items() if k.startswith("clot")) - diag
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True, cwd=ROOT).stdout.strip()
     dirty = subprocess.run(["git", "status", "--porcelain", "src", "csrc"],
@@ -117,8 +121,14 @@ def main():
           f"{1e3 * fluid / a.steps:.3f} ms a step",
           f"- implicit coupling's extra projection (ib projection): "
           f"{1e3 * st.get('ib projection', 0.0) / a.steps:.3f} ms a step",
-          f"- marker work (the clot stages): {1e3 * marker / a.steps:.3f} ms a step = "
-          f"**{100 * marker / fluid:.0f} %** of the fluid step (target: at most 25 %)",
+          f"- marker work (the clot stages but diagnostics: forces, spreading, the "
+          f"implicit marker-space solve with its interpolation, equilibrium, topology): "
+          f"{1e3 * marker / a.steps:.3f} ms a step = **{100 * marker / fluid:.0f} %** of the "
+          "fluid step (target: at most 25 %)",
+          f"- the per-step diagnostics (clot diagnostics: boundary speed, stretch, area, "
+          f"forces, spacing; not in the issue's list): {1e3 * diag / a.steps:.3f} ms a step; "
+          f"with them the clot's work is {100 * (marker + diag) / fluid:.0f} % of the fluid "
+          "step",
           f"- Main Stage (the run loop, health checks, output, set-up): "
           f"{st.get('Main Stage', 0.0):.2f} s", ""]
     (ROOT / "docs" / "benchmarks" / "fullrun.md").write_text("\n".join(L))

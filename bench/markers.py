@@ -97,11 +97,13 @@ def report():
         """(fluid step proper, marker work, extra projection) in ms per step."""
         spread, proj = c["clot"].get("clot spread", 0.0), c["ib"].get("ib projection", 0.0)
         fluid = sum(c["fluid"].values()) - spread
-        marker = sum(v for k, v in c["clot"].items()) - proj
+        marker = (sum(v for k, v in c["clot"].items()) - proj
+                  - c["clot"].get("clot diagnostics", 0.0))
         return fluid, marker, proj
     (f1, m1, p1), (f2, m2, p2) = split(c1), split(c2)
     L += [f"| **fluid step proper** (fluid phases less 'clot spread') | {f1:.3f} | {f2:.3f} |",
-          f"| **marker work** (clot phases less 'ib projection') | {m1:.3f} | {m2:.3f} |",
+          f"| **marker work** (clot phases less 'ib projection' and 'clot diagnostics') "
+          f"| {m1:.3f} | {m2:.3f} |",
           f"| **implicit coupling's extra projection** ('ib projection') | {p1:.3f} | "
           f"{p2:.3f} |",
           f"| **whole step (wall)** | {c1['ms_per_step']:.3f} | {c2['ms_per_step']:.3f} |", "",
@@ -109,7 +111,8 @@ def report():
           "includes 'clot spread' (spreading the explicit force, called from inside the "
           "stepper); 'clot implicit' includes 'ib projection', the pressure solve that "
           "projects the implicit force's correction.  The marker work is the issue's list "
-          "(forces, spreading, interpolation, equilibrium, topology); the extra projection "
+          "(forces, spreading, interpolation, equilibrium, topology; the per-step "
+          "diagnostics apart); the extra projection "
           "is a fluid solve that the stable coupling adds, shown on its own line.", "",
           f"Marker work / fluid step: {100 * m1 / f1:.0f} % on 1 rank (target 25 %); with "
           f"the extra projection {100 * (m1 + p1) / f1:.0f} %.  "

@@ -88,7 +88,7 @@ class ClotModel:
         #: wall seconds per phase of the marker work (also PETSc log stages)
         self.timers = {}
         self._ph = phases(self.timers, "clot forces", "clot spread", "clot implicit",
-                          "clot equilibrium", "clot topology")
+                          "clot equilibrium", "clot topology", "clot diagnostics")
 
     # ---------------------------------------------------------------- checkpoints
     def state(self):
@@ -258,9 +258,13 @@ class ClotModel:
             self._event(step, stepper.t, "snap_through", drag=self.equilibrium.snap_through)
         self.lprev = self._l_now
         with self._ph["clot topology"]:
-            self._topology(stepper, step, X1)
+            frags = self._topology(stepper, step)
+        with self._ph["clot diagnostics"]:   # (not in issue 3's list of the marker work)
+            self._record(step, stepper.t, X1, frags)
 
-    def _topology(self, stepper, step, X1):
+    def _topology(self, stepper, step):
+        """Snap, re-detect the boundary, label fragments, drop exited emboli; the
+        fragments."""
         net = self.net
         snapped = self.law.snap()
         t = stepper.t
@@ -284,7 +288,7 @@ class ClotModel:
         if snapped.size:
             self._log_new_fragments(step, t, frags)
         self._drop_exited(frags, step, t)
-        self._record(step, t, X1, frags)
+        return frags
 
     def _log_new_fragments(self, step, t, frags):
         """One 'fragment' event per piece that broke off in this step.
