@@ -520,3 +520,21 @@ def spread_owned(const double[:, ::1] X, const double[:, ::1] F, double[:, ::1] 
                     fj = fk * wy[b]
                     for a in range(ax0, ax1):
                         FV[jl + b, il + a] += fj * wx[a]
+
+
+def spread_vecs(const double[:, ::1] X, const double[:, ::1] F, fu_vec, fv_vec,
+                Py_ssize_t xs, Py_ssize_t xm, Py_ssize_t ys, Py_ssize_t ym, Py_ssize_t nyv,
+                double hx, double hy, int kernel_id):
+    """:func:`spread_owned` into two PETSc global vectors, zeroed first.
+
+    The whole of ``Transfer.spread`` after its checks: zero the vectors, view their
+    owned blocks (``[j, i]``, ym x xm), spread, and drop their cached norms -- one call
+    instead of the Python glue around the kernel, which cost more than the kernel for
+    the thesis clot's 100 markers.
+    """
+    fu_vec.set(0.0)
+    fv_vec.set(0.0)
+    spread_owned(X, F, fu_vec.getArray().reshape(ym, xm), fv_vec.getArray().reshape(ym, xm),
+                 xs, ys, nyv, hx, hy, kernel_id)
+    fu_vec.stateIncrease()
+    fv_vec.stateIncrease()

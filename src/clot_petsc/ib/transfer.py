@@ -137,13 +137,10 @@ class Transfer:
             raise ValueError(f"spread: F has shape {F.shape}, X has {X.shape}")
         self._locate(X, self.kernel.support, self.kernel.npoints)   # raises if outside
         g, o = self.grid, self.grid.owned
-        fu_vec.set(0.0)
-        fv_vec.set(0.0)
         # every rank adds all (replicated) markers to the faces it owns: no ghosted
         # arrays, no localToGlobal, the same sums on every rank count (see the kernel)
-        _ib_transfer.spread_owned(X, F, g.owned_array(fu_vec), g.owned_array(fv_vec),
-                                  o.xs, o.ys, g.ny - 1, g.hx, g.hy, self.kernel.kid)
-        g.modified(fu_vec, fv_vec)
+        _ib_transfer.spread_vecs(X, F, fu_vec, fv_vec, o.xs, o.xe - o.xs, o.ys, o.ye - o.ys,
+                                 g.ny - 1, g.hx, g.hy, self.kernel.kid)
         return fu_vec, fv_vec
 
     def spread_ghosted(self, X, F, fu_vec, fv_vec):
