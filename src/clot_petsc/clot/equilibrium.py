@@ -511,16 +511,24 @@ class Equilibrium:
         import scipy.sparse as sp
         import scipy.sparse.linalg as spla
         from .. import _condense
-        from .stiffness import material_stiffness
-        law, net = self.law, self.network
-        kmat = law.stiffness if scale is None else law.stiffness * scale
-        ii = np.stack([2 * self.free, 2 * self.free + 1], axis=1).ravel()
+        law = self.law
+        # the blocks kmat e e^T of the active bonds, into the Jacobian's own CSR pattern
+        # (as _assemble does with the full blocks): no matrix over all beads, no slicing
+        b = self._bonds
+        k = (law.stiffness if scale is None
+             else law.stiffness * np.asarray(scale, dtype=np.float64)[self.active])
+        r = X[b[:, 1]] - X[b[:, 0]]
         with np.errstate(invalid="ignore", divide="ignore"):   # (coincident beads)
-            S = material_stiffness(net, X, kmat, net.alive)[ii][:, ii]
+            e = r / np.sqrt(np.einsum("ij,ij->i", r, r))[:, None]
+        K = k * np.einsum("bi,bj->ijb", e, e)      # (2, 2, b): dF_i/dX_j of each bond
+        vals = -_SIGN[:, None, None, None] * K[None]   # minus dF/dx, as in _assemble
+        data = np.bincount(self._pos, weights=vals[self._mask], minlength=self._nnz)
+        # symmetric: the CSR arrays of S are the CSC arrays of S^T = S
+        S = sp.csc_matrix((data, self._indices, self._indptr), shape=(self.N, self.N))
         try:
             if not np.isfinite(S.data).all():
                 raise RuntimeError("coincident beads")
-            lu = spla.splu(S.tocsc())
+            lu = spla.splu(S, permc_spec="MMD_AT_PLUS_A")   # (symmetric: see stiffness.py)
         except RuntimeError:   # singular (a bead held along one direction only) or NaN
             self._chord, self._chord_failed = None, True
             return
