@@ -19,6 +19,8 @@ solves, pressure solve, correction.  The implicit coupling's extra projection
 from __future__ import annotations
 
 import argparse
+import collections
+import csv
 import json
 import os
 import re
@@ -82,6 +84,9 @@ def main():
     log = tmp / "logview.txt"
     lv_wall, lv_loop = run_once(a.steps, tmp / "logview", logview=log)
     st = stages(log)
+    # Newton iterations of the interior equilibrium per step (the run's diagnostics)
+    with open(tmp / "logview" / "diagnostics.csv") as fh:
+        its = collections.Counter(int(r["snes_iterations"]) for r in csv.DictReader(fh))
     fluid = sum(st.get(k, 0.0) for k in FLUID)
     # the list of the marker work; the per-step diagnostics (its own stage since
     # session 5: before, they were part of 'clot topology') are reported beside it
@@ -129,6 +134,8 @@ def main():
           f"forces, spacing; not in the issue's list): {1e3 * diag / a.steps:.3f} ms a step; "
           f"with them the clot's work is {100 * (marker + diag) / fluid:.0f} % of the fluid "
           "step",
+          "- interior equilibrium, SNES Newton iterations a step (the -log_view run): "
+          + ", ".join(f"{k} on {v:,} steps" for k, v in sorted(its.items())),
           f"- Main Stage (the run loop, health checks, output, set-up): "
           f"{st.get('Main Stage', 0.0):.2f} s", ""]
     (ROOT / "docs" / "benchmarks" / "fullrun.md").write_text("\n".join(L))
