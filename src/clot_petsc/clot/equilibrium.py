@@ -37,7 +37,8 @@ Design decisions
   the thesis clot (1,500 steps, ad hoc): the residual at the extrapolated guess is
   2.7e-5 (median), after the chord step 5e-9, below the tolerance 2.0e-8, so SNES finds
   its start converged (one residual evaluation; no Jacobian, linear solve or line
-  search) where it took a Newton iteration before: 2,999 of 3,000 steps.  SNES still
+  search) where it took a Newton iteration before: on 9,952 of the 10,000 steps of
+  docs/benchmarks/fullrun.md.  SNES still
   decides: a start above the tolerance gets its Newton iterations as before, and a
   failed solve restarts from the positions, not from the predicted guess.  The
   factorisation's positions (and lysis scale) are part of :meth:`state`.
