@@ -438,25 +438,9 @@ cdef class InteriorResidual:
 
     @property
     def lprev_array(self):
-        """The residual's lprev (a view: valid until the next :meth:`load`)."""
+        """The residual's lprev of its bonds: a view of the array :meth:`load` fills in
+        place (the equilibrium's Jacobian reads it too)."""
         return np.asarray(self.lprev)
-
-    def set_lprev(self, lprev):
-        """The bonds' lengths at the last step (m,), copied."""
-        cdef double[::1] lp = lprev
-        if lp.shape[0] != self.bonds.shape[0]:
-            raise ValueError("InteriorResidual: lprev must have one entry per bond")
-        self.lprev[:] = lp
-
-    def set_scale(self, scale):
-        """Per-bond factor on kappa and eta (m,), or None for all 1 (copied)."""
-        if scale is None:
-            self.scaled = False
-            return
-        s = np.array(scale, dtype=np.float64)
-        if s.shape != (self.bonds.shape[0],):
-            raise ValueError("InteriorResidual: scale must have one entry per bond")
-        self.scale, self.scaled = s, True
 
     def set_drag(self, double drag, x0=None):
         """R = -F(x) + drag (x - x0) (the overdamped snap-through step); drag 0: off."""

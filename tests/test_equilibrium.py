@@ -223,13 +223,18 @@ def test_indefinite_jacobian_switches_cholmod_to_ldlt(monkeypatch):
         pytest.skip("PETSc without SuiteSparse or MUMPS")
     monkeypatch.setattr(E, "MUMPS_FROM", 1)
     net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
-    law = BondLaw(net, kappa=3.4, eta=0.0, dt=1e-3)
-    lprev = law.lengths()
+    # a weak dashpot: the Jacobian can still turn indefinite, and the solve after the
+    # switch must still use this step's lprev (not the rest lengths)
+    law = BondLaw(net, kappa=3.4, eta=2e-4, dt=1e-3)
+    lprev = 0.9 * law.lengths()
     b = net.kind == BOUNDARY
     net.X[b, 0] = 1.0 + 0.8 * (net.X[b, 0] - 1.0)
     eq = Equilibrium(law, lag=1)
     eq.solve(lprev)
     assert eq.ldlt and eq.snap_through is None and eq.residual_norm <= eq.tolerance
+    free = net.kind == INTERIOR
+    assert np.linalg.norm(law.forces(None, lprev)[free]) <= eq.tolerance
+    assert np.linalg.norm(law.forces(None, net.L0)[free]) > 10 * eq.tolerance
     assert eq.snes.getKSP().getPC().getFactorSolverType() == "mumps"
     assert eq.state()["ldlt"] == 1
 

@@ -435,6 +435,7 @@ class Equilibrium:
             return 0
         # lprev[active] and scale[active] into the residual, in C; _lprev views them
         self._res.load(lprev, self.active, self.law.scale)
+        self._lprev_full = lprev      # (for a rebuild within this solve: _run_snes)
         # Xw = X in place (the residual holds _Xw), cur = X[free]; the interior moves
         # smoothly: adding the last step's motion of the solution is an O(dt^2) first
         # guess where the current position is O(dt); measured on the thesis clot it
@@ -561,11 +562,8 @@ class Equilibrium:
                 raise
             self.ldlt = True
             self._build()      # same topology, a fresh SNES with the other factorisation
-            lp = self._lprev
-            self._lprev = self._res.lprev_array  # (a fresh residual: its data again)
-            self._res.set_lprev(lp)
-            self._res.set_scale(None if self.law.scale is None
-                                else self.law.scale[self.active])
+            # (and a fresh residual: this step's data again)
+            self._res.load(self._lprev_full, self.active, self.law.scale)
             self._res.set_drag(self._drag, self._x0)
             self.x.setArray(x0)
             self.snes.solve(None, self.x)
