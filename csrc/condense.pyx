@@ -27,6 +27,9 @@ cdef class CondensedForce:
     Sbi : scipy.sparse matrix (2 nb, 2 ni)
     moving, interior : (nb,), (ni,) int
         The beads of the rows of S_bb and of S_ii (bead-major: bead k is rows 2k, 2k+1).
+
+    The interior equilibrium's chord predictor (clot_petsc.clot.equilibrium) uses the
+    triangular solves alone (:meth:`subtract_solve`), with no boundary (nb = 0).
     """
     cdef int64_t[::1] Lp, Li, Up, Ui, pr, pc, Sp, Si, moving, interior
     cdef double[::1] Lx, Ux, Ld, Ud, Sx, c, y
@@ -67,7 +70,7 @@ cdef class CondensedForce:
         out = np.empty(self.n)
         cdef double[::1] o = out
         cdef Py_ssize_t i
-        with nogil:    # (attribute memoryviews cost a reference count per access outside)
+        with nogil:
             for i in range(self.n):
                 self.c[self.pr[i]] = bv[i]
             self._triangular()

@@ -447,8 +447,11 @@ cdef inline int owned_stencil(int kid, double half, Py_ssize_t npts, double s,
                               Py_ssize_t o0, Py_ssize_t o1, double* w, Py_ssize_t* lo,
                               Py_ssize_t* a0, Py_ssize_t* a1) noexcept nogil:
     """Weights of the npts points from i0 = floor(s - half) + 1, and the range [a0, a1)
-    of them inside the owned index range [o0, o1); lo = i0 - o0.  0 if none is inside."""
+    of them inside the owned index range [o0, o1); lo = i0 - o0.  0 if none is inside
+    (or s is not finite: the callers check markers first, this keeps the cast defined)."""
     cdef Py_ssize_t i0, m
+    if not (fabs(s) < SMAX):
+        return 0
     i0 = <Py_ssize_t>floor(s - half) + 1
     lo[0] = i0 - o0
     a0[0] = 0 if i0 >= o0 else o0 - i0
