@@ -18,7 +18,7 @@ The kernel ids below must equal ``Kernel.kid`` in clot_petsc.ib.kernels (a test 
 ``noexcept`` needs Cython >= 0.29.31 (accepted and ignored there, required for speed in 3).
 """
 import numpy as np
-from libc.math cimport sqrt, cos, fabs, floor, ceil
+from libc.math cimport sqrt, cos, fabs, floor, ceil, isfinite
 
 cdef enum:
     HAT2 = 1
@@ -321,6 +321,28 @@ def interpolate_bilinear(const double[:, ::1] UL, const double[:, ::1] VL,
     interp(UL, VL, X, out, gxs, gys, hx, hy, HAT2, "interpolate_bilinear")
 
 
+cdef inline int _support_fails(double x, double y, double hx, double hy, Py_ssize_t nx,
+                               Py_ssize_t ny, Py_ssize_t width, double half,
+                               Py_ssize_t npts) noexcept nogil:
+    """-1 if a marker at (x, y) has its support within ``width`` ghost points of the
+    grid for the u and v faces; else 0 (fails in x), 1 (in y) or 2 (not finite)."""
+    cdef int c, m, dim = -1
+    cdef Py_ssize_t nn
+    cdef double h, lo, shift, xc
+    if not (fabs(x) < SMAX * hx and fabs(y) < SMAX * hy):
+        return 2
+    for c in range(2):
+        h = hx if c == 0 else hy
+        nn = nx if c == 0 else ny
+        xc = x if c == 0 else y
+        for m in range(2):  # u and v faces: shifted by 1 and 1/2 cells
+            shift = 1.0 if m == 0 else 0.5
+            lo = floor(xc / h - shift - half) + 1.0
+            if lo < -width or lo + (npts - 1) > nn - 1 + width:
+                dim = c
+    return dim
+
+
 def locate(const double[:, ::1] X, double hx, double hy, Py_ssize_t nx, Py_ssize_t ny,
            Py_ssize_t width, double half, Py_ssize_t npts, Py_ssize_t xs, Py_ssize_t xe,
            Py_ssize_t ys, Py_ssize_t ye, unsigned char[::1] owned):
@@ -357,32 +379,20 @@ def locate(const double[:, ::1] X, double hx, double hy, Py_ssize_t nx, Py_ssize
         finite, the first such marker or -1, 0 for x / 1 for y: the direction of the
         first failure, or 2 when a position is not finite).
     """
-    cdef Py_ssize_t k, n = X.shape[0], bad = 0, first = -1, c, nn, m
+    cdef Py_ssize_t k, n = X.shape[0], bad = 0, first = -1
     cdef int which = -1, dim
-    cdef double s, h, lo, shift
     cdef double ix, iy
     if X.shape[1] != 2 or owned.shape[0] != n:
         raise ValueError("locate: X must be (n, 2) and owned (n,)")
     for k in range(n):
-        if not (fabs(X[k, 0]) < SMAX * hx and fabs(X[k, 1]) < SMAX * hy):
-            bad += 1
-            if first < 0:
-                first, which = k, 2
-            owned[k] = 0
-            continue
-        dim = -1
-        for c in range(2):
-            h = hx if c == 0 else hy
-            nn = nx if c == 0 else ny
-            for m in range(2):  # u and v faces: shifted by 1 and 1/2 cells
-                shift = 1.0 if m == 0 else 0.5
-                lo = floor(X[k, c] / h - shift - half) + 1.0
-                if lo < -width or lo + (npts - 1) > nn - 1 + width:
-                    dim = c
+        dim = _support_fails(X[k, 0], X[k, 1], hx, hy, nx, ny, width, half, npts)
         if dim >= 0:
             bad += 1
             if first < 0:
                 first, which = k, dim
+        if dim == 2:
+            owned[k] = 0
+            continue
         ix = floor(X[k, 0] / hx)
         iy = floor(X[k, 1] / hy)
         ix = 0.0 if ix < 0.0 else (nx - 1.0 if ix > nx - 1.0 else ix)
@@ -527,17 +537,42 @@ def spread_owned(const double[:, ::1] X, const double[:, ::1] F, double[:, ::1] 
 
 def spread_vecs(const double[:, ::1] X, const double[:, ::1] F, fu_vec, fv_vec,
                 Py_ssize_t xs, Py_ssize_t xm, Py_ssize_t ys, Py_ssize_t ym, Py_ssize_t nyv,
-                double hx, double hy, int kernel_id):
-    """:func:`spread_owned` into two PETSc global vectors, zeroed first.
+                double hx, double hy, Py_ssize_t nx, Py_ssize_t ny, Py_ssize_t width,
+                int kernel_id):
+    """``Transfer.spread`` in one call: check every marker, then :func:`spread_owned`
+    into two PETSc global vectors, zeroed first.
 
-    The whole of ``Transfer.spread`` after its checks: zero the vectors, view their
-    owned blocks (``[j, i]``, ym x xm), spread, and drop their cached norms -- one call
-    instead of the Python glue around the kernel, which cost more than the kernel for
-    the thesis clot's 100 markers.
+    The checks are those of :func:`locate` (every support within ``width`` ghost points
+    of the nx x ny grid, positions finite) and finite forces; the vectors are only
+    touched when all pass.  One call instead of the Python glue around the kernel, which
+    cost more than the kernel for the thesis clot's 100 markers.
+
+    Returns
+    -------
+    (int, int, int)
+        (markers that fail, the first of them or -1, what failed: 0 / 1 the support in
+        x / y, 2 a position, 3 a force not finite); (0, -1, -1): spread.
     """
+    cdef double half = 0.0
+    cdef Py_ssize_t npts = 0, k, n = X.shape[0], bad = 0, first = -1
+    cdef int which = -1, dim
+    kernel_size(kernel_id, &half, &npts)
+    if F.shape[0] != n or X.shape[1] != 2 or F.shape[1] != 2:
+        raise ValueError("spread_vecs: X and F must both be (n, 2)")
+    for k in range(n):
+        dim = _support_fails(X[k, 0], X[k, 1], hx, hy, nx, ny, width, half, npts)
+        if dim < 0 and not (isfinite(F[k, 0]) and isfinite(F[k, 1])):
+            dim = 3
+        if dim >= 0:
+            bad += 1
+            if first < 0:
+                first, which = k, dim
+    if bad:
+        return bad, first, which
     fu_vec.set(0.0)
     fv_vec.set(0.0)
     spread_owned(X, F, fu_vec.getArray().reshape(ym, xm), fv_vec.getArray().reshape(ym, xm),
                  xs, ys, nyv, hx, hy, kernel_id)
     fu_vec.stateIncrease()
     fv_vec.stateIncrease()
+    return 0, -1, -1

@@ -283,6 +283,15 @@ def test_support_outside_raises(grid):
         tr.spread(X, F, grid.create_vec(), grid.create_vec())
     with pytest.raises(ValueError, match="non-finite"):
         tr.interpolate(np.zeros(gh.shape), np.zeros(gh.shape), [[np.nan, 0.5]])
+    # a non-finite force, or a marker outside, is reported before anything is spread:
+    # the vectors keep what they had
+    fu, fv = grid.create_vec(), grid.create_vec()
+    fu.set(7.0)
+    with pytest.raises(ValueError, match="F has non-finite"):
+        tr.spread([[0.5, 0.5]], [[np.inf, 0.0]], fu, fv)
+    with pytest.raises(ValueError, match="marker 1"):
+        tr.spread(X, F, fu, fv)
+    assert fu.min()[1] == fu.max()[1] == 7.0
     # peskin6 needs 3 ghost u faces left of the first: x < 0 is too far for it
     with pytest.raises(ValueError, match="too close"):
         Transfer(grid, kernel="peskin6").spread([[-0.01, 0.5]], [[1.0, 0.0]],

@@ -132,15 +132,20 @@ class Transfer:
             before any communication, because the check uses the replicated X).
         """
         X = _markers(X, check=False)
-        F = _markers(F, "F")
+        F = _markers(F, "F", check=False)
         if F.shape != X.shape:
             raise ValueError(f"spread: F has shape {F.shape}, X has {X.shape}")
-        self._locate(X, self.kernel.support, self.kernel.npoints)   # raises if outside
         g, o = self.grid, self.grid.owned
-        # every rank adds all (replicated) markers to the faces it owns: no ghosted
-        # arrays, no localToGlobal, the same sums on every rank count (see the kernel)
-        _ib_transfer.spread_vecs(X, F, fu_vec, fv_vec, o.xs, o.xe - o.xs, o.ys, o.ye - o.ys,
-                                 g.ny - 1, g.hx, g.hy, self.kernel.kid)
+        # the checks of _locate (and finite forces), then every rank adds all
+        # (replicated) markers to the faces it owns: no ghosted arrays, no
+        # localToGlobal, the same sums on every rank count (see the kernel)
+        bad, k, which = _ib_transfer.spread_vecs(
+            X, F, fu_vec, fv_vec, o.xs, o.xe - o.xs, o.ys, o.ye - o.ys, g.ny - 1, g.hx, g.hy,
+            g.nx, g.ny, STENCIL_WIDTH, self.kernel.kid)
+        if bad:
+            if which == 3:
+                raise ValueError("F has non-finite values (markers blew up?)")
+            self._outside(X, bad, k, which, self.kernel.support)
         return fu_vec, fv_vec
 
     def spread_ghosted(self, X, F, fu_vec, fv_vec):
@@ -228,13 +233,18 @@ class Transfer:
         bad, k, which = _ib_transfer.locate(X, g.hx, g.hy, g.nx, g.ny, STENCIL_WIDTH, half,
                                             npts, o.xs, o.xe, o.ys, o.ye, m)
         if bad:
-            if which == 2:
-                raise ValueError("X has non-finite values (markers blew up?)")
-            raise ValueError(
-                f"{bad} marker(s) too close to or beyond the grid edge in "
-                f"{'xy'[which]} for a support of {half} cells, first: marker {k} at "
-                f"({X[k, 0]!r}, {X[k, 1]!r})")
+            self._outside(X, bad, k, which, half)
         return m.view(bool)
+
+    @staticmethod
+    def _outside(X, bad, k, which, half):
+        """Raise the ValueError for ``bad`` markers failing the check, the first k."""
+        if which == 2:
+            raise ValueError("X has non-finite values (markers blew up?)")
+        raise ValueError(
+            f"{bad} marker(s) too close to or beyond the grid edge in "
+            f"{'xy'[which]} for a support of {half} cells, first: marker {k} at "
+            f"({X[k, 0]!r}, {X[k, 1]!r})")
 
     def _check_inside(self, X, half, npts):
         """Raise ValueError if a marker's support leaves the ghosted global index range.
