@@ -130,18 +130,19 @@ cdef class CondensedForce:
 
 def _split_diagonal(M):
     """CSC arrays of M without its diagonal, and the diagonal; ValueError if a diagonal
-    entry is missing or zero (a triangular factor always has it)."""
+    entry is missing or zero (a triangular factor always has it).  (On the arrays
+    directly: the columns keep their order, which is all the triangular solves need.)"""
     import scipy.sparse as sp
     M = sp.csc_matrix(M)
     M.sum_duplicates()
-    C = M.tocoo()
     n = M.shape[0]
-    on = C.row == C.col
+    col = np.repeat(np.arange(n), np.diff(M.indptr))
+    on = M.indices == col
     d = np.zeros(n)
-    d[C.row[on]] = C.data[on]
+    d[col[on]] = M.data[on]
     if np.count_nonzero(on) != n or not np.all(d != 0.0):
         raise ValueError("CondensedForce: a triangular factor lacks a nonzero diagonal entry")
-    off = sp.csc_matrix((C.data[~on], (C.row[~on], C.col[~on])), shape=M.shape)
-    off.sort_indices()
-    return (off.indptr.astype(np.int64), off.indices.astype(np.int64),
-            off.data.astype(np.float64), d)
+    off = ~on
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(col[off], minlength=n))])
+    return (indptr.astype(np.int64), M.indices[off].astype(np.int64),
+            M.data[off].astype(np.float64), d)
