@@ -5,7 +5,8 @@ in one C pass over the sparse LU factors of S_ii (clot_petsc.clot.stiffness).
 Why Cython: the condensation runs every time step.  Done with scipy it is two fancy-
 indexing gathers, SuperLU's solve (argument checks, a copy, the permutations) and a
 sparse product, whose call overheads cost three times the arithmetic on the thesis clot
-(396 interior unknowns, 15,000 nonzeros in L and U).  Here the factors are taken from
+(396 interior unknowns, 12,588 nonzeros in L and U; measured ad hoc in session 5: 34 us
+against 11 for this kernel, hot).  Here the factors are taken from
 scipy's SuperLU once per factorisation (:class:`CondensedForce`), their diagonals
 split off, and each step runs the gather, both triangular solves, the product with
 S_bi and the subtraction without leaving C.

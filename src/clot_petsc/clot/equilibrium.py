@@ -96,7 +96,7 @@ CHORD_MAX = MUMPS_FROM
 #: lets SNES start converged in none of its first CHORD_TRIAL solves does not suit the
 #: clot (measured: the Re 100, factor-10 clot of the detachment map still needed two
 #: Newton iterations a step, and refactorising every 50 steps made its equilibrium 1.6x
-#: slower): the predictor is switched off until the topology changes.
+#: slower, ad hoc: 0.58 against 0.36 ms a step): the predictor is switched off until the topology changes.
 CHORD_REFRESH_MIN = 50
 CHORD_TRIAL = 5
 #: Drag coefficients (zeta / dt relative to kappa + eta/dt) tried in turn when no static

@@ -6,7 +6,7 @@ Marker arrays are *replicated*: every rank holds identical copies of all positio
 forces.  Each marker has exactly one owner, the rank whose owned cell range contains the
 cell of the marker (x in [xs hx, xe hx) and y in [ys hy, ye hy); markers left of / below
 the domain belong to the first rank in that direction, right of / above it to the last).
-A rank spreads and interpolates only its owned markers:
+A rank interpolates only its owned markers; spreading needs no owners:
 
 * spreading: each rank adds every marker whose support reaches its owned faces to those
   faces, directly in the global vector (the markers are replicated, so no exchange is
@@ -14,7 +14,8 @@ A rank spreads and interpolates only its owned markers:
   every rank count.  The first design, owned markers into the ghosted local arrays and
   ``localToGlobal`` with ``ADD_VALUES``, stays as :meth:`Transfer.spread_ghosted` (the
   reference in the tests): it cost two full-grid passes and a neighbour exchange a
-  call, half of the clot's spreading time at 250x50;
+  call, half of the clot's spreading time at 250x50 (measured ad hoc in session 5: 78
+  against 43 us a step on one rank);
 * interpolation reads the ghosted local velocities and an ``Allreduce(SUM)`` gives every
   rank every marker's velocity; with one owner per marker it adds zeros only, so the
   result is identical for every rank count.
