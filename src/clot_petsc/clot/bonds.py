@@ -16,6 +16,11 @@ import numpy as np
 from .. import _bonds
 from ..errors import SceneError
 
+#: what :meth:`BondLaw.snap` returns when nothing snapped (nearly every step): one
+#: read-only empty array instead of a new one each time
+_NONE = np.empty(0, dtype=np.int64)
+_NONE.flags.writeable = False
+
 
 class BondLaw:
     """Kelvin-Voigt bonds of one network (dimensionless parameters).
@@ -113,16 +118,16 @@ class BondLaw:
                            self.kappa, self.eta, self.dt, self.tension_only, F, T, self.scale)
         return (F, T) if return_tension else F
 
-    def spring_forces(self, X=None):
+    def spring_forces(self, X=None, out=None):
         """(F, l): the net force with every dashpot at rest, and all bond lengths.
 
         Equal, bit for bit, to ``(forces(X, l), lengths(X))`` -- the known part of the
-        implicit coupling's end-of-step force -- in one pass over the bonds.
+        implicit coupling's end-of-step force -- in one pass over the bonds.  ``out``:
+        arrays (n, 2) and (m,) to write F and l into (the per-step caller's buffers).
         """
         X = self._X(X)
         net = self.network
-        F = np.empty_like(X)
-        lengths = np.empty(net.n_bonds)
+        F, lengths = (np.empty_like(X), np.empty(net.n_bonds)) if out is None else out
         _bonds.spring_forces(X, net.bonds, net.L0, net.alive.view(np.uint8), self.kappa,
                              self.tension_only, F, lengths, self.scale)
         return F, lengths
@@ -153,4 +158,4 @@ class BondLaw:
             self._snapped = np.empty(net.n_bonds, dtype=np.int64)   # (kept: every step)
         k = _bonds.snap_bonds(self._X(X), net.bonds, net.L0, net.alive.view(np.uint8),
                               self.snap_ratio, self._snapped)
-        return self._snapped[:k].copy()
+        return self._snapped[:k].copy() if k else _NONE

@@ -77,6 +77,11 @@ class ClotModel:
         self._topology_changed = True
         self.active = np.ones(network.n_beads, dtype=bool)   # False once an embolus left
         self.lprev = network.lengths()                         # bond lengths at step n-1
+        # per-step work arrays: the moving beads' positions at the start and end of the
+        # step, the spring forces, two length buffers (this step's and self.lprev)
+        self._X0 = self._X1 = None
+        self._Fbuf = np.empty((network.n_beads, 2))
+        self._lbuf = [np.empty(network.n_bonds), self.lprev]
         self.events = []
         self.history = []
         self.emboli_exited = 0
@@ -118,6 +123,7 @@ class ClotModel:
         n.alive[...] = st["alive"].astype(bool)
         self.active[...] = st["active"].astype(bool)
         self.lprev = np.array(st["lprev"])
+        self._lbuf = [np.empty_like(self.lprev), self.lprev]
         self.events, self.history = list(st["events"]), list(st["history"])
         self.emboli_exited = int(st["emboli_exited"])
         self._labels_prev = np.array(st["labels_prev"], dtype=np.int64)
@@ -181,12 +187,23 @@ class ClotModel:
     def _force(self, stepper):
         net, dt = self.net, self.dt
         self._mv = mv = self.moving()
-        self._X0 = net.X[mv]                 # (fancy indexing: a copy)
+        if self._X0 is None or len(self._X0) != len(mv):
+            self._X0, self._X1 = np.empty((len(mv), 2)), np.empty((len(mv), 2))
+        # X0 = X[mv], and how far the markers are from where the implicit maps were built
+        ref = None if self.implicit is None else self.implicit.built_at
+        moved = _clot_step.gather_rows(
+            net.X, mv, self._X0, ref if ref is not None and ref.shape == self._X0.shape
+            else None)
         if self.coupling == "explicit":
             self._U0 = self._interp(stepper, self._X0)
         if self.coupling == "implicit":
-            F, l_now = self.law.spring_forces(net.X)   # the dashpots at rest: l = lprev
-            if self._topology_changed or self.implicit.stale(self._X0) or self._lysis_drift():
+            # the dashpots at rest (l = lprev); the lengths into the buffer that is not
+            # self.lprev (which it becomes at the end of the step)
+            lb = self._lbuf
+            F, l_now = self.law.spring_forces(
+                net.X, out=(self._Fbuf, lb[0] if lb[0] is not self.lprev else lb[1]))
+            if (self._topology_changed or self.implicit.stale(self._X0, moved=moved)
+                    or self._lysis_drift()):
                 base = self.law.kappa + self.law.eta / dt
                 self.response.kmat = base if self.law.scale is None else base * self.law.scale
                 self._scale_built = None if self.law.scale is None else self.law.scale.copy()
@@ -238,7 +255,7 @@ class ClotModel:
         g = self.grid
         # X1 = X0 + dt U into X1 and net.X[mv], unless a bead left the channel (with
         # one cell to spare) or is not finite
-        X1 = np.empty_like(self._X0)
+        X1 = self._X1
         k = _clot_step.move_boundary(net.X, mv, self._X0, np.ascontiguousarray(U), dt, X1,
                                      -g.hx, g.lx + g.hx, -g.hy, g.ly + g.hy)
         if k >= 0:

@@ -123,10 +123,10 @@ class Fragments:
         """Boolean mask (k,) of fragments with no anchor: emboli carried by the flow."""
         return ~self.anchored
 
-    @property
-    def any_embolus(self):
-        """Whether some fragment has no anchor."""
-        return not bool(self.anchored.all())
+    def __post_init__(self):
+        #: whether some fragment has no anchor: asked every step (clot_petsc.clot.model),
+        #: so computed once here -- a numpy reduction costs ~10 us inside a time step
+        self.any_embolus = not bool(self.anchored.all())
 
 
 def fragments(net, X=None):

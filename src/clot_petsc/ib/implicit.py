@@ -179,14 +179,25 @@ class ImplicitForce:
                      for name, M in (("Ju", self.Ju_loc), ("Jv", self.Jv_loc))}
         return Ju, Jv
 
-    def stale(self, X, K=None):
-        """Whether N must be rebuilt for markers X (moved too far, or a new set)."""
+    def stale(self, X, K=None, moved=None):
+        """Whether N must be rebuilt for markers X (moved too far, or a new set).
+
+        ``moved``: max |X - built_at| if the caller has it already (the clot gathers
+        its markers and measures it in one pass, clot_petsc._clot_step.gather_rows).
+        """
         g = self.grid
         if self._N_at is None or self._N_at.shape != X.shape:
             return True
         if K is not None and K is not self._K_at:
             return True
-        return np.abs(X - self._N_at).max() > self.refresh * min(g.hx, g.hy)
+        if moved is None:
+            moved = np.abs(X - self._N_at).max()
+        return moved > self.refresh * min(g.hx, g.hy)
+
+    @property
+    def built_at(self):
+        """The marker positions N (and J) were built at, or None."""
+        return self._N_at
 
     def choose_mode(self, n):
         """'dense' or 'krylov' for n markers under this object's ``solver`` setting."""
