@@ -24,6 +24,10 @@ Cython 0.29 / 3 and numpy 1 / 2.
 import numpy as np
 from libc.math cimport sqrt
 from libc.stdint cimport int64_t, uint8_t
+from petsc4py.PETSc cimport SNES, Vec, PetscSNES, PetscVec
+from petsc_capi cimport (PetscErrorCode, PetscInt, PETSC_ERR_ARG_SIZ, PETSC_ERR_USER,
+                         SNESSetFunction, VecGetArray, VecGetArrayRead,
+                         VecGetLocalSize, VecRestoreArray, VecRestoreArrayRead, check)
 
 
 cdef Py_ssize_t _check(const double[:, ::1] X, const int64_t[:, ::1] bonds,
@@ -386,6 +390,8 @@ cdef class InteriorResidual:
     cdef bint scaled
     cdef bint tension_only
     cdef double kappa, eta_dt, drag
+    #: the bond whose zero length made the last SNES evaluation fail, or -1
+    cdef readonly Py_ssize_t failed_bond
 
     def __init__(self, double[:, ::1] Xw, free, bonds, L0, double kappa, double eta,
                  double dt, bint tension_only):
@@ -453,43 +459,88 @@ cdef class InteriorResidual:
 
     cdef Py_ssize_t _eval(self, const double[::1] xv, double[::1] r) except -2:
         """r = R(x); the first zero-length bond's index, or -1."""
+        cdef Py_ssize_t nf = self.free.shape[0]
+        if xv.shape[0] != 2 * nf or r.shape[0] != 2 * nf:
+            raise ValueError("InteriorResidual: x and f must have 2 entries per free bead")
+        if nf == 0:
+            return -1
+        return self._eval_ptr(&xv[0], &r[0])
+
+    cdef Py_ssize_t _eval_ptr(self, const double* xv, double* r) noexcept nogil:
+        """:meth:`_eval` on raw arrays of 2 nf entries."""
         cdef Py_ssize_t nf = self.free.shape[0], q, k
         cdef Py_ssize_t bad = -1
         cdef double t
-        if xv.shape[0] != 2 * nf or r.shape[0] != 2 * nf:
-            raise ValueError("InteriorResidual: x and f must have 2 entries per free bead")
-        with nogil:
-            for q in range(nf):
-                self.Xw[self.free[q], 0] = xv[2 * q]
-                self.Xw[self.free[q], 1] = xv[2 * q + 1]
-            self.Fw[:, :] = 0.0
-            for k in range(self.bonds.shape[0]):
-                if _add_bond_force(self.Xw, self.bonds[k, 0], self.bonds[k, 1], self.L0[k],
-                                   self.lprev[k], self.kappa, self.eta_dt,
-                                   self.tension_only,
-                                   self.scale[k] if self.scaled else 1.0, self.Fw, &t):
-                    bad = k
-                    break
-            # the residual is minus the net force (clot_petsc.clot.equilibrium, "Sign")
-            for q in range(nf):
-                r[2 * q] = -self.Fw[self.free[q], 0]
-                r[2 * q + 1] = -self.Fw[self.free[q], 1]
-            if self.drag != 0.0:
-                for q in range(2 * nf):
-                    r[q] += self.drag * (xv[q] - self.x0[q])
+        for q in range(nf):
+            self.Xw[self.free[q], 0] = xv[2 * q]
+            self.Xw[self.free[q], 1] = xv[2 * q + 1]
+        self.Fw[:, :] = 0.0
+        for k in range(self.bonds.shape[0]):
+            if _add_bond_force(self.Xw, self.bonds[k, 0], self.bonds[k, 1], self.L0[k],
+                               self.lprev[k], self.kappa, self.eta_dt,
+                               self.tension_only,
+                               self.scale[k] if self.scaled else 1.0, self.Fw, &t):
+                bad = k
+                break
+        # the residual is minus the net force (clot_petsc.clot.equilibrium, "Sign")
+        for q in range(nf):
+            r[2 * q] = -self.Fw[self.free[q], 0]
+            r[2 * q + 1] = -self.Fw[self.free[q], 1]
+        if self.drag != 0.0:
+            for q in range(2 * nf):
+                r[q] += self.drag * (xv[q] - self.x0[q])
         return bad
 
     def evaluate(self, const double[::1] x, double[::1] r):
-        """r = R(x) on plain arrays (2 nf,): what :meth:`__call__` does for SNES."""
+        """r = R(x) on plain arrays (2 nf,): what SNES gets through :meth:`attach`."""
         cdef Py_ssize_t bad = self._eval(x, r)
         if bad >= 0:
             raise ValueError(f"interior residual: bond {bad} has zero length (beads coincide)")
 
-    def __call__(self, snes, x, f):
-        cdef Py_ssize_t bad = self._eval(x.getArray(readonly=True), f.getArray())
-        f.stateIncrease()  # written through the array view: drop any cached norm
+    def attach(self, SNES snes, Vec r):
+        """Make this the residual of ``snes`` (with ``r`` its residual vector), as a C
+        function: SNES calls it without petsc4py's Python callback (whose dispatch cost
+        more than the residual on the thesis clot).  The caller keeps this object alive
+        as long as ``snes``.  A zero-length bond makes SNES fail with a PETSc error;
+        :attr:`failed_bond` then names the bond."""
+        self.failed_bond = -1
+        check(SNESSetFunction(snes.snes, r.vec, _snes_residual, <void*>self))
+
+    cdef PetscErrorCode _snes_eval(self, PetscVec x, PetscVec f) noexcept:
+        cdef const double* px = NULL
+        cdef double* pf = NULL
+        cdef PetscInt nx = 0, nf = 0
+        cdef Py_ssize_t bad
+        cdef PetscErrorCode ierr
+        self.failed_bond = -1
+        ierr = VecGetLocalSize(x, &nx) or VecGetLocalSize(f, &nf)
+        if ierr:
+            return ierr
+        if nx != 2 * self.free.shape[0] or nf != nx:
+            return PETSC_ERR_ARG_SIZ
+        ierr = VecGetArrayRead(x, &px)
+        if ierr:
+            return ierr
+        ierr = VecGetArray(f, &pf)
+        if ierr:
+            VecRestoreArrayRead(x, &px)
+            return ierr
+        bad = self._eval_ptr(px, pf) if nx else -1
+        # (VecRestoreArray marks f modified: SNES recomputes its norm)
+        ierr = VecRestoreArray(f, &pf) or VecRestoreArrayRead(x, &px)
+        if ierr:
+            return ierr
         if bad >= 0:
-            raise ValueError(f"interior residual: bond {bad} has zero length (beads coincide)")
+            self.failed_bond = bad
+            return PETSC_ERR_USER
+        return 0
+
+
+cdef PetscErrorCode _snes_residual(PetscSNES snes, PetscVec x, PetscVec f,
+                                   void* ctx) noexcept nogil:
+    """SNES's C residual callback: ctx is the InteriorResidual (see its ``attach``)."""
+    with gil:
+        return (<InteriorResidual>ctx)._snes_eval(x, f)
 
 
 def spring_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,

@@ -19,6 +19,10 @@ The kernel ids below must equal ``Kernel.kid`` in clot_petsc.ib.kernels (a test 
 """
 import numpy as np
 from libc.math cimport sqrt, cos, fabs, floor, ceil, isfinite
+from libc.stdint cimport int32_t, int64_t
+from petsc4py.PETSc cimport Vec
+from petsc_capi cimport (PetscInt, VecGetArray, VecGetArrayRead, VecGetLocalSize,
+                         VecRestoreArray, VecRestoreArrayRead, VecSet, check)
 
 cdef enum:
     HAT2 = 1
@@ -402,54 +406,109 @@ def locate(const double[:, ::1] X, double hx, double hy, Py_ssize_t nx, Py_ssize
 
 
 # ------------------------------------------------------------ sparse J of the implicit force
-def csr_interp_pair(const long[::1] up, const long[::1] ui, const double[::1] ud,
-                    const double[::1] u, const long[::1] vp, const long[::1] vi,
-                    const double[::1] vd, const double[::1] v, double[::1] z):
-    """z[2k] = (Ju u)[k], z[2k + 1] = (Jv v)[k]: both components into one bead-major vector.
+cdef class MarkerMap:
+    """The implicit force's sparse J = (Ju, Jv) (markers x this rank's owned faces) and
+    its two products, on PETSc vectors:  z = J (u, v)  and  (du, dv) = s J^T G.
 
     Why here and not scipy: the implicit force applies J and J^T every step to vectors of
-    a few hundred markers; scipy's per-product dispatch and the strided copies of the
-    bead-major vector cost more than the products themselves (clot_petsc.ib.implicit).
-    ``up, ui, ud`` are the CSR arrays of Ju (markers x owned faces), likewise for v.
+    a few hundred markers; scipy's per-product dispatch, the strided copies of the
+    bead-major vector and petsc4py's array views cost more than the products themselves
+    (clot_petsc.ib.implicit).  The CSR arrays are copied in once per rebuild (32-bit
+    column indices: fewer bytes read a step); the products read the vectors' arrays
+    through PETSc's C API.
+
+    Parameters
+    ----------
+    Ju, Jv : scipy.sparse matrices (n, nlocal)
+        Interpolation weights to the n markers from the owned u and v faces (local
+        numbering of the owned block), as ``delta_matrix`` restricted to owned columns.
+    nlocal : int
+        Owned entries of each velocity vector.
     """
-    cdef Py_ssize_t n = up.shape[0] - 1, k, p
-    cdef double s
-    if vp.shape[0] != n + 1 or z.shape[0] != 2 * n:
-        raise ValueError("csr_interp_pair: Ju, Jv and z sizes differ")
-    with nogil:
-        for k in range(n):
-            s = 0.0
-            for p in range(up[k], up[k + 1]):
-                s = s + ud[p] * u[ui[p]]
-            z[2 * k] = s
-            s = 0.0
-            for p in range(vp[k], vp[k + 1]):
-                s = s + vd[p] * v[vi[p]]
-            z[2 * k + 1] = s
+    cdef int64_t[::1] up, vp
+    cdef int32_t[::1] ui, vi
+    cdef double[::1] ud, vd
+    cdef readonly Py_ssize_t n, nlocal
 
+    def __init__(self, Ju, Jv, Py_ssize_t nlocal):
+        import scipy.sparse as sp
+        Ju, Jv = sp.csr_matrix(Ju), sp.csr_matrix(Jv)
+        if Ju.shape != Jv.shape or Ju.shape[1] != nlocal:
+            raise ValueError(f"MarkerMap: Ju {Ju.shape} and Jv {Jv.shape} must both be "
+                             f"(n, {nlocal})")
+        self.n, self.nlocal = Ju.shape[0], nlocal
+        for M in (Ju, Jv):
+            if M.nnz and (M.indices.min() < 0 or M.indices.max() >= nlocal):
+                raise ValueError("MarkerMap: column index out of range")
+        self.up, self.ui = Ju.indptr.astype(np.int64), Ju.indices.astype(np.int32)
+        self.vp, self.vi = Jv.indptr.astype(np.int64), Jv.indices.astype(np.int32)
+        self.ud = np.array(Ju.data, dtype=np.float64)
+        self.vd = np.array(Jv.data, dtype=np.float64)
 
-def csr_spread_pair(const long[::1] up, const long[::1] ui, const double[::1] ud,
-                    const long[::1] vp, const long[::1] vi, const double[::1] vd,
-                    const double[::1] G, double[::1] fu, double[::1] fv):
-    """fu += Ju^T G[0::2], fv += Jv^T G[1::2], from the CSR arrays of Ju, Jv themselves
-    (markers x owned faces); the caller zeroes fu, fv first.
+    cdef int _check_vec(self, Vec w, name) except -1:
+        cdef PetscInt m = 0
+        check(VecGetLocalSize(w.vec, &m))
+        if m != self.nlocal:
+            raise ValueError(f"MarkerMap: {name} has {m} owned entries, the map "
+                             f"{self.nlocal}")
+        return 0
 
-    A scatter over the markers' few nonzeros, not a pass over every owned face: on a
-    2000 x 400 grid the transposes' rows (one per face) cost a millisecond a product.
-    Each face still sums its markers in increasing order, as ``Ju.T @ G[0::2]`` does.
-    """
-    cdef Py_ssize_t n = up.shape[0] - 1, k, p
-    cdef double gu, gv
-    if vp.shape[0] != n + 1 or G.shape[0] != 2 * n:
-        raise ValueError("csr_spread_pair: Ju, Jv and G sizes differ")
-    with nogil:
-        for k in range(n):
-            gu = G[2 * k]
-            gv = G[2 * k + 1]
-            for p in range(up[k], up[k + 1]):
-                fu[ui[p]] = fu[ui[p]] + ud[p] * gu
-            for p in range(vp[k], vp[k + 1]):
-                fv[vi[p]] = fv[vi[p]] + vd[p] * gv
+    def interpolate(self, Vec u, Vec v, double[::1] z):
+        """z[2k] = (Ju u)[k], z[2k + 1] = (Jv v)[k]: both components, bead-major (this
+        rank's part of the sum over ranks)."""
+        cdef Py_ssize_t k, p
+        cdef double s
+        cdef const double* pu = NULL
+        cdef const double* pv = NULL
+        if z.shape[0] != 2 * self.n:
+            raise ValueError(f"MarkerMap.interpolate: z must have {2 * self.n} entries")
+        self._check_vec(u, "u")
+        self._check_vec(v, "v")
+        check(VecGetArrayRead(u.vec, &pu))
+        check(VecGetArrayRead(v.vec, &pv))
+        with nogil:
+            for k in range(self.n):
+                s = 0.0
+                for p in range(self.up[k], self.up[k + 1]):
+                    s = s + self.ud[p] * pu[self.ui[p]]
+                z[2 * k] = s
+                s = 0.0
+                for p in range(self.vp[k], self.vp[k + 1]):
+                    s = s + self.vd[p] * pv[self.vi[p]]
+                z[2 * k + 1] = s
+        check(VecRestoreArrayRead(v.vec, &pv))
+        check(VecRestoreArrayRead(u.vec, &pu))
+
+    def spread(self, const double[::1] G, double scale, Vec du, Vec dv):
+        """du = scale Ju^T G[0::2], dv = scale Jv^T G[1::2] (zeroed first).
+
+        A scatter over the markers' few nonzeros, not a pass over every owned face (on a
+        2000 x 400 grid the transposes' rows, one per face, cost a millisecond a
+        product); each face sums its markers in increasing order, as ``Ju.T @ G[0::2]``.
+        """
+        cdef Py_ssize_t k, p
+        cdef double gu, gv
+        cdef double* pu = NULL
+        cdef double* pv = NULL
+        if G.shape[0] != 2 * self.n:
+            raise ValueError(f"MarkerMap.spread: G must have {2 * self.n} entries")
+        self._check_vec(du, "du")
+        self._check_vec(dv, "dv")
+        check(VecSet(du.vec, 0.0))
+        check(VecSet(dv.vec, 0.0))
+        check(VecGetArray(du.vec, &pu))
+        check(VecGetArray(dv.vec, &pv))
+        with nogil:
+            for k in range(self.n):
+                gu = scale * G[2 * k]
+                gv = scale * G[2 * k + 1]
+                for p in range(self.up[k], self.up[k + 1]):
+                    pu[self.ui[p]] = pu[self.ui[p]] + self.ud[p] * gu
+                for p in range(self.vp[k], self.vp[k + 1]):
+                    pv[self.vi[p]] = pv[self.vi[p]] + self.vd[p] * gv
+        # (VecRestoreArray marks the vectors modified)
+        check(VecRestoreArray(dv.vec, &pv))
+        check(VecRestoreArray(du.vec, &pu))
 
 
 # ------------------------------------------------------------ spreading into owned faces
@@ -501,13 +560,23 @@ def spread_owned(const double[:, ::1] X, const double[:, ::1] F, double[:, ::1] 
     hx, hy, kernel_id
         As for :func:`spread`.
     """
+    check_shapes(X, F, FU, FV, "spread_owned")
+    if FU.shape[0] and FU.shape[1]:
+        _spread_owned(X, F, &FU[0, 0], &FV[0, 0], FU.shape[1], FU.shape[0], xs, ys, nyv,
+                      hx, hy, kernel_id)
+
+
+cdef int _spread_owned(const double[:, ::1] X, const double[:, ::1] F, double* FU,
+                       double* FV, Py_ssize_t xm, Py_ssize_t ym, Py_ssize_t xs,
+                       Py_ssize_t ys, Py_ssize_t nyv, double hx, double hy,
+                       int kernel_id) except -1:
+    """:func:`spread_owned` on the raw (ym, xm) C-ordered blocks FU, FV."""
     cdef double half = 0.0, sx, sy, fk, fj, inv = 1.0 / (hx * hy)
-    cdef Py_ssize_t npts = 0, n = X.shape[0], ym = FU.shape[0], xm = FU.shape[1]
+    cdef Py_ssize_t npts = 0, n = X.shape[0]
     cdef Py_ssize_t k, a, b, il = 0, jl = 0, ax0 = 0, ax1 = 0, by0 = 0, by1 = 0
     cdef Py_ssize_t vye = ys + ym if ys + ym < nyv else nyv
     cdef double wx[MAXPTS]
     cdef double wy[MAXPTS]
-    check_shapes(X, F, FU, FV, "spread_owned")
     kernel_size(kernel_id, &half, &npts)
     with nogil:
         for k in range(n):
@@ -522,7 +591,7 @@ def spread_owned(const double[:, ::1] X, const double[:, ::1] F, double[:, ::1] 
                 for b in range(by0, by1):
                     fj = fk * wy[b]
                     for a in range(ax0, ax1):
-                        FU[jl + b, il + a] += fj * wx[a]
+                        FU[(jl + b) * xm + il + a] += fj * wx[a]
             # v faces: x = (i + 1/2) hx, y = (j + 1) hy
             if (owned_stencil(kernel_id, half, npts, sx - 0.5, xs, xs + xm, wx, &il,
                               &ax0, &ax1)
@@ -532,10 +601,11 @@ def spread_owned(const double[:, ::1] X, const double[:, ::1] F, double[:, ::1] 
                 for b in range(by0, by1):
                     fj = fk * wy[b]
                     for a in range(ax0, ax1):
-                        FV[jl + b, il + a] += fj * wx[a]
+                        FV[(jl + b) * xm + il + a] += fj * wx[a]
+    return 0
 
 
-def spread_vecs(const double[:, ::1] X, const double[:, ::1] F, fu_vec, fv_vec,
+def spread_vecs(const double[:, ::1] X, const double[:, ::1] F, Vec fu_vec, Vec fv_vec,
                 Py_ssize_t xs, Py_ssize_t xm, Py_ssize_t ys, Py_ssize_t ym, Py_ssize_t nyv,
                 double hx, double hy, Py_ssize_t nx, Py_ssize_t ny, Py_ssize_t width,
                 int kernel_id):
@@ -569,10 +639,25 @@ def spread_vecs(const double[:, ::1] X, const double[:, ::1] F, fu_vec, fv_vec,
                 first, which = k, dim
     if bad:
         return bad, first, which
-    fu_vec.set(0.0)
-    fv_vec.set(0.0)
-    spread_owned(X, F, fu_vec.getArray().reshape(ym, xm), fv_vec.getArray().reshape(ym, xm),
-                 xs, ys, nyv, hx, hy, kernel_id)
-    fu_vec.stateIncrease()
-    fv_vec.stateIncrease()
+    cdef PetscInt nu = 0, nv = 0
+    check(VecGetLocalSize(fu_vec.vec, &nu))
+    check(VecGetLocalSize(fv_vec.vec, &nv))
+    if nu != xm * ym or nv != xm * ym:
+        raise ValueError(f"spread_vecs: the vectors hold {nu} and {nv} owned entries, "
+                         f"the owned block is {ym} x {xm}")
+    cdef double* pu = NULL
+    cdef double* pv = NULL
+    # (PETSc's C API on the petsc4py handles, csrc/petsc_capi.pxd; VecRestoreArray
+    # marks the vectors modified)
+    check(VecSet(fu_vec.vec, 0.0))
+    check(VecSet(fv_vec.vec, 0.0))
+    check(VecGetArray(fu_vec.vec, &pu))
+    try:
+        check(VecGetArray(fv_vec.vec, &pv))
+        try:
+            _spread_owned(X, F, pu, pv, xm, ym, xs, ys, nyv, hx, hy, kernel_id)
+        finally:
+            check(VecRestoreArray(fv_vec.vec, &pv))
+    finally:
+        check(VecRestoreArray(fu_vec.vec, &pu))
     return 0, -1, -1

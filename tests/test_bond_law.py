@@ -155,6 +155,24 @@ def test_interior_residual_kernel_matches_bond_forces(tension_only, scaled):
         res.evaluate(x[:-2], r)
     with pytest.raises(ValueError, match="out of range"):
         res.load(lprev[:-1], np.arange(net.n_bonds), None)
+    # SNES calls the same residual as a C function (attach): the same numbers
+    from petsc4py import PETSc
+    snes = PETSc.SNES().create(comm=PETSc.COMM_SELF)
+    xv = PETSc.Vec().createWithArray(x.copy(), comm=PETSc.COMM_SELF)
+    fv = xv.duplicate()
+    res.attach(snes, fv)
+    snes.computeFunction(xv, fv)
+    assert np.array_equal(fv.getArray(), r) and res.failed_bond == -1
+    # a zero-length bond: SNES's evaluation fails, and failed_bond names the bond
+    i, j = net.bonds[0]
+    if net.kind[i] == 0 and net.kind[j] == 0:
+        bad = x.copy().reshape(-1, 2)
+        bad[np.searchsorted(free, j)] = bad[np.searchsorted(free, i)]
+        with pytest.raises(PETSc.Error):
+            snes.computeFunction(PETSc.Vec().createWithArray(bad.ravel(),
+                                                             comm=PETSc.COMM_SELF), fv)
+        assert res.failed_bond == 0
+    snes.destroy()
 
 
 @pytest.mark.parametrize("tension_only,scaled", [(False, False), (True, False), (False, True)])

@@ -147,11 +147,14 @@ def test_options_prefix_and_failure(options):
         eq.solve(net.lengths(), step=17)
 
 
-def test_coincident_beads_fail():
+@pytest.mark.parametrize("predictor", [True, False])
+def test_coincident_beads_fail(predictor):
+    # caught by the chord predictor's residual, or (without it) by SNES's C residual
     net = chain(np.full(5, 0.8), wobble=0.0)
     net.X[1] = net.X[0]                                  # an interior bead on the anchor
     eq = Equilibrium(BondLaw(net, kappa=2.0, eta=0.0, dt=1e-3))
-    with pytest.raises(SimulationError, match=r"step 4.*zero length"):
+    eq.predictor = predictor
+    with pytest.raises(SimulationError, match=r"step 4.*bond 0 has zero length"):
         eq.solve(np.full(5, 1.0), step=4)
 
 

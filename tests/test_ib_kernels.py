@@ -339,29 +339,39 @@ def test_fast_locate_matches_reference_checks(grid, name):
                 tr._locate(row, k.support, k.npoints)
 
 
-def test_csr_marker_products_match_scipy():
-    """The implicit force's C products: J u and J^T G against scipy's, both components
-    interleaved bead-major; and <J u, G> = <u, J^T G> (adjoint to round-off)."""
+def test_marker_map_products_match_scipy():
+    """The implicit force's C products on PETSc vectors (MarkerMap): J u and s J^T G
+    against scipy's, both components interleaved bead-major; <J u, G> = <u, J^T G>
+    (adjoint to round-off); wrong sizes are refused."""
     import scipy.sparse as sp
+    from petsc4py import PETSc
     from clot_petsc import _ib_transfer
     rng = np.random.default_rng(3)
     n, faces = 37, 500
     Ju = sp.random(n, faces, density=0.03, random_state=1, format="csr")
-    Jv = sp.random(n, faces - 20, density=0.03, random_state=2, format="csr")
-    csr = [(M.indptr.astype(np.int64), M.indices.astype(np.int64), M.data) for M in (Ju, Jv)]
-    u, v = rng.standard_normal(faces), rng.standard_normal(faces - 20)
+    Jv = sp.random(n, faces, density=0.03, random_state=2, format="csr")
+    jmap = _ib_transfer.MarkerMap(Ju, Jv, faces)
+    u, v = rng.standard_normal(faces), rng.standard_normal(faces)
+    uv, vv = (PETSc.Vec().createWithArray(a.copy(), comm=PETSc.COMM_SELF) for a in (u, v))
     z = np.empty(2 * n)
-    _ib_transfer.csr_interp_pair(*csr[0], u, *csr[1], v, z)
+    jmap.interpolate(uv, vv, z)
     np.testing.assert_allclose(z[0::2], Ju @ u, rtol=1e-14, atol=1e-14)
     np.testing.assert_allclose(z[1::2], Jv @ v, rtol=1e-14, atol=1e-14)
     G = rng.standard_normal(2 * n)
-    fu, fv = np.zeros(faces), np.zeros(faces - 20)
-    _ib_transfer.csr_spread_pair(*csr[0], *csr[1], G, fu, fv)
-    np.testing.assert_allclose(fu, Ju.T @ G[0::2], rtol=1e-14, atol=1e-14)
-    np.testing.assert_allclose(fv, Jv.T @ G[1::2], rtol=1e-14, atol=1e-14)
-    assert abs(z @ G - (u @ fu + v @ fv)) <= 1e-12 * np.abs(z).sum() * np.abs(G).max()
-    with pytest.raises(ValueError, match="sizes differ"):
-        _ib_transfer.csr_interp_pair(*csr[0], u, *csr[1], v, np.empty(2 * n + 1))
+    du, dv = uv.duplicate(), vv.duplicate()
+    du.set(7.0)                                    # overwritten, not added to
+    jmap.spread(G, -2.0, du, dv)
+    fu, fv = du.getArray().copy(), dv.getArray().copy()
+    np.testing.assert_allclose(fu, -2.0 * (Ju.T @ G[0::2]), rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(fv, -2.0 * (Jv.T @ G[1::2]), rtol=1e-14, atol=1e-14)
+    assert abs(-2.0 * (z @ G) - (u @ fu + v @ fv)) <= 1e-12 * np.abs(z).sum() * np.abs(G).max()
+    with pytest.raises(ValueError, match="z must have"):
+        jmap.interpolate(uv, vv, np.empty(2 * n + 1))
+    short = PETSc.Vec().createSeq(faces - 1, comm=PETSc.COMM_SELF)
+    with pytest.raises(ValueError, match="owned entries"):
+        jmap.spread(G, 1.0, du, short)
+    with pytest.raises(ValueError, match="must both be"):
+        _ib_transfer.MarkerMap(Ju, Jv[:, :-1], faces)
 
 
 @pytest.mark.parametrize("m,n", [(1, 1), (7, 5), (200, 200), (402, 201)])

@@ -300,7 +300,7 @@ class Equilibrium:
             self.J.setOption(PETSc.Mat.Option.SYMMETRIC, True)
             ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
             ksp.getPC().setFactorSolverType("mumps")
-        snes.setFunction(self._res, self.r)   # a C callable (csrc/bonds.pyx)
+        self._res.attach(snes, self.r)   # a C function (csrc/bonds.pyx)
         snes.setJacobian(self._jacobian, self.J, self.J)
         snes.setConvergenceHistory(reset=True)
         snes.setFromOptions()
@@ -556,7 +556,7 @@ class Equilibrium:
         indefinite LDL^T for good (``ldlt``) and solve again from x0."""
         self.x.setArray(x0)
         try:
-            self.snes.solve(None, self.x)
+            self._solve_once()
         except PETSc.Error:
             if not self._cholmod:
                 raise
@@ -566,7 +566,18 @@ class Equilibrium:
             self._res.load(self._lprev_full, self.active, self.law.scale)
             self._res.set_drag(self._drag, self._x0)
             self.x.setArray(x0)
+            self._solve_once()
+
+    def _solve_once(self):
+        """snes.solve from self.x; a zero-length bond (the residual's C function makes
+        SNES fail) is reported as such."""
+        try:
             self.snes.solve(None, self.x)
+        except PETSc.Error:
+            if self._res.failed_bond >= 0:
+                raise ValueError(f"interior residual: bond {self._res.failed_bond} has "
+                                 "zero length (beads coincide)") from None
+            raise
 
     def _snap_through(self, x0):
         """No static equilibrium near x0: one overdamped step, the least drag that works.

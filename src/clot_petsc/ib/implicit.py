@@ -173,10 +173,8 @@ class ImplicitForce:
         Jv = delta_matrix(X, g, "v", self.kernel)
         self.Ju_loc = Ju[:, self._owned_cols].tocsr()
         self.Jv_loc = Jv[:, self._owned_cols].tocsr()
-        # as raw CSR arrays with 64-bit indices, for the C products (both directions)
-        self._csr = {name: (M.indptr.astype(np.int64), M.indices.astype(np.int64),
-                            np.ascontiguousarray(M.data, dtype=np.float64))
-                     for name, M in (("Ju", self.Ju_loc), ("Jv", self.Jv_loc))}
+        # the C products in both directions, on the PETSc vectors themselves
+        self._jmap = _ib_transfer.MarkerMap(self.Ju_loc, self.Jv_loc, len(self._owned_cols))
         return Ju, Jv
 
     def stale(self, X, K=None, moved=None):
@@ -410,29 +408,20 @@ class ImplicitForce:
         return U, CU
 
     # ---------------------------------------------------------------- transfer
-    def _spread_into(self, G, du, dv):
-        """du, dv = J^T G on the owned faces (G bead-major (2n,)); the dummy v row 0.
+    def _spread_into(self, G, du, dv, scale=1.0):
+        """du, dv = scale J^T G on the owned faces (G bead-major (2n,)); the dummy v row
+        stays zero (delta_matrix gives J no column there).
 
-        (J^T / (hx hy) is the spreading operator.)  The products run in C on the CSR
-        arrays of J (``_ib_transfer.csr_spread_pair``): the sums of ``Ju_loc.T @
-        G[0::2]``, in the same order.
+        (J^T / (hx hy) is the spreading operator.)  The product runs in C on J's CSR
+        arrays (``_ib_transfer.MarkerMap.spread``): the sums of ``Ju_loc.T @ G[0::2]``,
+        in the same order.
         """
-        g = self.grid
-        c = self._csr
-        du.set(0.0)
-        dv.set(0.0)
-        _ib_transfer.csr_spread_pair(*c["Ju"], *c["Jv"],
-                                     np.ascontiguousarray(G, dtype=np.float64),
-                                     du.getArray(), dv.getArray())
-        # (the dummy v row stays zero: delta_matrix gives J no column there)
-        g.modified(du, dv)
+        self._jmap.spread(np.ascontiguousarray(G, dtype=np.float64), scale, du, dv)
 
     def interpolate(self, u, v):
         """J (u, v): marker-space vector (2n,), bead-major, summed over ranks."""
         z = np.empty(2 * self.n)
-        c = self._csr
-        _ib_transfer.csr_interp_pair(*c["Ju"], u.getArray(readonly=True), *c["Jv"],
-                                     v.getArray(readonly=True), z)
+        self._jmap.interpolate(u, v, z)
         if self._mpi.Get_size() > 1:
             self._mpi.Allreduce(MPI.IN_PLACE, z, op=MPI.SUM)
         return z
@@ -467,7 +456,7 @@ class ImplicitForce:
         else:
             with self._keep_phi2(stepper):
                 self.U, self.CU = self._gmres(z, stepper)
-        self._spread_into(-self.CU, self._du, self._dv)
+        self._spread_into(self.CU, self._du, self._dv, scale=-1.0)
         with self._ph["ib projection"]:
             stepper.project_increment(self._du, self._dv)
         u.axpy(1.0, self._du)
