@@ -26,7 +26,7 @@ from libc.math cimport sqrt
 from libc.stdint cimport int64_t, uint8_t
 from petsc4py.PETSc cimport SNES, Vec, PetscSNES, PetscVec
 from petsc_capi cimport (PetscErrorCode, PetscInt, PETSC_ERR_ARG_SIZ, PETSC_ERR_USER,
-                         SNESSetFunction, VecGetArray, VecGetArrayRead,
+                         SNESSetFunction, SNESSetInitialFunction, VecGetArray, VecGetArrayRead,
                          VecGetLocalSize, VecRestoreArray, VecRestoreArrayRead, check)
 
 
@@ -420,6 +420,94 @@ cdef class InteriorResidual:
         """This step's data from the whole network's arrays: lprev[active] (and
         scale[active], or all 1 for None), gathered in C; ``active`` maps the residual's
         bonds to the network's (m bonds in all)."""
+        self._load(lprev, active, scale)
+
+    def begin(self, const double[:, ::1] X, const double[::1] lprev,
+              const int64_t[::1] active, scale, x1, x2, double[::1] cur,
+              double[::1] start, r=None):
+        """A solve's data and first guess in one call (the equilibrium's every step).
+
+        :meth:`load` (lprev, active, scale); the work positions Xw = X; cur = X[free]
+        (flat); start = cur + (x2 - x1), the linear extrapolation of the last two
+        solutions (x1, x2 None: start = cur); and, if ``r`` is given, r = R(start).
+        Raises ValueError on a zero-length bond, as :meth:`evaluate`.
+
+        Returns
+        -------
+        float
+            ||R(start)||_2 if ``r`` is given, else -1.
+        """
+        cdef Py_ssize_t nf = self.free.shape[0], q, n = X.shape[0]
+        cdef const double[::1] a
+        cdef const double[::1] b
+        cdef bint extrapolate = x1 is not None
+        if (n != self.Xw.shape[0] or X.shape[1] != 2 or cur.shape[0] != 2 * nf
+                or start.shape[0] != 2 * nf):
+            raise ValueError("InteriorResidual.begin: inconsistent shapes")
+        if extrapolate:
+            a, b = x1, x2
+            if a.shape[0] != 2 * nf or b.shape[0] != 2 * nf:
+                raise ValueError("InteriorResidual.begin: x1 and x2 must have 2 entries "
+                                 "per free bead")
+        self._load(lprev, active, scale)
+        with nogil:
+            self.Xw[:, :] = X
+            for q in range(nf):
+                cur[2 * q] = X[self.free[q], 0]
+                cur[2 * q + 1] = X[self.free[q], 1]
+            if extrapolate:
+                for q in range(2 * nf):
+                    start[q] = cur[q] + (b[q] - a[q])
+            else:
+                start[:] = cur
+        cdef double[::1] rv
+        if r is not None:
+            rv = r
+            self.evaluate(start, rv)
+            return _norm2p(&rv[0], rv.shape[0]) if rv.shape[0] else 0.0
+        return -1.0
+
+    def evaluate_initial(self, SNES snes, const double[::1] x, Vec f):
+        """f = R(x) on a Vec, handed to ``snes`` as the function value at its next
+        solve's start (SNESSetInitialFunction: SNES then skips that evaluation);
+        returns ||f||_2.  Raises ValueError on a zero-length bond, as :meth:`evaluate`."""
+        cdef PetscInt m = 0
+        cdef double* pf = NULL
+        cdef Py_ssize_t bad
+        cdef double nrm
+        check(VecGetLocalSize(f.vec, &m))
+        if m != 2 * self.free.shape[0] or x.shape[0] != m:
+            raise ValueError("InteriorResidual.evaluate_initial: x and f must have 2 "
+                             "entries per free bead")
+        check(VecGetArray(f.vec, &pf))
+        bad = self._eval_ptr(&x[0], pf) if m else -1
+        nrm = _norm2p(pf, m)
+        check(VecRestoreArray(f.vec, &pf))
+        if bad >= 0:
+            raise ValueError(f"interior residual: bond {bad} has zero length (beads coincide)")
+        check(SNESSetInitialFunction(snes.snes, f.vec))
+        return nrm
+
+    def scatter_solution(self, Vec x, double[:, ::1] X, double[::1] sol):
+        """sol = the SNES solution x (2 nf,) and X[free] = sol, in C."""
+        cdef Py_ssize_t nf = self.free.shape[0], q
+        cdef PetscInt m = 0
+        cdef const double* px = NULL
+        check(VecGetLocalSize(x.vec, &m))
+        if m != 2 * nf or sol.shape[0] != 2 * nf or X.shape[0] != self.Xw.shape[0] \
+                or X.shape[1] != 2:
+            raise ValueError("InteriorResidual.scatter_solution: inconsistent shapes")
+        check(VecGetArrayRead(x.vec, &px))
+        with nogil:
+            for q in range(nf):
+                sol[2 * q] = px[2 * q]
+                sol[2 * q + 1] = px[2 * q + 1]
+                X[self.free[q], 0] = px[2 * q]
+                X[self.free[q], 1] = px[2 * q + 1]
+        check(VecRestoreArrayRead(x.vec, &px))
+
+    cdef int _load(self, const double[::1] lprev, const int64_t[::1] active,
+                   scale) except -1:
         cdef Py_ssize_t q, nb = self.bonds.shape[0], m = lprev.shape[0]
         cdef const double[::1] sc
         if active.shape[0] != nb:
@@ -432,7 +520,7 @@ cdef class InteriorResidual:
             self.lprev[q] = lprev[active[q]]
         if scale is None:
             self.scaled = False
-            return
+            return 0
         sc = scale
         if sc.shape[0] != m:
             raise ValueError("InteriorResidual.load: scale must have one entry per bond")
@@ -441,6 +529,7 @@ cdef class InteriorResidual:
         for q in range(nb):
             self.scale[q] = sc[active[q]]
         self.scaled = True
+        return 0
 
     @property
     def lprev_array(self):
@@ -541,6 +630,15 @@ cdef PetscErrorCode _snes_residual(PetscSNES snes, PetscVec x, PetscVec f,
     """SNES's C residual callback: ctx is the InteriorResidual (see its ``attach``)."""
     with gil:
         return (<InteriorResidual>ctx)._snes_eval(x, f)
+
+
+cdef double _norm2p(const double* a, Py_ssize_t n) noexcept nogil:
+    """||a||_2 of n entries, summed in order (the equilibrium compares two starts by it)."""
+    cdef Py_ssize_t q
+    cdef double t = 0.0
+    for q in range(n):
+        t += a[q] * a[q]
+    return sqrt(t)
 
 
 def spring_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,

@@ -62,42 +62,6 @@ def move_boundary(double[:, ::1] X, const int64_t[::1] moving, const double[:, :
     return bad
 
 
-def start_guess(const double[:, ::1] X, const int64_t[::1] free, double[:, ::1] Xw,
-                double[::1] cur, double[::1] start, const double[::1] x1,
-                const double[::1] x2, bint extrapolate):
-    """The interior solve's first guess: Xw = X, cur = X[free] (flat), start = cur or
-    cur + (x2 - x1) (linear extrapolation of the last two solutions)."""
-    cdef Py_ssize_t nf = free.shape[0], q, n = X.shape[0]
-    if (Xw.shape[0] != n or X.shape[1] != 2 or Xw.shape[1] != 2 or cur.shape[0] != 2 * nf
-            or start.shape[0] != 2 * nf
-            or (extrapolate and (x1.shape[0] != 2 * nf or x2.shape[0] != 2 * nf))):
-        raise ValueError("start_guess: inconsistent shapes")
-    for q in range(nf):
-        if free[q] < 0 or free[q] >= n:
-            raise ValueError("start_guess: bead index out of range")
-    with nogil:
-        Xw[:, :] = X
-        for q in range(nf):
-            cur[2 * q] = X[free[q], 0]
-            cur[2 * q + 1] = X[free[q], 1]
-        for q in range(2 * nf):
-            start[q] = cur[q] + (x2[q] - x1[q]) if extrapolate else cur[q]
-
-
-def scatter_rows(const double[::1] x, const int64_t[::1] free, double[:, ::1] X):
-    """X[free] = x.reshape(-1, 2)."""
-    cdef Py_ssize_t nf = free.shape[0], q, n = X.shape[0]
-    if x.shape[0] != 2 * nf or X.shape[1] != 2:
-        raise ValueError("scatter_rows: inconsistent shapes")
-    for q in range(nf):
-        if free[q] < 0 or free[q] >= n:
-            raise ValueError("scatter_rows: bead index out of range")
-    with nogil:
-        for q in range(nf):
-            X[free[q], 0] = x[2 * q]
-            X[free[q], 1] = x[2 * q + 1]
-
-
 def gather_rows(const double[:, ::1] X, const int64_t[::1] rows, double[:, ::1] out,
                 const double[:, ::1] ref=None):
     """out = X[rows], and how far the gathered rows are from ``ref``.

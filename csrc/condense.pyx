@@ -15,7 +15,7 @@ SuperLU factorises Pr A Pc = L U (scipy.sparse.linalg.splu): A = Pr^T L U Pc^T, 
 A x = b is  c[perm_r[i]] = b[i],  L w = c,  U y = w,  x[i] = y[perm_c[i]].
 """
 import numpy as np
-from libc.stdint cimport int64_t
+from libc.stdint cimport int32_t, int64_t
 
 
 cdef class CondensedForce:
@@ -29,12 +29,22 @@ cdef class CondensedForce:
     moving, interior : (nb,), (ni,) int
         The beads of the rows of S_bb and of S_ii (bead-major: bead k is rows 2k, 2k+1).
 
+    A symmetric factorisation (diagonal pivots, perm_r = perm_c, U = D L^T to round-off:
+    SuperLU's symmetric mode on a symmetric positive definite S_ii, as
+    clot_petsc.clot.stiffness makes it) keeps only L and D, and the second solve runs on
+    L^T: half the numbers read per solve (the factors come from memory every step: the
+    flow's arrays have evicted them).  Any other factorisation keeps L and U.  Column
+    indices are 32-bit.
+
     The interior equilibrium's chord predictor (clot_petsc.clot.equilibrium) uses the
     triangular solves alone (:meth:`subtract_solve`), with no boundary (nb = 0).
     """
-    cdef int64_t[::1] Lp, Li, Up, Ui, pr, pc, Sp, Si, moving, interior
+    cdef int64_t[::1] Lp, Up, pr, pc, Sp, moving, interior
+    cdef int32_t[::1] Li, Ui, Si
     cdef double[::1] Lx, Ux, Ld, Ud, Sx, c, y
     cdef Py_ssize_t n, nb, nbeads_min
+    #: whether only L and D are kept (U = D L^T)
+    cdef readonly bint symmetric
 
     def __init__(self, lu, Sbi, moving, interior):
         import scipy.sparse as sp
@@ -51,17 +61,29 @@ cdef class CondensedForce:
         if S.shape != (2 * self.nb, self.n):
             raise ValueError(f"CondensedForce: S_bi must be (2 nb, 2 ni) = "
                              f"({2 * self.nb}, {self.n}), got {S.shape}")
-        self.Lp, self.Li, self.Lx, self.Ld = _split_diagonal(lu.L)
-        self.Up, self.Ui, self.Ux, self.Ud = _split_diagonal(lu.U)
+        Lp, Li, Lx, Ld = _split_diagonal(lu.L)
+        Up, Ui, Ux, Ud = _split_diagonal(lu.U)
+        self.Lp, self.Li, self.Lx, self.Ld, self.Ud = Lp, Li.astype(np.int32), Lx, Ld, Ud
         self.pr = np.array(lu.perm_r, dtype=np.int64)
         self.pc = np.array(lu.perm_c, dtype=np.int64)
+        self.symmetric = _is_ldlt(lu, Ld, Ud, Lp, Li, Lx, Up, Ui, Ux)
+        if self.symmetric:
+            self.Up, self.Ui, self.Ux = np.zeros(1, np.int64), np.zeros(0, np.int32), \
+                np.zeros(0)
+        else:
+            self.Up, self.Ui, self.Ux = Up, Ui.astype(np.int32), Ux
         self.Sp = S.indptr.astype(np.int64)
-        self.Si = S.indices.astype(np.int64)
+        self.Si = S.indices.astype(np.int32)
         self.Sx = S.data.astype(np.float64)
         self.c = np.zeros(self.n)
         self.y = np.zeros(self.n)
         # every bead index the kernel reads: F must have more rows than the largest
         self.nbeads_min = 1 + max(int(np.max(mv, initial=-1)), int(np.max(it, initial=-1)))
+
+    @property
+    def stored(self):
+        """Off-diagonal factor entries kept (read by every solve)."""
+        return self.Lx.shape[0] + self.Ux.shape[0]
 
     def solve(self, b):
         """S_ii^{-1} b (2 ni,): the triangular solves alone."""
@@ -100,6 +122,13 @@ cdef class CondensedForce:
             self.c[j] = wj
             for p in range(self.Lp[j], self.Lp[j + 1]):
                 self.c[self.Li[p]] -= self.Lx[p] * wj
+        if self.symmetric:                      # D L^T y = w: column j of L is row j
+            for j in range(n - 1, -1, -1):      # of L^T, its rows below j are done
+                wj = self.c[j] / self.Ud[j]
+                for p in range(self.Lp[j], self.Lp[j + 1]):
+                    wj -= self.Lx[p] * self.y[self.Li[p]]
+                self.y[j] = wj
+            return
         for j in range(n):
             self.y[j] = self.c[j]
         for j in range(n - 1, -1, -1):          # U y = w, last column first
@@ -127,6 +156,23 @@ cdef class CondensedForce:
                     for p in range(self.Sp[2 * k + r], self.Sp[2 * k + r + 1]):
                         s = s + self.Sx[p] * self.y[self.pc[self.Si[p]]]
                     out[k, r] = F[self.moving[k], r] - s
+
+
+def _is_ldlt(lu, Ld, Ud, Lp, Li, Lx, Up, Ui, Ux):
+    """Whether SuperLU's factors are a symmetric L D L^T: the same row and column
+    permutation, unit L, and U = D L^T to round-off (entry by entry, same pattern)."""
+    import scipy.sparse as sp
+    n = lu.shape[0]
+    if not (np.array_equal(lu.perm_r, lu.perm_c) and np.all(Ld == 1.0)
+            and len(Lx) == len(Ux)):
+        return False
+    L = sp.csc_matrix((Lx, Li, Lp), shape=(n, n))
+    U = sp.csc_matrix((Ux, Ui, Up), shape=(n, n))
+    DLt = (L @ sp.diags(Ud)).T.tocsc()        # (D L^T)_ji = D_j L_ij ... as U_ji
+    D = (U - DLt).tocsc()
+    D.eliminate_zeros()
+    scale = np.abs(Ux).max() if len(Ux) else 0.0
+    return D.nnz == 0 or float(np.abs(D.data).max()) <= 1e-12 * scale
 
 
 def _split_diagonal(M):

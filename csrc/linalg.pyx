@@ -1,5 +1,5 @@
 # cython: language_level=3
-"""A dense matrix-vector product for the small dense maps of the marker space.
+"""Dense matrix-vector products for the small dense maps of the marker space.
 
 Why by hand: the implicit coupling multiplies a (4 n, 2 n) dense matrix (n markers: a
 few hundred rows) by a vector every time step.  This machine's numpy calls the
@@ -10,6 +10,7 @@ chain, keep the floating-point units busy.  Each row's sum runs in column order,
 the reference dgemv, so the result is the same to round-off (not bit for bit: the
 compiler may contract a * b + c into one fused operation).
 """
+import numpy as np
 
 
 def matvec(const double[:, ::1] A, const double[::1] x, double[::1] y):
@@ -37,3 +38,85 @@ def matvec(const double[:, ::1] A, const double[::1] x, double[::1] y):
                 s0 = s0 + A[i, j] * x[j]
             y[i] = s0
             i += 1
+
+
+# ------------------------------------------------------------ symmetric, packed
+cdef class SymmetricMap:
+    """y = A x for a symmetric (n, n) A stored as its upper triangle, packed in panels.
+
+    Why: the implicit coupling's marker-space map is read from memory every step (the
+    flow's arrays have evicted it from the caches), and the product's time is the time
+    to read it; by symmetry half the numbers suffice.
+
+    Layout: rows in panels of four (n padded to a multiple of 4 with zeros); panel p
+    stores, for each column j from 4p on, the four entries A[4p:4p+4, j] one after the
+    other (its 4 x 4 diagonal block in full): about n^2 / 2 + 2 n numbers.  The product
+    sums each panel's four rows along its columns (four independent chains, as
+    :func:`matvec`) and, by symmetry, adds the same entries to y[j] for the columns
+    right of the diagonal block: every stored entry is read once and used twice.
+
+    Parameters
+    ----------
+    A : (n, n) float64
+        Only its upper triangle is read.
+    """
+    cdef double[::1] P, xp, yp
+    cdef readonly Py_ssize_t n
+    cdef Py_ssize_t npad
+
+    def __init__(self, const double[:, ::1] A):
+        cdef Py_ssize_t n = A.shape[0], p, j, k, r0, q = 0
+        if A.shape[1] != n:
+            raise ValueError(f"SymmetricMap: A must be square, got ({n}, {A.shape[1]})")
+        self.n, self.npad = n, 4 * ((n + 3) // 4)
+        self.P = np.zeros(sum(4 * (self.npad - 4 * p) for p in range(self.npad // 4)))
+        for p in range(self.npad // 4):
+            r0 = 4 * p
+            for j in range(r0, self.npad):
+                for k in range(4):
+                    if r0 + k < n and j < n:   # (lower part of the diagonal block: A[j, i])
+                        self.P[q] = A[r0 + k, j] if r0 + k <= j else A[j, r0 + k]
+                    q += 1
+        self.xp, self.yp = np.zeros(self.npad), np.zeros(self.npad)
+
+    @property
+    def stored(self):
+        """How many numbers the packed matrix holds."""
+        return self.P.shape[0]
+
+    def apply(self, const double[::1] x, double[::1] y):
+        """y = A x (n,)."""
+        cdef Py_ssize_t n = self.n, p, j, r0, base = 0
+        cdef double s0, s1, s2, s3, x0, x1, x2, x3, xj, a0, a1, a2, a3
+        cdef double[::1] xv = self.xp, yv = self.yp
+        cdef const double[::1] P = self.P
+        if x.shape[0] != n or y.shape[0] != n:
+            raise ValueError(f"SymmetricMap.apply: x and y must have {n} entries")
+        with nogil:
+            xv[:n] = x
+            yv[:] = 0.0
+            for p in range(self.npad // 4):
+                r0 = 4 * p
+                x0, x1, x2, x3 = xv[r0], xv[r0 + 1], xv[r0 + 2], xv[r0 + 3]
+                s0 = s1 = s2 = s3 = 0.0
+                for j in range(r0, r0 + 4):            # the diagonal block, in full
+                    xj = xv[j]
+                    s0 = s0 + P[base] * xj
+                    s1 = s1 + P[base + 1] * xj
+                    s2 = s2 + P[base + 2] * xj
+                    s3 = s3 + P[base + 3] * xj
+                    base += 4
+                for j in range(r0 + 4, self.npad):
+                    a0, a1, a2, a3 = P[base], P[base + 1], P[base + 2], P[base + 3]
+                    xj = xv[j]
+                    s0 = s0 + a0 * xj
+                    s1 = s1 + a1 * xj
+                    s2 = s2 + a2 * xj
+                    s3 = s3 + a3 * xj
+                    yv[j] = yv[j] + (a0 * x0 + a1 * x1 + a2 * x2 + a3 * x3)
+                    base += 4
+                yv[r0] += s0
+                yv[r0 + 1] += s1
+                yv[r0 + 2] += s2
+                yv[r0 + 3] += s3
+            y[:] = yv[:n]

@@ -25,6 +25,7 @@ cdef extern from "petsc.h" nogil:
     PetscErrorCode VecSet(PetscVec, PetscScalar)
     ctypedef PetscErrorCode (*SNESFunction)(PetscSNES, PetscVec, PetscVec, void*)
     PetscErrorCode SNESSetFunction(PetscSNES, PetscVec, SNESFunction, void*)
+    PetscErrorCode SNESSetInitialFunction(PetscSNES, PetscVec)
 
 
 cdef inline int check(PetscErrorCode ierr) except -1:

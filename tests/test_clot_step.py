@@ -37,22 +37,40 @@ def test_move_boundary_reports_first_bead_outside_and_leaves_X(beads, bad):
     assert np.array_equal(X, before)          # nothing moved
 
 
-def test_start_guess_and_scatter_equal_numpy(beads):
+def test_residual_begin_and_scatter_equal_numpy(beads):
+    # the equilibrium's per-solve prologue and epilogue (InteriorResidual.begin,
+    # scatter_solution, csrc/bonds.pyx) against numpy: bit for bit
+    from petsc4py import PETSc
+    from clot_petsc import _bonds
     X, free, _, _ = beads
     rng = np.random.default_rng(4)
+    bonds = np.array([[3, 0], [7, 2], [1, 20], [20, 29], [29, 5]], dtype=np.int64)
+    L0 = np.linalg.norm(X[bonds[:, 1]] - X[bonds[:, 0]], axis=1)
+    Xw = np.zeros_like(X)
+    res = _bonds.InteriorResidual(Xw, free, bonds, L0, 1.3, 0.2, 1e-2, False)
     x1, x2 = rng.standard_normal(10), rng.standard_normal(10)
-    Xw, cur, start = np.zeros_like(X), np.empty(10), np.empty(10)
-    _clot_step.start_guess(X, free, Xw, cur, start, x1, x2, True)
-    assert np.array_equal(Xw, X) and np.array_equal(cur, X[free].ravel())
+    cur, start, r = np.empty(10), np.empty(10), np.empty(10)
+    lprev = np.concatenate([[9.0], L0 * 1.05])     # the network's 6 bonds; bond 0 not here
+    res.begin(X, lprev, np.arange(1, 6), None, x1, x2, cur, start, r)
+    assert np.array_equal(cur, X[free].ravel())
     assert np.array_equal(start, X[free].ravel() + (x2 - x1))
-    _clot_step.start_guess(X, free, Xw, cur, start, cur, cur, False)
-    assert np.array_equal(start, X[free].ravel())
+    held = np.setdiff1d(np.arange(len(X)), free)
+    # Xw: X, with the unknowns at start (where R was evaluated)
+    assert np.array_equal(Xw[held], X[held]) and np.array_equal(Xw[free].ravel(), start)
+    assert np.array_equal(res.lprev_array, L0 * 1.05)
+    ref = np.empty(10)
+    res.evaluate(start, ref)
+    assert np.array_equal(r, ref) and np.abs(r).max() > 0
+    res.begin(X, lprev, np.arange(1, 6), None, None, None, cur, start)
+    assert np.array_equal(start, X[free].ravel()) and np.array_equal(Xw, X)
     Y = X.copy()
-    _clot_step.scatter_rows(x1, free, Y)
-    ref = X.copy()
-    ref[free] = x1.reshape(-1, 2)
-    assert np.array_equal(Y, ref)
-    with pytest.raises(ValueError, match="out of range"):
-        _clot_step.scatter_rows(x1, np.array([0, 1, 2, 3, 30]), Y)
+    res.scatter_solution(PETSc.Vec().createWithArray(x1.copy(), comm=PETSc.COMM_SELF), Y, r)
+    want = X.copy()
+    want[free] = x1.reshape(-1, 2)
+    assert np.array_equal(Y, want) and np.array_equal(r, x1)
     with pytest.raises(ValueError, match="shapes"):
-        _clot_step.start_guess(X, free, Xw, cur[:-1], start, x1, x2, True)
+        res.begin(X, lprev, np.arange(1, 6), None, x1, x2, cur[:-1], start)
+    with pytest.raises(ValueError, match="2 entries per free bead"):
+        res.begin(X, lprev, np.arange(1, 6), None, x1[:-1], x2, cur, start)
+    with pytest.raises(ValueError, match="out of range"):
+        res.begin(X, lprev[:-1], np.arange(1, 6), None, x1, x2, cur, start)

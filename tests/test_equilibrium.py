@@ -44,6 +44,22 @@ def test_chain_evenly_spaced():
     assert np.abs(F[net.kind == INTERIOR]).max() <= eq.tolerance
 
 
+def test_chord_step_that_raises_the_residual_is_not_taken():
+    # a nearly straight chain: the material stiffness (along the bonds only) is nearly
+    # singular across them, and its chord step makes the residual larger; the solve
+    # then starts where it would without the predictor, and gets the same answer
+    sols = []
+    for predictor in (True, False):
+        net = chain(np.full(5, 0.8))
+        law = BondLaw(net, kappa=2.0, eta=0.0, dt=1e-3)
+        eq = Equilibrium(law)
+        eq.predictor = predictor
+        eq.solve(law.lengths())
+        assert (eq._chord is not None) == predictor
+        sols.append((net.X.copy(), eq.iterations, eq.residual_norm))
+    assert np.array_equal(sols[0][0], sols[1][0]) and sols[0][1:] == sols[1][1:]
+
+
 def test_chain_with_dashpot_and_unequal_rest_lengths():
     L0 = np.array([0.5, 1.0, 0.7, 0.9, 0.6])
     net = chain(L0, wobble=0.05)

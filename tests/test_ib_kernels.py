@@ -386,3 +386,25 @@ def test_dense_matvec_kernel_matches_numpy(m, n):
     assert np.allclose(y, A @ x, rtol=0, atol=1e-13 * np.abs(A).sum(axis=1).max())
     with pytest.raises(ValueError, match="matvec"):
         _linalg.matvec(A, x[:-1] if n > 1 else np.zeros(2), y)
+
+
+@pytest.mark.parametrize("n", [1, 3, 4, 7, 200, 202])
+def test_symmetric_packed_map_matches_numpy(n):
+    # the implicit coupling's packed marker-space map (csrc/linalg.pyx): panels of four
+    # rows, n padded to a multiple of 4; only the upper triangle is read (a lower one
+    # that disagrees changes nothing); about half the storage
+    from clot_petsc import _linalg
+    rng = np.random.default_rng(n)
+    B = rng.standard_normal((n, n))
+    A = B + B.T
+    junk = np.triu(A) + np.tril(rng.standard_normal((n, n)), -1)
+    S = _linalg.SymmetricMap(np.ascontiguousarray(junk))
+    x, y = rng.standard_normal(n), np.full(n, np.nan)
+    S.apply(x, y)
+    assert np.allclose(y, A @ x, rtol=0, atol=1e-13 * np.abs(A).sum(axis=1).max())
+    npad = 4 * ((n + 3) // 4)
+    assert S.stored == npad * npad // 2 + 2 * npad
+    with pytest.raises(ValueError, match="must have"):
+        S.apply(x, np.empty(n + 1))
+    with pytest.raises(ValueError, match="square"):
+        _linalg.SymmetricMap(np.zeros((n, n + 1)))

@@ -164,6 +164,22 @@ def test_condensed_force_kernel_matches_dense_schur_force(clot):
         r._fast.boundary_force(F[:3], np.empty((len(moving), 2)))
     with pytest.raises(ValueError, match="S_bi must be"):
         _condense.CondensedForce(r.lu.lu, r.SibT[:, :-1], moving, interior)
+    # the SPD interior is factorised as L D L^T, and the kernel keeps L alone; a general
+    # LU (an unsymmetric matrix) keeps L and U
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+    n_ii = r.lu.lu.shape[0]
+    assert r._fast.symmetric and r._fast.stored == r.lu.lu.L.nnz - n_ii
+    Sii = S[np.ix_(ii, ii)]
+    A = Sii + 0.3 * np.triu(Sii, 1)                   # no longer symmetric
+    general = spla.splu(sp.csc_matrix(A), permc_spec="COLAMD")
+    g = _condense.CondensedForce(general, r.SibT, moving, interior)
+    assert not g.symmetric and g.stored == general.L.nnz + general.U.nnz - 2 * n_ii
+    out = np.empty((len(moving), 2))
+    g.boundary_force(F, out)
+    want = F.ravel()[bi] - S[np.ix_(bi, ii)] @ np.linalg.solve(A, F.ravel()[ii])
+    assert np.allclose(out.ravel(), want, rtol=0, atol=1e-10 * np.abs(want).max())
+    assert np.allclose(g.solve(b), general.solve(b), rtol=1e-12, atol=0)
 
 
 def test_dense_condensation_in_blocks_equals_one_block(clot, monkeypatch):

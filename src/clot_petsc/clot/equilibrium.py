@@ -245,6 +245,7 @@ class Equilibrium:
         self.J.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
         self.x = PETSc.Vec().createSeq(self.N, comm=comm)
         self.r = self.x.duplicate()
+        self._r0 = self.x.duplicate()   # the start's residual, when the predictor has it
         snes = PETSc.SNES().create(comm=comm)
         snes.setOptionsPrefix(self.prefix)
         snes.setType(PETSc.SNES.Type.NEWTONLS)
@@ -358,7 +359,7 @@ class Equilibrium:
 
     def destroy(self):
         """Free the PETSc objects (rebuilt on the next solve)."""
-        for name in ("snes", "J", "x", "r"):
+        for name in ("snes", "J", "x", "r", "_r0"):
             obj = getattr(self, name, None)
             if obj is not None:
                 obj.destroy()
@@ -424,7 +425,7 @@ class Equilibrium:
         net = self.network
         self.snap_through = None
         lprev = np.asarray(lprev, dtype=np.float64)
-        if lprev.shape != (net.n_bonds,):
+        if lprev.ndim != 1 or len(lprev) != net.n_bonds:
             raise ValueError(f"equilibrium: lprev must have shape ({net.n_bonds},)")
         if self._topology_changed():
             self._build()
@@ -433,26 +434,33 @@ class Equilibrium:
             self._reason = PETSc.SNES.ConvergedReason.CONVERGED_ITS
             self.tolerance = self.atol
             return 0
-        # lprev[active] and scale[active] into the residual, in C; _lprev views them
-        self._res.load(lprev, self.active, self.law.scale)
         self._lprev_full = lprev      # (for a rebuild within this solve: _run_snes)
-        # Xw = X in place (the residual holds _Xw), cur = X[free]; the interior moves
-        # smoothly: adding the last step's motion of the solution is an O(dt^2) first
-        # guess where the current position is O(dt); measured on the thesis clot it
-        # turns the two-iteration solves into one-iteration solves
+        # In one C call (InteriorResidual.begin): lprev[active] and scale[active] into
+        # the residual (_lprev views them); Xw = X (the residual holds _Xw); cur =
+        # X[free]; the first guess start: the interior moves smoothly, so adding the
+        # last step's motion of the solution is an O(dt^2) guess where the current
+        # position is O(dt) (measured on the thesis clot: it turns two-iteration solves
+        # into one-iteration solves); and R(start) for the chord step
         cur, start = np.empty(self.N), np.empty(self.N)
         extrapolate = self.extrapolate and self._same_free()
-        _clot_step.start_guess(net.X, self.free, self._Xw, cur, start,
-                               self._xprev[1] if extrapolate else cur,
-                               self._xprev[2] if extrapolate else cur, extrapolate)
+        chord = None if not self.predictor else (
+            self._chord if self._chord is not None else self._chord_solver())
+        r = None if chord is None else np.empty(self.N)
         try:
-            chord = None if not self.predictor else (
-                self._chord if self._chord is not None else self._chord_solver())
+            r_norm = self._res.begin(net.X, lprev, self.active, self.law.scale,
+                                     self._xprev[1] if extrapolate else None,
+                                     self._xprev[2] if extrapolate else None, cur, start, r)
             if chord is not None:
-                # one chord step with the material stiffness (module docstring)
-                r = np.empty(self.N)
-                self._res.evaluate(start, r)
-                chord.subtract_solve(r, start)
+                # one chord step with the material stiffness (module docstring); SNES
+                # gets R there as its start's function value (it skips evaluating it),
+                # unless the step made the residual larger (a material stiffness far from
+                # dR/dx: slack or nearly straight chains), then the unpredicted start
+                xc = start.copy()
+                chord.subtract_solve(r, xc)
+                if self._res.evaluate_initial(self.snes, xc, self._r0) <= r_norm:
+                    start = xc
+                else:
+                    self._res.evaluate_initial(self.snes, start, self._r0)
             self._run_snes(start)
             if self.snes.getConvergedReason() < 0 and self.lag > 1:
                 # the reused Jacobian was too stale: once more with full Newton
@@ -489,8 +497,8 @@ class Equilibrium:
                 self._chord, self._chord_failed = None, True   # no use for this clot
             elif self._chord_age >= CHORD_REFRESH_MIN:
                 self._chord = None   # too stale to reach the tolerance: a new one next time
-        sol = self.x.getArray(readonly=True).copy()
-        _clot_step.scatter_rows(sol, self.free, net.X)
+        sol = np.empty(self.N)
+        self._res.scatter_solution(self.x, net.X, sol)   # sol = x, X[free] = x
         # (free beads, the solution before last, the last solution); after a snap-through
         # the motion is no smooth continuation: extrapolate again from the next solutions
         last = self._xprev
@@ -511,8 +519,8 @@ class Equilibrium:
         dominant part of dR/dx (module docstring, "First guess").  ``scale``: the
         bonds' lysis factors (None: all 1), kept with X for a restart."""
         import scipy.sparse as sp
-        import scipy.sparse.linalg as spla
         from .. import _condense
+        from .stiffness import spd_splu
         law = self.law
         # the blocks kmat e e^T of the active bonds, into the Jacobian's own CSR pattern
         # (as _assemble does with the full blocks): no matrix over all beads, no slicing
@@ -530,7 +538,7 @@ class Equilibrium:
         try:
             if not np.isfinite(S.data).all():
                 raise RuntimeError("coincident beads")
-            lu = spla.splu(S, permc_spec="MMD_AT_PLUS_A")   # (symmetric: see stiffness.py)
+            lu = spd_splu(S)   # (L D L^T: see stiffness.py)
         except RuntimeError:   # singular (a bead held along one direction only) or NaN
             self._chord, self._chord_failed = None, True
             return

@@ -237,11 +237,20 @@ class ClotModel:
             return
         with self._ph["clot implicit"]:
             self._U_end = self.implicit.correct(stepper)
-        # the force the fluid got: F0 - dt K U with the U the marker-space solve used
-        # (C = dt^2 K / (hx hy), so dt K U = C U hx hy / dt)
-        g = self.grid
-        self._F_applied = self._F_explicit - (g.hx * g.hy / self.dt) * \
-            self.implicit.CU.reshape(-1, 2)
+        self._F_applied = None   # (made for the diagnostics: _applied_force)
+
+    def _applied_force(self):
+        """The force the moving beads applied to the fluid in this step: the explicit
+        one, minus the implicit coupling's stiffness part dt K U with the U the
+        marker-space solve used (C = dt^2 K / (hx hy), so dt K U = C U hx hy / dt).
+        Only the diagnostics need it."""
+        if self._F_applied is None and not len(self._F_explicit):   # (no moving bead)
+            self._F_applied = self._F_explicit
+        if self._F_applied is None:
+            g = self.grid
+            self._F_applied = self._F_explicit - (g.hx * g.hy / self.dt) * \
+                self.implicit.CU.reshape(-1, 2)
+        return self._F_applied
 
     def finish(self, stepper):
         """Move the beads, re-equilibrate, snap, re-detect, label; record diagnostics."""
@@ -397,7 +406,7 @@ class ClotModel:
         stretch, edge, ax, ay, speed, fx, fy = _bonds.network_diagnostics(
             net.X, net.bonds, net.L0, self.lprev, c["stretch_bonds"], c["anchor_bonds"],
             c["is_anchor"], c["edges"], law.kappa, law.eta, law.dt, law.tension_only,
-            law.scale, self._X0, X1, np.ascontiguousarray(self._F_applied))
+            law.scale, self._X0, X1, np.ascontiguousarray(self._applied_force()))
         area = _bonds.triangle_area_sum(net.X, c["triangles"])
         eq = self.equilibrium
         self.history.append(dict(

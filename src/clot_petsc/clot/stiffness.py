@@ -63,6 +63,20 @@ def material_stiffness(net, X, kmat, active_bonds):
                          shape=(n2, n2))
 
 
+def spd_splu(A):
+    """SuperLU's factorisation of a symmetric positive definite A, as L D L^T.
+
+    The minimum-degree ordering of A^T + A left 16 % fewer nonzeros in L and U than the
+    default COLAMD on the thesis clot's interior (12,588 against 14,984), and the
+    factors are read every time step; symmetric mode with diagonal pivots (no pivoting
+    is needed for a positive definite matrix) keeps the permutation symmetric, so that
+    U = D L^T and clot_petsc._condense keeps L alone.  Raises RuntimeError (SuperLU's)
+    on an exactly singular A.
+    """
+    return spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                     options=dict(SymmetricMode=True))
+
+
 class SparseFactor:
     """A factorised sparse matrix on one process: ``solve(b)`` for b of shape (n,) or (n, k).
 
@@ -84,11 +98,8 @@ class SparseFactor:
         if self.n >= petsc_min:
             self._petsc(A, packages)
         if self.ksp is None:
-            # a symmetric matrix: the minimum-degree ordering of A^T + A left 16 % fewer
-            # nonzeros in L and U than the default COLAMD on the thesis clot's interior
-            # (12,588 against 14,984), and the factors are read every time step
-            self.lu = spla.splu(A.tocsc(), permc_spec=("MMD_AT_PLUS_A" if packages is self.SPD
-                                                      else "COLAMD"))
+            self.lu = (spd_splu(A) if packages is self.SPD
+                       else spla.splu(A.tocsc(), permc_spec="COLAMD"))
 
     def _petsc(self, A, packages):
         from petsc4py import PETSc

@@ -240,9 +240,10 @@ class ImplicitForce:
             self._CA = np.ascontiguousarray(
                 la.solve((np.eye(2 * n) + self.N @ self.C).T, self.C.T).T)
             self._rows = None   # the row split of _apply_CA, for this n
-            # few markers: one product a step gives C U and N C U (then U = z - N C U,
-            # see correct), from the stacked map [CA; N CA]
-            self._maps = (np.ascontiguousarray(np.vstack([self._CA, self.N @ self._CA]))
+            # few markers: CA = C (I + N C)^{-1} = (I + C N)^{-1} C is symmetric (C and
+            # N are), so its upper triangle suffices: half the bytes read a step
+            # (csrc/linalg.pyx; symmetrised here, CA is symmetric to round-off)
+            self._maps = (_linalg.SymmetricMap(0.5 * (self._CA + self._CA.T))
                           if n < SPLIT_FROM else None)
         else:
             self.N = self._CA = self._maps = None
@@ -438,19 +439,16 @@ class ImplicitForce:
         Returns
         -------
         U : (n, 2)
-            The marker velocities J u^{n+1} after the correction (dense mode: as
-            z - N C U, equal to interpolating u^{n+1} to round-off).
+            The marker velocities J u^{n+1} after the correction.
         """
         if self.n == 0:
             return np.zeros((0, 2))
         u, v = stepper.u, stepper.v
         z = self.interpolate(u, v)
         #: C U of this step, U the end-of-step marker velocity the force assumed
-        NCU = None
         if self.mode == "dense" and self._maps is not None:
-            y = np.empty(4 * self.n)
-            _linalg.matvec(self._maps, z, y)
-            self.CU, NCU = y[:2 * self.n], y[2 * self.n:]
+            self.CU = np.empty(2 * self.n)
+            self._maps.apply(z, self.CU)
         elif self.mode == "dense":
             self.CU = self._apply_CA(z)
         else:
@@ -461,12 +459,8 @@ class ImplicitForce:
             stepper.project_increment(self._du, self._dv)
         u.axpy(1.0, self._du)
         v.axpy(1.0, self._dv)
-        if NCU is not None:
-            # J u^{n+1} = J u_p - J P J^T C U = z - N C U: N was built with this J and
-            # this (exact) projection, so this equals interpolating u^{n+1} to round-off,
-            # without the interpolation's grid pass and its sum over ranks (for few
-            # markers; the dense product costs 4 n^2, the interpolation O(n) + a sum)
-            return (z - NCU).reshape(-1, 2)
+        # J u^{n+1}: the C interpolation reads only the markers' faces (z - N C U would
+        # equal it to round-off, at the price of reading the dense N C A every step)
         return self.interpolate(u, v).reshape(-1, 2)
 
     def _apply_CA(self, z):
