@@ -26,6 +26,8 @@ from libc.math cimport sqrt
 from libc.stdint cimport int64_t, uint8_t
 from petsc4py.PETSc cimport SNES, Vec, PetscSNES, PetscVec
 from petsc_capi cimport (PetscErrorCode, PetscInt, PETSC_ERR_ARG_SIZ, PETSC_ERR_USER,
+                         SNESConvergedReason, SNESGetConvergedReason,
+                         SNESGetFunctionNorm, SNESGetIterationNumber,
                          SNESSetFunction, SNESSetInitialFunction, VecGetArray, VecGetArrayRead,
                          VecGetLocalSize, VecRestoreArray, VecRestoreArrayRead, check)
 
@@ -387,6 +389,7 @@ cdef class InteriorResidual:
     cdef double[::1] lprev
     cdef double[::1] scale
     cdef double[::1] x0
+    cdef double[::1] rw, xc       # predict's work arrays: R(start), the chord point
     cdef bint scaled
     cdef bint tension_only
     cdef double kappa, eta_dt, drag
@@ -467,26 +470,63 @@ cdef class InteriorResidual:
             return _norm2p(&rv[0], rv.shape[0]) if rv.shape[0] else 0.0
         return -1.0
 
-    def evaluate_initial(self, SNES snes, const double[::1] x, Vec f):
-        """f = R(x) on a Vec, handed to ``snes`` as the function value at its next
-        solve's start (SNESSetInitialFunction: SNES then skips that evaluation);
-        returns ||f||_2.  Raises ValueError on a zero-length bond, as :meth:`evaluate`."""
+    def predict(self, const double[:, ::1] X, const double[::1] lprev,
+                const int64_t[::1] active, scale, x1, x2, double[::1] cur,
+                double[::1] start, chord, SNES snes, Vec x, Vec f):
+        """Everything the equilibrium does before SNES, in one call.
+
+        :meth:`begin` (data, cur, the extrapolated start); then, with a ``chord``
+        factorisation (clot_petsc._condense.CondensedForce of the material stiffness
+        S), the chord step xc = start - S^{-1} R(start), taken if it does not raise the
+        residual's 2-norm; ``start`` receives the start chosen, SNES's vector ``x`` too,
+        and its residual there goes to ``snes`` as the function value at its next
+        solve's start (``f``, SNESSetInitialFunction: SNES skips that evaluation).
+        Without ``chord``: start into x, and SNES evaluates as usual.
+
+        Returns
+        -------
+        bool
+            Whether the chord step was taken.
+        """
+        cdef Py_ssize_t n2 = 2 * self.free.shape[0], q
         cdef PetscInt m = 0
+        cdef double* px = NULL
         cdef double* pf = NULL
-        cdef Py_ssize_t bad
-        cdef double nrm
-        check(VecGetLocalSize(f.vec, &m))
-        if m != 2 * self.free.shape[0] or x.shape[0] != m:
-            raise ValueError("InteriorResidual.evaluate_initial: x and f must have 2 "
-                             "entries per free bead")
-        check(VecGetArray(f.vec, &pf))
-        bad = self._eval_ptr(&x[0], pf) if m else -1
-        nrm = _norm2p(pf, m)
-        check(VecRestoreArray(f.vec, &pf))
-        if bad >= 0:
-            raise ValueError(f"interior residual: bond {bad} has zero length (beads coincide)")
-        check(SNESSetInitialFunction(snes.snes, f.vec))
-        return nrm
+        cdef double r_norm, c_norm
+        cdef bint taken = False
+        cdef Py_ssize_t bad = -1
+        check(VecGetLocalSize(x.vec, &m))
+        if m != n2:
+            raise ValueError("InteriorResidual.predict: x must have 2 entries per free bead")
+        if chord is None:
+            self.begin(X, lprev, active, scale, x1, x2, cur, start)
+        else:
+            if self.rw is None or self.rw.shape[0] != n2:
+                self.rw, self.xc = np.empty(n2), np.empty(n2)
+            r_norm = self.begin(X, lprev, active, scale, x1, x2, cur, start, self.rw)
+            self.xc[:] = start
+            chord.subtract_solve(self.rw, self.xc)
+            check(VecGetLocalSize(f.vec, &m))
+            if m != n2:
+                raise ValueError("InteriorResidual.predict: f must have 2 entries per free "
+                                 "bead")
+            check(VecGetArray(f.vec, &pf))
+            if n2:
+                bad = self._eval_ptr(&self.xc[0], pf)
+            c_norm = _norm2p(pf, n2)
+            taken = bad < 0 and c_norm <= r_norm
+            if taken:
+                start[:] = self.xc
+            else:
+                for q in range(n2):     # (R(start), from begin)
+                    pf[q] = self.rw[q]
+            check(VecRestoreArray(f.vec, &pf))
+            check(SNESSetInitialFunction(snes.snes, f.vec))
+        check(VecGetArray(x.vec, &px))
+        for q in range(n2):
+            px[q] = start[q]
+        check(VecRestoreArray(x.vec, &px))
+        return taken
 
     def scatter_solution(self, Vec x, double[:, ::1] X, double[::1] sol):
         """sol = the SNES solution x (2 nf,) and X[free] = sol, in C."""
@@ -630,6 +670,18 @@ cdef PetscErrorCode _snes_residual(PetscSNES snes, PetscVec x, PetscVec f,
     """SNES's C residual callback: ctx is the InteriorResidual (see its ``attach``)."""
     with gil:
         return (<InteriorResidual>ctx)._snes_eval(x, f)
+
+
+def snes_outcome(SNES snes):
+    """(converged reason, iterations, final residual 2-norm) of the last SNES solve, in
+    one call (three petsc4py calls each step otherwise)."""
+    cdef int reason = 0
+    cdef PetscInt its = 0
+    cdef double fnorm = 0.0
+    check(SNESGetConvergedReason(snes.snes, <SNESConvergedReason*>&reason))
+    check(SNESGetIterationNumber(snes.snes, &its))
+    check(SNESGetFunctionNorm(snes.snes, &fnorm))
+    return reason, its, fnorm
 
 
 cdef double _norm2p(const double* a, Py_ssize_t n) noexcept nogil:

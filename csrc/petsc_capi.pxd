@@ -26,6 +26,11 @@ cdef extern from "petsc.h" nogil:
     ctypedef PetscErrorCode (*SNESFunction)(PetscSNES, PetscVec, PetscVec, void*)
     PetscErrorCode SNESSetFunction(PetscSNES, PetscVec, SNESFunction, void*)
     PetscErrorCode SNESSetInitialFunction(PetscSNES, PetscVec)
+    ctypedef enum SNESConvergedReason:
+        SNES_CONVERGED_ITERATING
+    PetscErrorCode SNESGetConvergedReason(PetscSNES, SNESConvergedReason*)
+    PetscErrorCode SNESGetIterationNumber(PetscSNES, PetscInt*)
+    PetscErrorCode SNESGetFunctionNorm(PetscSNES, double*)
 
 
 cdef inline int check(PetscErrorCode ierr) except -1:

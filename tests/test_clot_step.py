@@ -74,3 +74,44 @@ def test_residual_begin_and_scatter_equal_numpy(beads):
         res.begin(X, lprev, np.arange(1, 6), None, x1[:-1], x2, cur, start)
     with pytest.raises(ValueError, match="out of range"):
         res.begin(X, lprev[:-1], np.arange(1, 6), None, x1, x2, cur, start)
+
+
+def test_residual_predict_takes_the_chord_step_only_if_it_helps():
+    # InteriorResidual.predict against the same steps in numpy: the chord step
+    # xc = start - S^{-1} R(start) (S the material stiffness, factorised as the
+    # equilibrium does), taken when |R(xc)| <= |R(start)|; SNES's x and its initial
+    # function are the chosen start and R there
+    import scipy.sparse.linalg as spla
+    from petsc4py import PETSc
+    from clot_petsc import _bonds, _condense
+    from clot_petsc.clot.bonds import BondLaw
+    from clot_petsc.clot.equilibrium import Equilibrium
+    from clot_petsc.clot.network import semi_ellipse
+    net = semi_ellipse(0.0, 0.3, 0.2, n_boundary=20, n_interior=15, seed=3)
+    law = BondLaw(net, kappa=1.3, eta=0.2, dt=1e-2)
+    eq = Equilibrium(law)
+    eq.solve(net.lengths())                        # builds SNES, its vectors, the chord
+    free, N = eq.free, eq.N
+    rng = np.random.default_rng(5)
+    net.X[free] += 1e-3 * rng.standard_normal((len(free), 2))   # out of balance
+    lprev = net.lengths()
+    res = eq._res
+    cur, start = np.empty(N), np.empty(N)
+    for chord, taken in ((eq._chord, True), (None, False)):
+        got = res.predict(net.X, lprev, eq.active, None, None, None, cur, start, chord,
+                          eq.snes, eq.x, eq._r0)
+        assert got == taken
+        r0, r1 = np.empty(N), np.empty(N)
+        res.evaluate(cur, r0)
+        if chord is not None:
+            xc = cur - chord.solve(r0)
+            res.evaluate(xc, r1)
+            assert np.linalg.norm(r1) < 0.1 * np.linalg.norm(r0)   # the step helps here
+            assert np.allclose(start, xc, rtol=0, atol=1e-14)
+            assert np.allclose(eq._r0.getArray(), r1, rtol=0, atol=1e-12 * np.abs(r0).max())
+        else:
+            assert np.array_equal(start, cur)
+        assert np.array_equal(eq.x.getArray(), start)
+    with pytest.raises(ValueError, match="x must have"):
+        res.predict(net.X, lprev, eq.active, None, None, None, cur, start, None, eq.snes,
+                    PETSc.Vec().createSeq(N + 2, comm=PETSc.COMM_SELF), eq._r0)

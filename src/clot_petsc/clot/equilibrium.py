@@ -75,7 +75,7 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
-from .. import _bonds, _clot_step
+from .. import _bonds
 from ..errors import SimulationError
 from .network import INTERIOR
 
@@ -435,33 +435,26 @@ class Equilibrium:
             self.tolerance = self.atol
             return 0
         self._lprev_full = lprev      # (for a rebuild within this solve: _run_snes)
-        # In one C call (InteriorResidual.begin): lprev[active] and scale[active] into
+        # In one C call (InteriorResidual.predict): lprev[active] and scale[active] into
         # the residual (_lprev views them); Xw = X (the residual holds _Xw); cur =
         # X[free]; the first guess start: the interior moves smoothly, so adding the
         # last step's motion of the solution is an O(dt^2) guess where the current
         # position is O(dt) (measured on the thesis clot: it turns two-iteration solves
-        # into one-iteration solves); and R(start) for the chord step
+        # into one-iteration solves) ...
         cur, start = np.empty(self.N), np.empty(self.N)
         extrapolate = self.extrapolate and self._same_free()
         chord = None if not self.predictor else (
             self._chord if self._chord is not None else self._chord_solver())
-        r = None if chord is None else np.empty(self.N)
         try:
-            r_norm = self._res.begin(net.X, lprev, self.active, self.law.scale,
-                                     self._xprev[1] if extrapolate else None,
-                                     self._xprev[2] if extrapolate else None, cur, start, r)
-            if chord is not None:
-                # one chord step with the material stiffness (module docstring); SNES
-                # gets R there as its start's function value (it skips evaluating it),
-                # unless the step made the residual larger (a material stiffness far from
-                # dR/dx: slack or nearly straight chains), then the unpredicted start
-                xc = start.copy()
-                chord.subtract_solve(r, xc)
-                if self._res.evaluate_initial(self.snes, xc, self._r0) <= r_norm:
-                    start = xc
-                else:
-                    self._res.evaluate_initial(self.snes, start, self._r0)
-            self._run_snes(start)
+            # ... then one chord step with the material stiffness (module docstring), taken
+            # unless it makes the residual larger (a material stiffness far from dR/dx:
+            # slack or nearly straight chains); SNES gets the residual at its start
+            # (it skips evaluating it) and the start in self.x
+            self._res.predict(net.X, lprev, self.active, self.law.scale,
+                              self._xprev[1] if extrapolate else None,
+                              self._xprev[2] if extrapolate else None, cur, start, chord,
+                              self.snes, self.x, self._r0)
+            self._run_snes(start, preset=True)
             if self.snes.getConvergedReason() < 0 and self.lag > 1:
                 # the reused Jacobian was too stale: once more with full Newton
                 # (from the last solution, not the extrapolated guess)
@@ -475,9 +468,8 @@ class Equilibrium:
                 self._snap_through(cur)
         except (ValueError, PETSc.Error) as exc:
             raise SimulationError(f"clot equilibrium failed at step {step}: {exc}") from exc
-        reason = self._reason = self.snes.getConvergedReason()
-        self.iterations = self.snes.getIterationNumber()
-        self.residual_norm = float(self.snes.getFunctionNorm())
+        reason, self.iterations, self.residual_norm = _bonds.snes_outcome(self.snes)
+        self._reason = reason
         if self.iterations:   # (with none, the start's norm is the final one)
             history = self.snes.getConvergenceHistory()[0]
             start = float(history[0]) if len(history) else self.residual_norm
@@ -558,11 +550,13 @@ class Equilibrium:
         return last is not None and (last[0] is self.free
                                      or np.array_equal(last[0], self.free))
 
-    def _run_snes(self, x0):
-        """SNES from the flat start x0.  Where CHOLMOD meets a Jacobian that is not
-        positive definite (compressed bonds; it raises), switch to MUMPS's symmetric-
-        indefinite LDL^T for good (``ldlt``) and solve again from x0."""
-        self.x.setArray(x0)
+    def _run_snes(self, x0, preset=False):
+        """SNES from the flat start x0 (``preset``: already in self.x).  Where CHOLMOD
+        meets a Jacobian that is not positive definite (compressed bonds; it raises),
+        switch to MUMPS's symmetric-indefinite LDL^T for good (``ldlt``) and solve again
+        from x0."""
+        if not preset:
+            self.x.setArray(x0)
         try:
             self._solve_once()
         except PETSc.Error:

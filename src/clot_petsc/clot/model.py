@@ -78,8 +78,9 @@ class ClotModel:
         self.active = np.ones(network.n_beads, dtype=bool)   # False once an embolus left
         self.lprev = network.lengths()                         # bond lengths at step n-1
         # per-step work arrays: the moving beads' positions at the start and end of the
-        # step, the spring forces, two length buffers (this step's and self.lprev)
-        self._X0 = self._X1 = None
+        # step and their explicit force, the spring forces, two length buffers (this
+        # step's and self.lprev)
+        self._X0 = self._X1 = self._F0 = None
         self._Fbuf = np.empty((network.n_beads, 2))
         self._lbuf = [np.empty(network.n_bonds), self.lprev]
         self.events = []
@@ -188,7 +189,7 @@ class ClotModel:
         net, dt = self.net, self.dt
         self._mv = mv = self.moving()
         if self._X0 is None or len(self._X0) != len(mv):
-            self._X0, self._X1 = np.empty((len(mv), 2)), np.empty((len(mv), 2))
+            self._X0, self._X1, self._F0 = (np.empty((len(mv), 2)) for _ in range(3))
         # X0 = X[mv], and how far the markers are from where the implicit maps were built
         ref = None if self.implicit is None else self.implicit.built_at
         moved = _clot_step.gather_rows(
@@ -212,7 +213,7 @@ class ClotModel:
                 self._topology_changed = False
                 # (only here: between rebuilds K and the markers' J, N stay as they are)
                 self.implicit.prepare(self._X0, self.response.K, dt, stepper)
-            self._F_explicit = self.response.force(F)
+            self._F_explicit = self.response.force(F, out=self._F0)
         else:
             l_now = net.lengths()
             F = self.law.forces(net.X, self.lprev)     # thesis: dashpot of the last step

@@ -267,10 +267,12 @@ class BoundaryResponse:
         self.builds += 1
         return self.K
 
-    def force(self, F):
-        """F0 = F_b - S_bi S_ii^{-1} F_i for bead forces F (n, 2)."""
+    def force(self, F, out=None):
+        """F0 = F_b - S_bi S_ii^{-1} F_i for bead forces F (n, 2); into ``out`` (nb, 2)
+        if given (the small-interior C path)."""
         if self._fast is not None:
-            out = np.empty((len(self.moving), 2))
+            if out is None or out.shape != (len(self.moving), 2):
+                out = np.empty((len(self.moving), 2))
             self._fast.boundary_force(np.ascontiguousarray(F, dtype=np.float64), out)
             return out
         Fb = F[self.moving].ravel()
