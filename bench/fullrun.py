@@ -51,7 +51,18 @@ def run_once(steps, out, logview=None):
     if p.returncode:
         raise SystemExit(f"run failed ({p.returncode}): {p.stderr[-2000:]}")
     summary = json.loads((Path(out) / "summary.json").read_text())
-    return wall, summary["wall_seconds"]
+    return wall, summary["wall_seconds"], summary["phase_seconds"]
+
+
+def split_phases(ph):
+    """(fluid step, marker work, diagnostics, extra projection) in seconds from a run's
+    phase wall timers (summary.json's phase_seconds), which include nested phases:
+    'clot spread' runs inside 'advection', 'ib projection' inside 'clot implicit'."""
+    spread, proj = ph.get("clot spread", 0.0), ph.get("ib projection", 0.0)
+    diag = ph.get("clot diagnostics", 0.0)
+    fluid = sum(ph.get(k, 0.0) for k in FLUID) - spread
+    clot = sum(v for k, v in ph.items() if k.startswith("clot"))
+    return fluid, clot - proj - diag, diag, proj
 
 
 def stages(logfile):
@@ -79,10 +90,12 @@ def main():
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     runs = [run_once(a.steps, tmp / f"run{i}") for i in range(a.repeats)]
-    for w, lw in runs:
-        print(f"process {w:.2f} s, time loop {lw:.2f} s", flush=True)
+    for w, lw, ph in runs:
+        f, m, _, _ = split_phases(ph)
+        print(f"process {w:.2f} s, time loop {lw:.2f} s, marker/fluid {100 * m / f:.1f} %",
+              flush=True)
     log = tmp / "logview.txt"
-    lv_wall, lv_loop = run_once(a.steps, tmp / "logview", logview=log)
+    lv_wall, lv_loop, _ = run_once(a.steps, tmp / "logview", logview=log)
     st = stages(log)
     # Newton iterations of the interior equilibrium per step (the run's diagnostics)
     with open(tmp / "logview" / "diagnostics.csv") as fh:
@@ -98,24 +111,37 @@ def main():
                            capture_output=True, text=True, cwd=ROOT).stdout.strip()
     cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo")
                 if ln.startswith("model name")), "?")
-    walls = [w for w, _ in runs]
-    loops = [lw for _, lw in runs]
+    walls = [w for w, _, _ in runs]
+    loops = [lw for _, lw, _ in runs]
+    parts = [split_phases(ph) for _, _, ph in runs]
+    ratios = [100 * m / f for f, m, _, _ in parts]
     L = ["# The thesis case, 10,000 steps on 2 ranks", "",
          f"Made by `bench/fullrun.py` on {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, "
          f"commit {commit}{' (+ local changes)' if dirty else ''}, {cpu}, 2 cores.  "
          f"Command: `run/mpiexec -n 2 python -m clot_petsc run time.steps={a.steps} "
          "output.plots=false output.progress=0` (the default scene: Re 346, factor 1e5, "
          "250x50, dt 1e-3, implicit coupling).", "",
-         "| run | process wall (s) | time loop (s) |", "|---|---|---|"]
-    for i, (w, lw) in enumerate(runs):
-        L.append(f"| {i + 1} | {w:.2f} | {lw:.2f} |")
-    L += [f"| fastest | **{min(walls):.2f}** | {min(loops):.2f} |",
-          f"| median | **{statistics.median(walls):.2f}** | {statistics.median(loops):.2f} |",
+         "| run | process wall (s) | time loop (s) | fluid step (ms) | marker work (ms) "
+         "| marker / fluid |", "|---|---|---|---|---|---|"]
+    for i, ((w, lw, _), (f, m, _, _)) in enumerate(zip(runs, parts)):
+        L.append(f"| {i + 1} | {w:.2f} | {lw:.2f} | {1e3 * f / a.steps:.3f} | "
+                 f"{1e3 * m / a.steps:.3f} | {100 * m / f:.1f} % |")
+    L += [f"| fastest | **{min(walls):.2f}** | {min(loops):.2f} | | | |",
+          f"| median | **{statistics.median(walls):.2f}** | {statistics.median(loops):.2f} "
+          f"| | | **{statistics.median(ratios):.1f} %** |",
           "", "Process wall: the whole command (start-up of 2 Python ranks, set-up, the "
           "steps, the final output).  Target (issue 3): at most 20 s.  This VM's speed "
           "drifts by up to 1.5x between runs a minute apart (same code, same command): the "
           "fastest run is what the code does on an undisturbed machine, the median what a "
           "user of this VM sees.", "",
+          "Fluid step and marker work of each timed run: the run's own phase wall timers "
+          "(summary.json's phase_seconds, mean over the 2 ranks; no PETSc logging): fluid "
+          "step = advection + velocity solves + pressure solve + correction, less the "
+          "spreading called from inside advection; marker work = the clot phases (forces, "
+          "spreading, the implicit marker-space solve with its interpolation, equilibrium, "
+          "topology) less the implicit coupling's extra projection and the per-step "
+          "diagnostics, both reported below.  Target (issue 3): marker work at most 25 % "
+          "of the fluid step.", "",
           f"## Per phase (PETSc log stages, one more run under -log_view: {lv_wall:.2f} s, "
           "the logging's own overhead included)", "",
           "| stage | s | ms / step | % of run |", "|---|---|---|---|"]

@@ -279,6 +279,7 @@ class Simulation:
                    "ranks": g.size, "solvers": self.solvers, "ended_early": ended_early,
                    "max_divergence": float(g.comm.tompi4py().allreduce(
                        np.abs(st.divergence()).max(), op=MPI.MAX))}
+        summary["phase_seconds"] = self.phase_seconds()
         if self.clot is not None:
             summary["clot"] = self.clot_summary()
         if self.obstacle is not None and self.obstacle.history:
@@ -299,6 +300,22 @@ class Simulation:
         return summary
 
     # ------------------------------------------------------------------ clot results
+    def phase_seconds(self):
+        """Wall seconds per named phase of this process's steps, averaged over ranks
+        (collective): the stepper's phases, and the clot's with its implicit
+        coupling's.  Nested phases are included in their parents ('clot spread' in
+        'advection', 'ib projection' in 'clot implicit'); PETSc's -log_view stages of
+        the same names count them apart.  The same figures as -log_view's without its
+        logging overhead (bench/fullrun.py reports both)."""
+        mine = dict(self.stepper.timers)
+        if self.clot is not None:
+            mine.update(self.clot.timers)
+            if self.clot.implicit is not None:
+                mine.update(self.clot.implicit.timers)
+        every = self.grid.comm.tompi4py().allgather(mine)
+        names = sorted({k for d in every for k in d})
+        return {k: float(np.mean([d[k] for d in every if k in d])) for k in names}
+
     def _emboli_formed(self):
         return sum(1 for e in self.clot.events if e["event"] == "fragment" and e["embolus"])
 

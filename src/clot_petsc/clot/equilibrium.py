@@ -246,6 +246,10 @@ class Equilibrium:
         self.x = PETSc.Vec().createSeq(self.N, comm=comm)
         self.r = self.x.duplicate()
         self._r0 = self.x.duplicate()   # the start's residual, when the predictor has it
+        # per-solve work arrays: the current positions and the start of the unknowns, and
+        # three for the solutions (the first guess keeps the last two)
+        self._cur, self._start = np.empty(self.N), np.empty(self.N)
+        self._sols = [np.empty(self.N) for _ in range(3)]
         snes = PETSc.SNES().create(comm=comm)
         snes.setOptionsPrefix(self.prefix)
         snes.setType(PETSc.SNES.Type.NEWTONLS)
@@ -441,7 +445,7 @@ class Equilibrium:
         # last step's motion of the solution is an O(dt^2) guess where the current
         # position is O(dt) (measured on the thesis clot: it turns two-iteration solves
         # into one-iteration solves) ...
-        cur, start = np.empty(self.N), np.empty(self.N)
+        cur, start = self._cur, self._start      # (work arrays of this topology)
         extrapolate = self.extrapolate and self._same_free()
         chord = None if not self.predictor else (
             self._chord if self._chord is not None else self._chord_solver())
@@ -455,7 +459,8 @@ class Equilibrium:
                               self._xprev[2] if extrapolate else None, cur, start, chord,
                               self.snes, self.x, self._r0)
             self._run_snes(start, preset=True)
-            if self.snes.getConvergedReason() < 0 and self.lag > 1:
+            reason = self.snes.getConvergedReason()
+            if reason < 0 and self.lag > 1:
                 # the reused Jacobian was too stale: once more with full Newton
                 # (from the last solution, not the extrapolated guess)
                 lag, self.lag, self._jac_at = self.lag, 1, None
@@ -464,7 +469,8 @@ class Equilibrium:
                     self._run_snes(cur)
                 finally:
                     self.lag = lag
-            if self.snes.getConvergedReason() < 0:
+                reason = self.snes.getConvergedReason()
+            if reason < 0:
                 self._snap_through(cur)
         except (ValueError, PETSc.Error) as exc:
             raise SimulationError(f"clot equilibrium failed at step {step}: {exc}") from exc
@@ -489,11 +495,13 @@ class Equilibrium:
                 self._chord, self._chord_failed = None, True   # no use for this clot
             elif self._chord_age >= CHORD_REFRESH_MIN:
                 self._chord = None   # too stale to reach the tolerance: a new one next time
-        sol = np.empty(self.N)
-        self._res.scatter_solution(self.x, net.X, sol)   # sol = x, X[free] = x
         # (free beads, the solution before last, the last solution); after a snap-through
         # the motion is no smooth continuation: extrapolate again from the next solutions
         last = self._xprev
+        # the solution into the one of the three buffers the last two do not hold
+        sol = next(b for b in self._sols if last is None or (b is not last[1]
+                                                             and b is not last[2]))
+        self._res.scatter_solution(self.x, net.X, sol)   # sol = x, X[free] = x
         self._xprev = ((self.free, last[2], sol) if self._same_free()
                        and self.snap_through is None else (self.free, sol, sol))
         return self.iterations

@@ -91,7 +91,12 @@ class ClotModel:
         self._frags = None
         self._topo_version = 0   # counts rebuilds of the labels (keys the caches below)
         self._moving_key = self._rec_key = None  # topology keys of moving() and the record
-        #: wall seconds per phase of the marker work (also PETSc log stages)
+        #: wall seconds per phase of the marker work (also PETSc log stages): 'clot
+        #: forces' (the step's explicit force; the marker-space maps' rebuilds), 'clot
+        #: spread', 'clot implicit' (the marker-space solve with its interpolations;
+        #: its projection is the 'ib projection' phase inside it), 'clot equilibrium'
+        #: (the marker motion: the boundary beads' move and the interior equilibrium),
+        #: 'clot topology' (snapping, re-detection, labels, emboli), 'clot diagnostics'
         self.timers = {}
         self._ph = phases(self.timers, "clot forces", "clot spread", "clot implicit",
                           "clot equilibrium", "clot topology", "clot diagnostics")
@@ -257,23 +262,24 @@ class ClotModel:
         """Move the beads, re-equilibrate, snap, re-detect, label; record diagnostics."""
         net, dt, mv = self.net, self.dt, self._mv
         step = stepper.step_count
-        if self.coupling == "implicit":
-            U = self._U_end
-        else:
-            Xt = self._X0 + dt * self._U0
-            U = 0.5 * (self._U0 + self._interp(stepper, Xt))
         g = self.grid
-        # X1 = X0 + dt U into X1 and net.X[mv], unless a bead left the channel (with
-        # one cell to spare) or is not finite
         X1 = self._X1
-        k = _clot_step.move_boundary(net.X, mv, self._X0, np.ascontiguousarray(U), dt, X1,
-                                     -g.hx, g.lx + g.hx, -g.hy, g.ly + g.hy)
-        if k >= 0:
-            raise SimulationError(
-                f"step {step}: boundary bead {mv[k]} left the channel, at ({X1[k, 0]:.4g}, "
-                f"{X1[k, 1]:.4g}); the clot has blown up" + self._hint())
         ldlt = self.equilibrium.ldlt
+        # (the phase of the marker motion too: the boundary's move, then the interior's)
         with self._ph["clot equilibrium"]:
+            if self.coupling == "implicit":
+                U = self._U_end
+            else:
+                Xt = self._X0 + dt * self._U0
+                U = 0.5 * (self._U0 + self._interp(stepper, Xt))
+            # X1 = X0 + dt U into X1 and net.X[mv], unless a bead left the channel (with
+            # one cell to spare) or is not finite
+            k = _clot_step.move_boundary(net.X, mv, self._X0, np.ascontiguousarray(U), dt,
+                                         X1, -g.hx, g.lx + g.hx, -g.hy, g.ly + g.hy)
+            if k >= 0:
+                raise SimulationError(
+                    f"step {step}: boundary bead {mv[k]} left the channel, at "
+                    f"({X1[k, 0]:.4g}, {X1[k, 1]:.4g}); the clot has blown up" + self._hint())
             self.equilibrium.solve(self._l_now, step=step)
         if self.equilibrium.ldlt and not ldlt:
             # (CHOLMOD prints its own "not positive definite" warning: say what follows)

@@ -161,6 +161,7 @@ class ImplicitForce:
         self.rebuilds = 0
         self.mode = self.N = None
         self._rows = self._maps = None
+        self._work = None   # correct()'s marker-space arrays (z, C U, U) for this n
         self.iterations, self.residual, self.total_iterations = 0, 0.0, 0
         #: wall seconds of the correction's projection (a pressure solve: fluid-solver work
         #: that the implicit coupling adds), apart from the marker-space arithmetic
@@ -419,9 +420,10 @@ class ImplicitForce:
         """
         self._jmap.spread(np.ascontiguousarray(G, dtype=np.float64), scale, du, dv)
 
-    def interpolate(self, u, v):
-        """J (u, v): marker-space vector (2n,), bead-major, summed over ranks."""
-        z = np.empty(2 * self.n)
+    def interpolate(self, u, v, out=None):
+        """J (u, v): marker-space vector (2n,), bead-major, summed over ranks (into
+        ``out`` if given)."""
+        z = np.empty(2 * self.n) if out is None else out
         self._jmap.interpolate(u, v, z)
         if self._mpi.Get_size() > 1:
             self._mpi.Allreduce(MPI.IN_PLACE, z, op=MPI.SUM)
@@ -444,10 +446,13 @@ class ImplicitForce:
         if self.n == 0:
             return np.zeros((0, 2))
         u, v = stepper.u, stepper.v
-        z = self.interpolate(u, v)
+        if self._work is None or len(self._work[0]) != 2 * self.n:
+            self._work = tuple(np.empty(2 * self.n) for _ in range(3))
+        zbuf, cubuf, ubuf = self._work   # (this step's: read until the step's end)
+        z = self.interpolate(u, v, out=zbuf)
         #: C U of this step, U the end-of-step marker velocity the force assumed
         if self.mode == "dense" and self._maps is not None:
-            self.CU = np.empty(2 * self.n)
+            self.CU = cubuf
             self._maps.apply(z, self.CU)
         elif self.mode == "dense":
             self.CU = self._apply_CA(z)
@@ -461,7 +466,7 @@ class ImplicitForce:
         v.axpy(1.0, self._dv)
         # J u^{n+1}: the C interpolation reads only the markers' faces (z - N C U would
         # equal it to round-off, at the price of reading the dense N C A every step)
-        return self.interpolate(u, v).reshape(-1, 2)
+        return self.interpolate(u, v, out=ubuf).reshape(-1, 2)
 
     def _apply_CA(self, z):
         """C U = CA z, the dense marker-space map of the dense mode.
