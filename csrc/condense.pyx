@@ -57,16 +57,23 @@ cdef class CondensedForce:
         self.nb = mv.shape[0]
         if self.n != 2 * self.interior.shape[0]:
             raise ValueError("CondensedForce: the factor must have 2 rows per interior bead")
-        S = sp.csr_matrix(Sbi)
+        if Sbi is None and self.nb == 0:   # (the chord predictor: no boundary)
+            S = sp.csr_matrix((0, self.n))
+        else:
+            S = sp.csr_matrix(Sbi)
         if S.shape != (2 * self.nb, self.n):
             raise ValueError(f"CondensedForce: S_bi must be (2 nb, 2 ni) = "
                              f"({2 * self.nb}, {self.n}), got {S.shape}")
-        Lp, Li, Lx, Ld = _split_diagonal(lu.L)
-        Up, Ui, Ux, Ud = _split_diagonal(lu.U)
+        # (each access makes a new CSC matrix; SuperLU's have no duplicate entries; U's
+        # columns are sorted for the comparison with L's rows, L's order is kept)
+        L, U = lu.L, lu.U
+        U.sort_indices()
+        self.symmetric = _is_ldlt(lu, L, U)
+        Lp, Li, Lx, Ld = _split_diagonal(L)
+        Up, Ui, Ux, Ud = _split_diagonal(U)
         self.Lp, self.Li, self.Lx, self.Ld, self.Ud = Lp, Li.astype(np.int32), Lx, Ld, Ud
         self.pr = np.array(lu.perm_r, dtype=np.int64)
         self.pc = np.array(lu.perm_c, dtype=np.int64)
-        self.symmetric = _is_ldlt(lu, Ld, Ud, Lp, Li, Lx, Up, Ui, Ux)
         if self.symmetric:
             self.Up, self.Ui, self.Ux = np.zeros(1, np.int64), np.zeros(0, np.int32), \
                 np.zeros(0)
@@ -158,30 +165,29 @@ cdef class CondensedForce:
                     out[k, r] = F[self.moving[k], r] - s
 
 
-def _is_ldlt(lu, Ld, Ud, Lp, Li, Lx, Up, Ui, Ux):
-    """Whether SuperLU's factors are a symmetric L D L^T: the same row and column
-    permutation, unit L, and U = D L^T to round-off (entry by entry, same pattern)."""
-    import scipy.sparse as sp
-    n = lu.shape[0]
-    if not (np.array_equal(lu.perm_r, lu.perm_c) and np.all(Ld == 1.0)
-            and len(Lx) == len(Ux)):
+def _is_ldlt(lu, L, U):
+    """Whether SuperLU's factors (CSC L, U; U's indices sorted) are a symmetric L D L^T: the same
+    row and column permutation, unit L, and U = D L^T to round-off, entry by entry on
+    the same pattern: column j of U is row j of L times D (on the arrays: this runs at
+    every refactorisation of the chord predictor)."""
+    if not (np.array_equal(lu.perm_r, lu.perm_c) and L.nnz == U.nnz):
         return False
-    L = sp.csc_matrix((Lx, Li, Lp), shape=(n, n))
-    U = sp.csc_matrix((Ux, Ui, Up), shape=(n, n))
-    DLt = (L @ sp.diags(Ud)).T.tocsc()        # (D L^T)_ji = D_j L_ij ... as U_ji
-    D = (U - DLt).tocsc()
-    D.eliminate_zeros()
-    scale = np.abs(Ux).max() if len(Ux) else 0.0
-    return D.nnz == 0 or float(np.abs(D.data).max()) <= 1e-12 * scale
+    D = U.diagonal()
+    if not (np.all(L.diagonal() == 1.0) and np.all(D != 0.0)):
+        return False
+    Lr = L.tocsr()                    # (its rows, sorted: as U's columns)
+    if not (np.array_equal(Lr.indptr, U.indptr) and np.array_equal(Lr.indices, U.indices)):
+        return False
+    scale = float(np.abs(U.data).max()) if U.nnz else 0.0
+    return bool(np.abs(U.data - D[U.indices] * Lr.data).max() <= 1e-12 * scale) \
+        if U.nnz else True
 
 
 def _split_diagonal(M):
-    """CSC arrays of M without its diagonal, and the diagonal; ValueError if a diagonal
-    entry is missing or zero (a triangular factor always has it).  (On the arrays
-    directly: the columns keep their order, which is all the triangular solves need.)"""
-    import scipy.sparse as sp
-    M = sp.csc_matrix(M)
-    M.sum_duplicates()
+    """CSC arrays of M (CSC, no duplicates) without its diagonal, and the diagonal;
+    ValueError if a diagonal entry is missing or zero (a triangular factor always has
+    it).  (On the arrays directly: the columns keep their order, which is all the
+    triangular solves need.)"""
     n = M.shape[0]
     col = np.repeat(np.arange(n), np.diff(M.indptr))
     on = M.indices == col

@@ -542,8 +542,7 @@ class Equilibrium:
         except RuntimeError:   # singular (a bead held along one direction only) or NaN
             self._chord, self._chord_failed = None, True
             return
-        self._chord = _condense.CondensedForce(lu, sp.csr_matrix((0, self.N)),
-                                               np.zeros(0, np.int64), self.free)
+        self._chord = _condense.CondensedForce(lu, None, np.zeros(0, np.int64), self.free)
         self._chord_X, self._chord_age = np.array(X, dtype=np.float64), 0
         self._chord_hits = 0
         self._chord_scale = None if scale is None else np.array(scale, dtype=np.float64)
