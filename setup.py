@@ -64,7 +64,10 @@ def _mpi_include_dirs():
         dirs = [f[2:] for f in shlex.split(out.stdout) if f.startswith("-I")]
         if dirs:
             return dirs
-    return []
+    if os.path.exists("/usr/include/mpi.h"):
+        return []
+    raise SystemExit(f"clot_petsc: MPI's headers (mpi.h) not found: '{mpicc} --showme:compile'"
+                     " and '-show' failed (Debian: libopenmpi-dev; run run/setup.sh)")
 
 
 def _include_dirs():
