@@ -23,7 +23,7 @@ Cython 0.29 / 3 and numpy 1 / 2.
 """
 import numpy as np
 from libc.math cimport sqrt
-from libc.stdint cimport int64_t, uint8_t
+from libc.stdint cimport int32_t, int64_t, uint8_t
 from petsc4py.PETSc cimport SNES, Vec, PetscSNES, PetscVec
 from petsc_capi cimport (PetscErrorCode, PetscInt, PETSC_ERR_ARG_SIZ, PETSC_ERR_USER,
                          SNESConvergedReason, SNESGetConvergedReason,
@@ -384,7 +384,7 @@ cdef class InteriorResidual:
     cdef double[:, ::1] Xw
     cdef double[:, ::1] Fw
     cdef int64_t[::1] free
-    cdef int64_t[:, ::1] bonds
+    cdef int32_t[:, ::1] bonds       # (32-bit: fewer bytes read per evaluation)
     cdef double[::1] L0
     cdef double[::1] lprev
     cdef double[::1] scale
@@ -402,7 +402,10 @@ cdef class InteriorResidual:
         self.Xw = Xw
         self.Fw = np.zeros((n, 2))
         self.free = np.array(free, dtype=np.int64)
-        self.bonds = np.array(bonds, dtype=np.int64).reshape(-1, 2)
+        b64 = np.array(bonds, dtype=np.int64).reshape(-1, 2)
+        if b64.size and (b64.min() < 0 or b64.max() >= n):
+            raise ValueError("InteriorResidual: bond index out of range")
+        self.bonds = b64.astype(np.int32)
         self.L0 = np.array(L0, dtype=np.float64)
         m = self.bonds.shape[0]
         if Xw.shape[1] != 2 or self.L0.shape[0] != m:
