@@ -390,6 +390,7 @@ cdef class InteriorResidual:
     cdef double[::1] scale
     cdef double[::1] x0
     cdef double[::1] rw, xc       # predict's work arrays: R(start), the chord point
+    cdef object _rw_arr, _xc_arr  # (the same, as numpy arrays)
     cdef bint scaled
     cdef bint tension_only
     cdef double kappa, eta_dt, drag
@@ -443,9 +444,16 @@ cdef class InteriorResidual:
         float
             ||R(start)||_2 if ``r`` is given, else -1.
         """
+        return self._begin(X, lprev, active, scale, x1, x2, cur, start, r)
+
+    cdef double _begin(self, const double[:, ::1] X, const double[::1] lprev,
+                       const int64_t[::1] active, scale, x1, x2, double[::1] cur,
+                       double[::1] start, r) except? -2.0:
         cdef Py_ssize_t nf = self.free.shape[0], q, n = X.shape[0]
         cdef const double[::1] a
         cdef const double[::1] b
+        cdef double[::1] rv
+        cdef Py_ssize_t bad
         cdef bint extrapolate = x1 is not None
         if (n != self.Xw.shape[0] or X.shape[1] != 2 or cur.shape[0] != 2 * nf
                 or start.shape[0] != 2 * nf):
@@ -465,13 +473,15 @@ cdef class InteriorResidual:
                 for q in range(2 * nf):
                     start[q] = cur[q] + (b[q] - a[q])
             else:
-                start[:] = cur
-        cdef double[::1] rv
-        if r is not None:
-            rv = r
-            self.evaluate(start, rv)
-            return _norm2p(&rv[0], rv.shape[0]) if rv.shape[0] else 0.0
-        return -1.0
+                for q in range(2 * nf):
+                    start[q] = cur[q]
+        if r is None:
+            return -1.0
+        rv = r
+        bad = self._eval(start, rv)
+        if bad >= 0:
+            raise ValueError(f"interior residual: bond {bad} has zero length (beads coincide)")
+        return _norm2p(&rv[0], rv.shape[0]) if rv.shape[0] else 0.0
 
     def predict(self, const double[:, ::1] X, const double[::1] lprev,
                 const int64_t[::1] active, scale, x1, x2, double[::1] cur,
@@ -502,13 +512,17 @@ cdef class InteriorResidual:
         if m != n2:
             raise ValueError("InteriorResidual.predict: x must have 2 entries per free bead")
         if chord is None:
-            self.begin(X, lprev, active, scale, x1, x2, cur, start)
+            self._begin(X, lprev, active, scale, x1, x2, cur, start, None)
         else:
             if self.rw is None or self.rw.shape[0] != n2:
-                self.rw, self.xc = np.empty(n2), np.empty(n2)
-            r_norm = self.begin(X, lprev, active, scale, x1, x2, cur, start, self.rw)
-            self.xc[:] = start
-            chord.subtract_solve(self.rw, self.xc)
+                # (numpy arrays, and memoryviews of them: the chord's solve is a Python
+                # call, which would otherwise wrap the memoryviews in new objects)
+                self._rw_arr, self._xc_arr = np.empty(n2), np.empty(n2)
+                self.rw, self.xc = self._rw_arr, self._xc_arr
+            r_norm = self._begin(X, lprev, active, scale, x1, x2, cur, start, self._rw_arr)
+            for q in range(n2):
+                self.xc[q] = start[q]
+            chord.subtract_solve(self._rw_arr, self._xc_arr)
             check(VecGetLocalSize(f.vec, &m))
             if m != n2:
                 raise ValueError("InteriorResidual.predict: f must have 2 entries per free "
@@ -519,7 +533,8 @@ cdef class InteriorResidual:
             c_norm = _norm2p(pf, n2)
             taken = bad < 0 and c_norm <= r_norm
             if taken:
-                start[:] = self.xc
+                for q in range(n2):
+                    start[q] = self.xc[q]
             else:
                 for q in range(n2):     # (R(start), from begin)
                     pf[q] = self.rw[q]
