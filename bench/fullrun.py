@@ -9,6 +9,9 @@ docs/benchmarks/fullrun.md and the raw log to docs/benchmarks/fullrun_logview_2r
 
     .venv/bin/python bench/fullrun.py            # ~2 min on 2 cores
     .venv/bin/python bench/fullrun.py --steps 2000 --repeats 1   # a quick look
+    .venv/bin/python bench/fullrun.py --ranks 1 --repeats 3      # -> fullrun_1rank.md
+
+(``--ranks 1`` writes docs/benchmarks/fullrun_1rank.md and fullrun_logview_1rank.txt.)
 
 Marker work = the 'clot ...' stages (forces, spreading, the implicit marker-space solve,
 interior equilibrium, topology), the issue's list; the per-step diagnostics ('clot
@@ -37,12 +40,13 @@ FLUID = ("advection", "velocity solve", "pressure solve", "correction")
 STAGE = re.compile(r"^\s*\d+:\s+(.+?):\s+([0-9.]+e[+-]\d+)\s+([0-9.]+)%")
 
 
-def run_once(steps, out, logview=None):
-    """One CLI run on 2 ranks; (process wall seconds, loop wall seconds)."""
+def run_once(steps, out, logview=None, ranks=2):
+    """One CLI run on ``ranks`` ranks; (process wall seconds, loop wall seconds, the
+    run's phase wall timers)."""
     env = dict(os.environ)
     if logview:
         env["PETSC_OPTIONS"] = (env.get("PETSC_OPTIONS", "") + f" -log_view :{logview}")
-    cmd = [str(ROOT / "run" / "mpiexec"), "-n", "2", sys.executable, "-m", "clot_petsc",
+    cmd = [str(ROOT / "run" / "mpiexec"), "-n", str(ranks), sys.executable, "-m", "clot_petsc",
            "run", f"time.steps={steps}", "output.plots=false", "output.progress=0",
            "--out", str(out), "--quiet"]
     t0 = time.perf_counter()
@@ -85,17 +89,19 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=10000)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--ranks", type=int, default=2)
     a = ap.parse_args()
-    tmp = ROOT / "results" / "fullrun"
+    tmp = ROOT / "results" / f"fullrun_{a.ranks}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    runs = [run_once(a.steps, tmp / f"run{i}") for i in range(a.repeats)]
+    R = a.ranks
+    runs = [run_once(a.steps, tmp / f"run{i}", ranks=R) for i in range(a.repeats)]
     for w, lw, ph in runs:
         f, m, _, _ = split_phases(ph)
         print(f"process {w:.2f} s, time loop {lw:.2f} s, marker/fluid {100 * m / f:.1f} %",
               flush=True)
     log = tmp / "logview.txt"
-    lv_wall, lv_loop, _ = run_once(a.steps, tmp / "logview", logview=log)
+    lv_wall, lv_loop, _ = run_once(a.steps, tmp / "logview", logview=log, ranks=R)
     st = stages(log)
     # Newton iterations of the interior equilibrium per step (the run's diagnostics)
     with open(tmp / "logview" / "diagnostics.csv") as fh:
@@ -115,10 +121,11 @@ def main():
     loops = [lw for _, lw, _ in runs]
     parts = [split_phases(ph) for _, _, ph in runs]
     ratios = [100 * m / f for f, m, _, _ in parts]
-    L = ["# The thesis case, 10,000 steps on 2 ranks", "",
+    rk = f"{R} rank{'s' if R > 1 else ''}"
+    L = [f"# The thesis case, {a.steps:,} steps on {rk}", "",
          f"Made by `bench/fullrun.py` on {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, "
          f"commit {commit}{' (+ local changes)' if dirty else ''}, {cpu}, 2 cores.  "
-         f"Command: `run/mpiexec -n 2 python -m clot_petsc run time.steps={a.steps} "
+         f"Command: `run/mpiexec -n {R} python -m clot_petsc run time.steps={a.steps} "
          "output.plots=false output.progress=0` (the default scene: Re 346, factor 1e5, "
          "250x50, dt 1e-3, implicit coupling).", "",
          "| run | process wall (s) | time loop (s) | fluid step (ms) | marker work (ms) "
@@ -129,13 +136,13 @@ def main():
     L += [f"| fastest | **{min(walls):.2f}** | {min(loops):.2f} | | | |",
           f"| median | **{statistics.median(walls):.2f}** | {statistics.median(loops):.2f} "
           f"| | | **{statistics.median(ratios):.1f} %** |",
-          "", "Process wall: the whole command (start-up of 2 Python ranks, set-up, the "
-          "steps, the final output).  Target (issue 3): at most 20 s.  This VM's speed "
+          "", f"Process wall: the whole command (start-up of {R} Python rank{'s' if R > 1 else ''}, set-up, the "
+          "steps, the final output).  Target (issue 3): at most 20 s on 2 ranks.  This VM's speed "
           "drifts by up to 1.5x between runs a minute apart (same code, same command): the "
           "fastest run is what the code does on an undisturbed machine, the median what a "
           "user of this VM sees.", "",
           "Fluid step and marker work of each timed run: the run's own phase wall timers "
-          "(summary.json's phase_seconds, mean over the 2 ranks; no PETSc logging): fluid "
+          f"(summary.json's phase_seconds, mean over the {rk}; no PETSc logging): fluid "
           "step = advection + velocity solves + pressure solve + correction, less the "
           "spreading called from inside advection; marker work = the clot phases (forces, "
           "spreading, the implicit marker-space solve with its interpolation, equilibrium, "
@@ -164,8 +171,9 @@ def main():
           + ", ".join(f"{k} on {v:,} steps" for k, v in sorted(its.items())),
           f"- Main Stage (the run loop, health checks, output, set-up): "
           f"{st.get('Main Stage', 0.0):.2f} s", ""]
-    (ROOT / "docs" / "benchmarks" / "fullrun.md").write_text("\n".join(L))
-    shutil.copy(log, ROOT / "docs" / "benchmarks" / "fullrun_logview_2ranks.txt")
+    tag = "" if R == 2 else f"_{R}rank{'s' if R > 1 else ''}"
+    (ROOT / "docs" / "benchmarks" / f"fullrun{tag}.md").write_text("\n".join(L))
+    shutil.copy(log, ROOT / "docs" / "benchmarks" / f"fullrun_logview_{R}rank{'s' if R > 1 else ''}.txt")
     print("\n".join(L))
 
 

@@ -30,18 +30,21 @@ Design decisions
   then takes one chord step x0 - S^{-1} R(x0) (``predictor``), S the interior's
   material stiffness: each bond's kappa + eta/dt along its direction, which dominates
   dR/dx because eta/dt >> T/l.  S is factorised by SuperLU (below ``CHORD_MAX``
-  unknowns) and applied by C triangular solves; it is refactorised at the current
-  positions after a solve that still needed a Newton iteration (at most every
-  ``CHORD_REFRESH_MIN`` solves), and switched off for the topology where a fresh one
-  lets SNES start converged in none of its first ``CHORD_TRIAL`` solves.  Measured on
-  the thesis clot (1,500 steps, ad hoc): the residual at the extrapolated guess is
-  2.7e-5 (median), after the chord step 5e-9, below the tolerance 2.0e-8, so SNES finds
-  its start converged (one residual evaluation; no Jacobian, linear solve or line
-  search) where it took a Newton iteration before: on 9,952 of the 10,000 steps of
-  docs/benchmarks/fullrun.md.  SNES still
-  decides: a start above the tolerance gets its Newton iterations as before, and a
-  failed solve restarts from the positions, not from the predicted guess.  The
-  factorisation's positions (and lysis scale) are part of :meth:`state`.
+  unknowns; symmetric mode, L D L^T) and applied by C triangular solves on L; it is
+  refactorised at the current positions after a solve that still needed a Newton
+  iteration (at most every ``CHORD_REFRESH_MIN`` solves), and switched off for the
+  topology where a fresh one lets SNES start converged in none of its first
+  ``CHORD_TRIAL`` solves.  The step is taken only if it does not raise the residual's
+  2-norm (S can be far from dR/dx: nearly singular across a nearly straight chain), and
+  the residual where SNES starts is handed to it (``SNESSetInitialFunction``: no second
+  evaluation).  Measured on the thesis clot (1,500 steps, ad hoc): the residual at the
+  extrapolated guess is 2.7e-5 (median), after the chord step 5e-9, below the tolerance
+  2.0e-8, so SNES finds its start converged (its convergence test only; no Jacobian,
+  linear solve or line search) where it took a Newton iteration before: on 9,952 of the
+  10,000 steps of docs/benchmarks/fullrun.md.  SNES still decides: a start above the
+  tolerance gets its Newton iterations as before, and a failed solve restarts from the
+  positions, not from the predicted guess.  The factorisation's positions (and lysis
+  scale) are part of :meth:`state`.
 * **Isolated interior beads** (INTERIOR kind but no alive bond) are not unknowns: nothing
   acts on them, they would only add zero rows.  They stay where they are (the topology
   update normally turns them into BOUNDARY beads before this matters).

@@ -76,8 +76,9 @@ SOLVERS = ("auto", "dense", "krylov")
 #: Krylov mode: the condensed stiffness is formed densely (2 nb interior solves) when
 #: 2 nb x 2 ni is at most this; else it stays a sparse block system
 DENSE_CONDENSE_MAX = 1e9
-#: dense mode: from this many markers the product with the dense marker-space map is
-#: split by rows across ranks, and the end-of-step velocity is interpolated
+#: dense mode: below this many markers the dense marker-space map is kept packed (its
+#: upper triangle, csrc/linalg.pyx) and applied on every rank; from here on its product
+#: is split by rows across ranks
 SPLIT_FROM = 256
 #: GMRES restart length and iteration limit
 RESTART, MAX_ITERATIONS = 400, 2000
