@@ -359,15 +359,19 @@ def network_diagnostics(const double[:, ::1] X, const int64_t[:, ::1] bonds,
 
 cdef class InteriorResidual:
     """The SNES residual of the interior equilibrium, R = -F(x)[free] (+ a drag term),
-    as a callable ``(snes, x, f)`` for ``SNES.setFunction``.
+    handed to SNES as a C function (:meth:`attach`), and the equilibrium's per-solve
+    passes around it (:meth:`predict`, :meth:`scatter_solution`).
 
     Scatter the unknowns x into the work positions ``Xw[free]``, sum the Kelvin-Voigt
     forces of the bonds that touch an unknown, gather minus the net force on the free
     beads (and add the snap-through drag of clot_petsc.clot.equilibrium), in one C pass
-    and without a Python frame: SNES evaluates the residual once or twice per time step,
-    and a Python callback's own overhead (attribute lookups, three array views, the
-    argument parsing, a numpy negation) cost twice the bond loop on the thesis clot.
-    The index arrays are validated once, here; the object owns copies.
+    and without a Python frame: the residual is evaluated twice a time step, and a
+    Python callback's own overhead (attribute lookups, three array views, the argument
+    parsing, a numpy negation) cost twice the bond loop on the thesis clot; petsc4py's
+    dispatch of a Cython callable still cost ~14 us a call inside a time step (ad hoc,
+    session 5).  The index arrays are validated once, here; the object owns copies
+    (bonds as 32-bit indices).  PETSc's C API is called on the petsc4py handles
+    (csrc/petsc_capi.pxd).
 
     Parameters
     ----------
