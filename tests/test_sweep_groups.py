@@ -70,15 +70,17 @@ def test_groups_blow_up_is_a_row_and_resume_keeps_finished(tmp_path):
 
 
 def test_exception_in_one_group_ends_the_job(tmp_path):
-    """Group 1's case raises at its step 10 while group 0 has finished its 3-step case and
-    waits to gather the rows: the whole job must end, not hang."""
-    env = dict(os.environ, CLOT_PETSC_FAULT="0:10")
+    """Group 1's case raises at its last step (40) while group 0 has finished its 3-step
+    case and waits to gather the rows: the whole job must end, not hang.  (At its step
+    10 the fault sometimes came before group 0 had written its summary: a race between
+    7 steps and group 0's final writes, lost once on a fresh clone.)"""
+    env = dict(os.environ, CLOT_PETSC_FAULT="0:40")
     cmd = [str(ROOT / "run" / "mpiexec"), "-n", "2", sys.executable, "-m", "clot_petsc",
            "sweep", "clot_quick", "--vary", "time.steps=3,40", "--groups", "2", "--quiet",
            "--out", str(tmp_path / "sw")]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env, cwd=ROOT)
     assert p.returncode != 0
-    assert "injected fault on rank 0 at step 10" in p.stderr
+    assert "injected fault on rank 0 at step 40" in p.stderr
     assert (tmp_path / "sw" / "clot_quick__steps-3" / "summary.json").exists()
     assert not (tmp_path / "sw" / "sweep.csv").exists()
 
