@@ -571,9 +571,8 @@ cdef int _spread_owned(const double[:, ::1] X, const double[:, ::1] F, double* F
                        Py_ssize_t ys, Py_ssize_t nyv, double hx, double hy,
                        int kernel_id) except -1:
     """:func:`spread_owned` on the raw (ym, xm) C-ordered blocks FU, FV."""
-    cdef double half = 0.0, sx, sy, fk, fj, inv = 1.0 / (hx * hy)
-    cdef Py_ssize_t npts = 0, n = X.shape[0]
-    cdef Py_ssize_t k, a, b, il = 0, jl = 0, ax0 = 0, ax1 = 0, by0 = 0, by1 = 0
+    cdef double half = 0.0, sx, sy, inv = 1.0 / (hx * hy)
+    cdef Py_ssize_t npts = 0, n = X.shape[0], k
     cdef Py_ssize_t vye = ys + ym if ys + ym < nyv else nyv
     cdef double wx[MAXPTS]
     cdef double wy[MAXPTS]
@@ -583,26 +582,27 @@ cdef int _spread_owned(const double[:, ::1] X, const double[:, ::1] F, double* F
             sx = X[k, 0] / hx
             sy = X[k, 1] / hy
             # u faces: x = (i + 1) hx, y = (j + 1/2) hy
-            if (owned_stencil(kernel_id, half, npts, sx - 1.0, xs, xs + xm, wx, &il,
-                              &ax0, &ax1)
-                    and owned_stencil(kernel_id, half, npts, sy - 0.5, ys, ys + ym, wy,
-                                      &jl, &by0, &by1)):
-                fk = F[k, 0] * inv
-                for b in range(by0, by1):
-                    fj = fk * wy[b]
-                    for a in range(ax0, ax1):
-                        FU[(jl + b) * xm + il + a] += fj * wx[a]
+            _add_owned(kernel_id, half, npts, sx - 1.0, sy - 0.5, F[k, 0] * inv, xs, xm,
+                       ys, ys + ym, FU, wx, wy)
             # v faces: x = (i + 1/2) hx, y = (j + 1) hy
-            if (owned_stencil(kernel_id, half, npts, sx - 0.5, xs, xs + xm, wx, &il,
-                              &ax0, &ax1)
-                    and owned_stencil(kernel_id, half, npts, sy - 1.0, ys, vye, wy,
-                                      &jl, &by0, &by1)):
-                fk = F[k, 1] * inv
-                for b in range(by0, by1):
-                    fj = fk * wy[b]
-                    for a in range(ax0, ax1):
-                        FV[(jl + b) * xm + il + a] += fj * wx[a]
+            _add_owned(kernel_id, half, npts, sx - 0.5, sy - 1.0, F[k, 1] * inv, xs, xm,
+                       ys, vye, FV, wx, wy)
     return 0
+
+
+cdef inline void _add_owned(int kid, double half, Py_ssize_t npts, double s, double t,
+                            double fk, Py_ssize_t xs, Py_ssize_t xm, Py_ssize_t ys,
+                            Py_ssize_t ye, double* FA, double* wx, double* wy) noexcept nogil:
+    """FA[j - ys, i - xs] += fk phi(s - i) phi(t - j) for the owned points (i, j) of one
+    marker's stencil on one face family (rows ys <= j < ye); FA is (ym, xm) C-ordered."""
+    cdef Py_ssize_t a, b, il = 0, jl = 0, ax0 = 0, ax1 = 0, by0 = 0, by1 = 0
+    cdef double fj
+    if (owned_stencil(kid, half, npts, s, xs, xs + xm, wx, &il, &ax0, &ax1)
+            and owned_stencil(kid, half, npts, t, ys, ye, wy, &jl, &by0, &by1)):
+        for b in range(by0, by1):
+            fj = fk * wy[b]
+            for a in range(ax0, ax1):
+                FA[(jl + b) * xm + il + a] += fj * wx[a]
 
 
 def spread_vecs(const double[:, ::1] X, const double[:, ::1] F, Vec fu_vec, Vec fv_vec,
