@@ -434,48 +434,57 @@ cdef class InteriorResidual:
         self._load(lprev, active, scale)
 
     def begin(self, const double[:, ::1] X, const double[::1] lprev,
-              const int64_t[::1] active, scale, x1, x2, double[::1] cur,
+              const int64_t[::1] active, scale, past, double[::1] cur,
               double[::1] start, r=None):
         """A solve's data and first guess in one call (the equilibrium's every step).
 
         :meth:`load` (lprev, active, scale); the work positions Xw = X; cur = X[free]
-        (flat); start = cur + (x2 - x1), the linear extrapolation of the last two
-        solutions (x1, x2 None: start = cur); and, if ``r`` is given, r = R(start).
-        Raises ValueError on a zero-length bond, as :meth:`evaluate`.
+        (flat); start extrapolated in time from ``past``, the last solutions (oldest
+        first, each (2 nf,)): with three, x0, x1, x2, the quadratic
+        start = cur + 2 (x2 - x1) - (x1 - x0); with two the linear cur + (x2 - x1); with
+        fewer (or None) start = cur; and, if ``r`` is given, r = R(start).  Raises
+        ValueError on a zero-length bond, as :meth:`evaluate`.
 
         Returns
         -------
         float
             ||R(start)||_2 if ``r`` is given, else -1.
         """
-        return self._begin(X, lprev, active, scale, x1, x2, cur, start, r)
+        return self._begin(X, lprev, active, scale, past, cur, start, r)
 
     cdef double _begin(self, const double[:, ::1] X, const double[::1] lprev,
-                       const int64_t[::1] active, scale, x1, x2, double[::1] cur,
+                       const int64_t[::1] active, scale, past, double[::1] cur,
                        double[::1] start, r) except? -2.0:
         cdef Py_ssize_t nf = self.free.shape[0], q, n = X.shape[0]
         cdef const double[::1] a
         cdef const double[::1] b
+        cdef const double[::1] c
         cdef double[::1] rv
-        cdef Py_ssize_t bad
-        cdef bint extrapolate = x1 is not None
+        cdef Py_ssize_t bad, k
+        cdef int order = 0 if past is None else min(len(past), 3) - 1   # (0: none)
         if (n != self.Xw.shape[0] or X.shape[1] != 2 or cur.shape[0] != 2 * nf
                 or start.shape[0] != 2 * nf):
             raise ValueError("InteriorResidual.begin: inconsistent shapes")
-        if extrapolate:
-            a, b = x1, x2
-            if a.shape[0] != 2 * nf or b.shape[0] != 2 * nf:
-                raise ValueError("InteriorResidual.begin: x1 and x2 must have 2 entries "
-                                 "per free bead")
+        if order >= 1:
+            k = len(past)        # (no negative indices: wraparound is off)
+            b = past[k - 2]
+            c = past[k - 1]
+            a = past[k - 3] if order == 2 else past[k - 1]
+            if a.shape[0] != 2 * nf or b.shape[0] != 2 * nf or c.shape[0] != 2 * nf:
+                raise ValueError("InteriorResidual.begin: the past solutions must have 2 "
+                                 "entries per free bead")
         self._load(lprev, active, scale)
         with nogil:
             self.Xw[:, :] = X
             for q in range(nf):
                 cur[2 * q] = X[self.free[q], 0]
                 cur[2 * q + 1] = X[self.free[q], 1]
-            if extrapolate:
+            if order == 2:
                 for q in range(2 * nf):
-                    start[q] = cur[q] + (b[q] - a[q])
+                    start[q] = cur[q] + (2.0 * (c[q] - b[q]) - (b[q] - a[q]))
+            elif order == 1:
+                for q in range(2 * nf):
+                    start[q] = cur[q] + (c[q] - b[q])
             else:
                 for q in range(2 * nf):
                     start[q] = cur[q]
@@ -488,7 +497,7 @@ cdef class InteriorResidual:
         return _norm2p(&rv[0], rv.shape[0]) if rv.shape[0] else 0.0
 
     def predict(self, const double[:, ::1] X, const double[::1] lprev,
-                const int64_t[::1] active, scale, x1, x2, double[::1] cur,
+                const int64_t[::1] active, scale, past, double[::1] cur,
                 double[::1] start, chord, SNES snes, Vec x, Vec f):
         """Everything the equilibrium does before SNES, in one call.
 
@@ -516,14 +525,14 @@ cdef class InteriorResidual:
         if m != n2:
             raise ValueError("InteriorResidual.predict: x must have 2 entries per free bead")
         if chord is None:
-            self._begin(X, lprev, active, scale, x1, x2, cur, start, None)
+            self._begin(X, lprev, active, scale, past, cur, start, None)
         else:
             if self.rw is None or self.rw.shape[0] != n2:
                 # (numpy arrays, and memoryviews of them: the chord's solve is a Python
                 # call, which would otherwise wrap the memoryviews in new objects)
                 self._rw_arr, self._xc_arr = np.empty(n2), np.empty(n2)
                 self.rw, self.xc = self._rw_arr, self._xc_arr
-            r_norm = self._begin(X, lprev, active, scale, x1, x2, cur, start, self._rw_arr)
+            r_norm = self._begin(X, lprev, active, scale, past, cur, start, self._rw_arr)
             for q in range(n2):
                 self.xc[q] = start[q]
             chord.subtract_solve(self._rw_arr, self._xc_arr)

@@ -48,12 +48,18 @@ def test_residual_begin_and_scatter_equal_numpy(beads):
     L0 = np.linalg.norm(X[bonds[:, 1]] - X[bonds[:, 0]], axis=1)
     Xw = np.zeros_like(X)
     res = _bonds.InteriorResidual(Xw, free, bonds, L0, 1.3, 0.2, 1e-2, False)
-    x1, x2 = rng.standard_normal(10), rng.standard_normal(10)
+    x0, x1, x2 = (rng.standard_normal(10) for _ in range(3))
     cur, start, r = np.empty(10), np.empty(10), np.empty(10)
     lprev = np.concatenate([[9.0], L0 * 1.05])     # the network's 6 bonds; bond 0 not here
-    res.begin(X, lprev, np.arange(1, 6), None, x1, x2, cur, start, r)
-    assert np.array_equal(cur, X[free].ravel())
+    # two past solutions: linear extrapolation; three: quadratic; one or none: cur
+    res.begin(X, lprev, np.arange(1, 6), None, (x1, x2), cur, start)
     assert np.array_equal(start, X[free].ravel() + (x2 - x1))
+    for past in ((x2,), (), None):
+        res.begin(X, lprev, np.arange(1, 6), None, past, cur, start)
+        assert np.array_equal(start, X[free].ravel())
+    res.begin(X, lprev, np.arange(1, 6), None, (x0, x1, x2), cur, start, r)
+    assert np.array_equal(cur, X[free].ravel())
+    assert np.array_equal(start, X[free].ravel() + (2.0 * (x2 - x1) - (x1 - x0)))
     held = np.setdiff1d(np.arange(len(X)), free)
     # Xw: X, with the unknowns at start (where R was evaluated)
     assert np.array_equal(Xw[held], X[held]) and np.array_equal(Xw[free].ravel(), start)
@@ -61,7 +67,7 @@ def test_residual_begin_and_scatter_equal_numpy(beads):
     ref = np.empty(10)
     res.evaluate(start, ref)
     assert np.array_equal(r, ref) and np.abs(r).max() > 0
-    res.begin(X, lprev, np.arange(1, 6), None, None, None, cur, start)
+    res.begin(X, lprev, np.arange(1, 6), None, None, cur, start)
     assert np.array_equal(start, X[free].ravel()) and np.array_equal(Xw, X)
     Y = X.copy()
     res.scatter_solution(PETSc.Vec().createWithArray(x1.copy(), comm=PETSc.COMM_SELF), Y, r)
@@ -69,11 +75,11 @@ def test_residual_begin_and_scatter_equal_numpy(beads):
     want[free] = x1.reshape(-1, 2)
     assert np.array_equal(Y, want) and np.array_equal(r, x1)
     with pytest.raises(ValueError, match="shapes"):
-        res.begin(X, lprev, np.arange(1, 6), None, x1, x2, cur[:-1], start)
+        res.begin(X, lprev, np.arange(1, 6), None, (x1, x2), cur[:-1], start)
     with pytest.raises(ValueError, match="2 entries per free bead"):
-        res.begin(X, lprev, np.arange(1, 6), None, x1[:-1], x2, cur, start)
+        res.begin(X, lprev, np.arange(1, 6), None, (x0[:-1], x1, x2), cur, start)
     with pytest.raises(ValueError, match="out of range"):
-        res.begin(X, lprev[:-1], np.arange(1, 6), None, x1, x2, cur, start)
+        res.begin(X, lprev[:-1], np.arange(1, 6), None, (x1, x2), cur, start)
 
 
 def test_residual_predict_takes_the_chord_step_only_if_it_helps():
@@ -98,7 +104,7 @@ def test_residual_predict_takes_the_chord_step_only_if_it_helps():
     res = eq._res
     cur, start = np.empty(N), np.empty(N)
     for chord, taken in ((eq._chord, True), (None, False)):
-        got = res.predict(net.X, lprev, eq.active, None, None, None, cur, start, chord,
+        got = res.predict(net.X, lprev, eq.active, None, None, cur, start, chord,
                           eq.snes, eq.x, eq._r0)
         assert got == taken
         r0, r1 = np.empty(N), np.empty(N)
@@ -113,5 +119,5 @@ def test_residual_predict_takes_the_chord_step_only_if_it_helps():
             assert np.array_equal(start, cur)
         assert np.array_equal(eq.x.getArray(), start)
     with pytest.raises(ValueError, match="x must have"):
-        res.predict(net.X, lprev, eq.active, None, None, None, cur, start, None, eq.snes,
+        res.predict(net.X, lprev, eq.active, None, None, cur, start, None, eq.snes,
                     PETSc.Vec().createSeq(N + 2, comm=PETSc.COMM_SELF), eq._r0)

@@ -400,26 +400,44 @@ def _pulled_clot(predictor):
     return net, law, eq
 
 
+def _sheared(predictor, extrapolate=True, steps=12):
+    """Newton iterations and positions of the pulled clot's interior over a slow, steady
+    shear of its boundary; the last tolerance over the stiffness."""
+    net, law, eq = _pulled_clot(predictor)
+    eq.extrapolate = extrapolate
+    its, X = [], []
+    bnd = net.kind == BOUNDARY
+    for k in range(steps):
+        lprev = law.lengths()
+        net.X[bnd, 0] += 2e-6 * net.X[bnd, 1]          # a slow shear
+        its.append(eq.solve(lprev, step=k))
+        assert eq.residual_norm <= eq.tolerance
+        X.append(net.X.copy())
+    return its, np.array(X), eq.tolerance / law.stiffness
+
+
 def test_chord_predictor_lands_within_tolerance_and_agrees_with_newton():
     # the chord step with the material stiffness brings the guess below SNES's tolerance,
     # so SNES accepts it with no Newton iteration; the equilibria agree with the ones
-    # Newton finds without the predictor to within the tolerance (over the stiffness)
-    runs = {}
-    for predictor in (True, False):
-        net, law, eq = _pulled_clot(predictor)
-        its, X = [], []
-        bnd = net.kind == BOUNDARY
-        for k in range(12):
-            lprev = law.lengths()
-            net.X[bnd, 0] += 2e-6 * net.X[bnd, 1]          # a slow shear
-            its.append(eq.solve(lprev, step=k))
-            assert eq.residual_norm <= eq.tolerance
-            X.append(net.X.copy())
-        runs[predictor] = (its, np.array(X), eq.tolerance / law.stiffness)
-    its_p, X_p, tol = runs[True]
-    its_n, X_n, _ = runs[False]
-    assert sum(its_n) >= 11 and sum(its_p) <= 2     # Newton every step / hardly ever
+    # Newton finds from the current positions (no predictor, no extrapolation) to within
+    # the tolerance (over the stiffness)
+    its_p, X_p, tol = _sheared(True)
+    its_n, X_n, _ = _sheared(False, extrapolate=False)
+    assert min(its_n) >= 1 and sum(its_p) <= 2     # Newton every step / hardly ever
     assert np.abs(X_p - X_n).max() <= 10 * tol
+
+
+def test_quadratic_extrapolation_lands_within_tolerance_where_linear_does_not(monkeypatch):
+    # without the predictor: from its third solve on, the quadratic extrapolation of the
+    # last three solutions is within SNES's tolerance on a steady shear (the interior
+    # lags the boundary viscoelastically, so it does not move linearly), the linear one
+    # of the last two needs a Newton iteration every step; the same equilibria
+    import clot_petsc.clot.equilibrium as E
+    its_q, X_q, tol = _sheared(False)
+    monkeypatch.setattr(E, "EXTRAPOLATE_FROM", 2)
+    its_l, X_l, _ = _sheared(False)
+    assert sum(its_q[3:]) == 0 and min(its_l) >= 1
+    assert np.abs(X_q - X_l).max() <= 10 * tol
 
 
 def test_stale_chord_is_refactorised_after_a_newton_iteration(monkeypatch):

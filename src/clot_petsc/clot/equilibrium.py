@@ -23,10 +23,17 @@ Design decisions
 * **Reuse.**  The SNES, Jacobian and vectors are built once and reused while the set of
   alive bonds and the kinds do not change (checked on each solve, O(m)); they are rebuilt
   after a topology change, with the same options prefix.
-* **First guess.**  Newton starts from the current positions plus the last step's motion
-  of the solution (linear extrapolation in time, O(dt^2) off instead of O(dt)); on the
-  thesis clot this makes nearly every step a one-iteration solve.  It is restarted after
-  a topology change and is part of :meth:`state` (restarts stay bit-for-bit).  The guess
+* **First guess.**  Newton starts from the current positions extrapolated in time from
+  the last ``EXTRAPOLATE_FROM`` = 3 solutions, quadratically (x + 2 (x_n - x_{n-1}) -
+  (x_{n-1} - x_{n-2}), O(dt^3) off instead of O(dt); linearly from two, after a
+  restart of the history).  The interior lags its boundary viscoelastically, so it does
+  not move linearly even when the boundary does: on a steady shear the linear guess
+  needed a Newton iteration every step, the quadratic one none (tested); on the thesis
+  clot the quadratic guess took the chord factorisations of 10,000 steps from 49 to 1
+  and the solves that needed Newton from 48 to 0 (ad hoc, 1 rank; the 1.6-3 ms
+  factorisations had cost ~14 us a step).  The history is restarted after a topology
+  change or a snap-through and is part of :meth:`state` (restarts stay bit-for-bit).
+  The guess
   then takes one chord step x0 - S^{-1} R(x0) (``predictor``), S the interior's
   material stiffness: each bond's kappa + eta/dt along its direction, which dominates
   dR/dx because eta/dt >> T/l.  S is factorised by SuperLU (below ``CHORD_MAX``
@@ -102,6 +109,9 @@ CHORD_MAX = MUMPS_FROM
 #: slower, ad hoc: 0.58 against 0.36 ms a step): the predictor is switched off until the topology changes.
 CHORD_REFRESH_MIN = 50
 CHORD_TRIAL = 5
+#: The first guess extrapolates the last this many solutions in time (quadratically;
+#: see the module docstring, "First guess")
+EXTRAPOLATE_FROM = 3
 #: Drag coefficients (zeta / dt relative to kappa + eta/dt) tried in turn when no static
 #: equilibrium is found (a snap-through: see the module docstring).
 SNAP_THROUGH_DRAG = (1e-4, 1e-3, 1e-2, 1e-1, 1.0)
@@ -158,7 +168,8 @@ class Equilibrium:
         self._age, self._jac_at = 0, None
         #: start Newton from the linear extrapolation of the last two solutions
         self.extrapolate = True
-        self._xprev = None   # (free beads, their solution before last, last solution)
+        #: (free beads, their last solutions, oldest first: up to EXTRAPOLATE_FROM)
+        self._xprev = None
         #: zeta/dt of the overdamped step of a snap-through (0: the static problem)
         self._drag = 0.0
         self._x0 = None
@@ -250,9 +261,9 @@ class Equilibrium:
         self.r = self.x.duplicate()
         self._r0 = self.x.duplicate()   # the start's residual, when the predictor has it
         # per-solve work arrays: the current positions and the start of the unknowns, and
-        # three for the solutions (the first guess keeps the last two)
+        # one more than the first guess keeps for the solutions
         self._cur, self._start = np.empty(self.N), np.empty(self.N)
-        self._sols = [np.empty(self.N) for _ in range(3)]
+        self._sols = [np.empty(self.N) for _ in range(EXTRAPOLATE_FROM + 1)]
         snes = PETSc.SNES().create(comm=comm)
         snes.setOptionsPrefix(self.prefix)
         snes.setType(PETSc.SNES.Type.NEWTONLS)
@@ -323,7 +334,8 @@ class Equilibrium:
         assembled and how often it has been used."""
         st = {"ldlt": int(self.ldlt)} if self.ldlt else {}
         if self._xprev is not None:
-            st["xprev_free"], st["xprev_1"], st["xprev_2"] = self._xprev
+            st["xprev_free"] = self._xprev[0]
+            st["xprev_past"] = np.array(self._xprev[1])
         if self._chord_failed:
             st["chord_off"] = 1
         if self._chord is not None:
@@ -343,8 +355,10 @@ class Equilibrium:
         """Rebuild the solver for the current network and reassemble the saved Jacobian."""
         self.ldlt = bool(st.get("ldlt", 0))
         if "xprev_free" in st:
-            self._xprev = (np.array(st["xprev_free"], dtype=np.int64),
-                           np.array(st["xprev_1"]), np.array(st["xprev_2"]))
+            past = (tuple(np.array(p) for p in np.atleast_2d(st["xprev_past"]))
+                    if "xprev_past" in st   # (checkpoints of session 5 and before: two)
+                    else (np.array(st["xprev_1"]), np.array(st["xprev_2"])))
+            self._xprev = (np.array(st["xprev_free"], dtype=np.int64), past)
         if "jac_X" in st:
             self._build()
             if self.N:
@@ -458,8 +472,7 @@ class Equilibrium:
             # slack or nearly straight chains); SNES gets the residual at its start
             # (it skips evaluating it) and the start in self.x
             self._res.predict(net.X, lprev, self.active, self.law.scale,
-                              self._xprev[1] if extrapolate else None,
-                              self._xprev[2] if extrapolate else None, cur, start, chord,
+                              self._xprev[1] if extrapolate else None, cur, start, chord,
                               self.snes, self.x, self._r0)
             self._run_snes(start, preset=True)
             reason = self.snes.getConvergedReason()
@@ -498,15 +511,15 @@ class Equilibrium:
                 self._chord, self._chord_failed = None, True   # no use for this clot
             elif self._chord_age >= CHORD_REFRESH_MIN:
                 self._chord = None   # too stale to reach the tolerance: a new one next time
-        # (free beads, the solution before last, the last solution); after a snap-through
-        # the motion is no smooth continuation: extrapolate again from the next solutions
-        last = self._xprev
-        # the solution into the one of the three buffers the last two do not hold
-        sol = next(b for b in self._sols if last is None or (b is not last[1]
-                                                             and b is not last[2]))
+        # (free beads, their last solutions); after a snap-through the motion is no
+        # smooth continuation: extrapolate again from the next solutions
+        past = self._xprev[1] if self._same_free() and self.snap_through is None else ()
+        past = past[len(past) + 1 - EXTRAPOLATE_FROM:] if len(past) >= EXTRAPOLATE_FROM \
+            else past   # (the newest EXTRAPOLATE_FROM - 1)
+        # the solution into one of the work buffers the kept solutions do not hold
+        sol = next(b for b in self._sols if all(b is not p for p in past))
         self._res.scatter_solution(self.x, net.X, sol)   # sol = x, X[free] = x
-        self._xprev = ((self.free, last[2], sol) if self._same_free()
-                       and self.snap_through is None else (self.free, sol, sol))
+        self._xprev = (self.free, past + (sol,))
         return self.iterations
 
     def _chord_solver(self):
