@@ -498,16 +498,17 @@ cdef class InteriorResidual:
 
     def predict(self, const double[:, ::1] X, const double[::1] lprev,
                 const int64_t[::1] active, scale, past, double[::1] cur,
-                double[::1] start, chord, SNES snes, Vec x, Vec f):
+                double[::1] start, chord, SNES snes, Vec x, Vec f, double atol=-1.0):
         """Everything the equilibrium does before SNES, in one call.
 
         :meth:`begin` (data, cur, the extrapolated start); then, with a ``chord``
         factorisation (clot_petsc._condense.CondensedForce of the material stiffness
-        S), the chord step xc = start - S^{-1} R(start), taken if it does not raise the
-        residual's 2-norm; ``start`` receives the start chosen, SNES's vector ``x`` too,
-        and its residual there goes to ``snes`` as the function value at its next
-        solve's start (``f``, SNESSetInitialFunction: SNES skips that evaluation).
-        Without ``chord``: start into x, and SNES evaluates as usual.
+        S), unless ||R(start)||_2 < ``atol`` already (SNES's own test at its start: it
+        would accept that start), the chord step xc = start - S^{-1} R(start), taken if
+        it does not raise the residual's 2-norm; ``start`` receives the start chosen,
+        SNES's vector ``x`` too, and its residual there goes to ``snes`` as the function
+        value at its next solve's start (``f``, SNESSetInitialFunction: SNES skips that
+        evaluation).  Without ``chord``: start into x, and SNES evaluates as usual.
 
         Returns
         -------
@@ -533,18 +534,21 @@ cdef class InteriorResidual:
                 self._rw_arr, self._xc_arr = np.empty(n2), np.empty(n2)
                 self.rw, self.xc = self._rw_arr, self._xc_arr
             r_norm = self._begin(X, lprev, active, scale, past, cur, start, self._rw_arr)
-            for q in range(n2):
-                self.xc[q] = start[q]
-            chord.subtract_solve(self._rw_arr, self._xc_arr)
             check(VecGetLocalSize(f.vec, &m))
             if m != n2:
                 raise ValueError("InteriorResidual.predict: f must have 2 entries per free "
                                  "bead")
             check(VecGetArray(f.vec, &pf))
-            if n2:
-                bad = self._eval_ptr(&self.xc[0], pf)
-            c_norm = _norm2p(pf, n2)
-            taken = bad < 0 and c_norm <= r_norm
+            if r_norm < atol:          # (converged already: no chord step)
+                c_norm = r_norm
+            else:
+                for q in range(n2):
+                    self.xc[q] = start[q]
+                chord.subtract_solve(self._rw_arr, self._xc_arr)
+                if n2:
+                    bad = self._eval_ptr(&self.xc[0], pf)
+                c_norm = _norm2p(pf, n2)
+                taken = bad < 0 and c_norm <= r_norm
             if taken:
                 for q in range(n2):
                     start[q] = self.xc[q]

@@ -83,6 +83,7 @@ def test_residual_begin_and_scatter_equal_numpy(beads):
 
 
 def test_residual_predict_takes_the_chord_step_only_if_it_helps():
+    # (and only where the start is not converged already)
     # InteriorResidual.predict against the same steps in numpy: the chord step
     # xc = start - S^{-1} R(start) (S the material stiffness, factorised as the
     # equilibrium does), taken when |R(xc)| <= |R(start)|; SNES's x and its initial
@@ -118,6 +119,13 @@ def test_residual_predict_takes_the_chord_step_only_if_it_helps():
         else:
             assert np.array_equal(start, cur)
         assert np.array_equal(eq.x.getArray(), start)
+    # a start that passes SNES's test already (||R|| < atol): no chord step, and SNES
+    # gets R there
+    r0 = np.empty(N)
+    assert not res.predict(net.X, lprev, eq.active, None, None, cur, start, eq._chord,
+                           eq.snes, eq.x, eq._r0, 1e300)
+    res.evaluate(cur, r0)
+    assert np.array_equal(start, cur) and np.array_equal(eq._r0.getArray(), r0)
     with pytest.raises(ValueError, match="x must have"):
         res.predict(net.X, lprev, eq.active, None, None, cur, start, None, eq.snes,
                     PETSc.Vec().createSeq(N + 2, comm=PETSc.COMM_SELF), eq._r0)

@@ -467,13 +467,14 @@ class Equilibrium:
         chord = None if not self.predictor else (
             self._chord if self._chord is not None else self._chord_solver())
         try:
-            # ... then one chord step with the material stiffness (module docstring), taken
+            # ... then, unless that start passes SNES's own test already (||R|| < atol),
+            # one chord step with the material stiffness (module docstring), taken
             # unless it makes the residual larger (a material stiffness far from dR/dx:
             # slack or nearly straight chains); SNES gets the residual at its start
             # (it skips evaluating it) and the start in self.x
             self._res.predict(net.X, lprev, self.active, self.law.scale,
                               self._xprev[1] if extrapolate else None, cur, start, chord,
-                              self.snes, self.x, self._r0)
+                              self.snes, self.x, self._r0, self.atol)
             self._run_snes(start, preset=True)
             reason = self.snes.getConvergedReason()
             if reason < 0 and self.lag > 1:
