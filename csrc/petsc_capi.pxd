@@ -23,7 +23,7 @@ cdef extern from "petsc.h" nogil:
     PetscErrorCode VecRestoreArrayRead(PetscVec, const PetscScalar**)
     PetscErrorCode VecGetLocalSize(PetscVec, PetscInt*)
     PetscErrorCode VecSet(PetscVec, PetscScalar)
-    ctypedef PetscErrorCode (*SNESFunction)(PetscSNES, PetscVec, PetscVec, void*)
+    ctypedef PetscErrorCode (*SNESFunction)(PetscSNES, PetscVec, PetscVec, void*) noexcept
     PetscErrorCode SNESSetFunction(PetscSNES, PetscVec, SNESFunction, void*)
     PetscErrorCode SNESSetInitialFunction(PetscSNES, PetscVec)
     ctypedef enum SNESConvergedReason:
