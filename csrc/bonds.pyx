@@ -393,8 +393,7 @@ cdef class InteriorResidual:
     cdef double[::1] lprev
     cdef double[::1] scale
     cdef double[::1] x0
-    cdef double[::1] rw, xc       # predict's work arrays: R(start), the chord point
-    cdef object _rw_arr, _xc_arr  # (the same, as numpy arrays)
+    cdef object _rw_arr, _xc_arr  # predict's work arrays: R(start), the chord point
     cdef bint scaled
     cdef bint tension_only
     cdef double kappa, eta_dt, drag
@@ -522,17 +521,18 @@ cdef class InteriorResidual:
         cdef double r_norm, c_norm
         cdef bint taken = False
         cdef Py_ssize_t bad = -1
+        cdef double[::1] rw, xc
         check(VecGetLocalSize(x.vec, &m))
         if m != n2:
             raise ValueError("InteriorResidual.predict: x must have 2 entries per free bead")
         if chord is None:
             self._begin(X, lprev, active, scale, past, cur, start, None)
         else:
-            if self.rw is None or self.rw.shape[0] != n2:
-                # (numpy arrays, and memoryviews of them: the chord's solve is a Python
-                # call, which would otherwise wrap the memoryviews in new objects)
+            if self._rw_arr is None or len(self._rw_arr) != n2:
+                # (numpy arrays: the chord's solve is a Python call, which would wrap
+                # memoryviews in new objects)
                 self._rw_arr, self._xc_arr = np.empty(n2), np.empty(n2)
-                self.rw, self.xc = self._rw_arr, self._xc_arr
+            rw, xc = self._rw_arr, self._xc_arr
             r_norm = self._begin(X, lprev, active, scale, past, cur, start, self._rw_arr)
             check(VecGetLocalSize(f.vec, &m))
             if m != n2:
@@ -543,18 +543,18 @@ cdef class InteriorResidual:
                 c_norm = r_norm
             else:
                 for q in range(n2):
-                    self.xc[q] = start[q]
+                    xc[q] = start[q]
                 chord.subtract_solve(self._rw_arr, self._xc_arr)
                 if n2:
-                    bad = self._eval_ptr(&self.xc[0], pf)
+                    bad = self._eval_ptr(&xc[0], pf)
                 c_norm = _norm2p(pf, n2)
                 taken = bad < 0 and c_norm <= r_norm
             if taken:
                 for q in range(n2):
-                    start[q] = self.xc[q]
+                    start[q] = xc[q]
             else:
                 for q in range(n2):     # (R(start), from begin)
-                    pf[q] = self.rw[q]
+                    pf[q] = rw[q]
             check(VecRestoreArray(f.vec, &pf))
             check(SNESSetInitialFunction(snes.snes, f.vec))
         check(VecGetArray(x.vec, &px))

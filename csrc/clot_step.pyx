@@ -1,6 +1,7 @@
 # cython: language_level=3
-"""The clot's per-step array passes between its solvers (clot_petsc.clot.model and
-clot_petsc.clot.equilibrium), each in one C loop.
+"""The clot's per-step array passes between its solvers (clot_petsc.clot.model), each
+in one C loop: the boundary beads' move and the gather of their positions (the
+equilibrium's own passes live with its residual, csrc/bonds.pyx).
 
 Why Cython: each of these is a handful of numpy expressions on a few hundred beads --
 gathers, scatters, an update, a bounds test -- whose call overheads (a few microseconds

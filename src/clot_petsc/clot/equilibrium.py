@@ -44,11 +44,13 @@ Design decisions
   ``CHORD_TRIAL`` solves.  The step is taken only if it does not raise the residual's
   2-norm (S can be far from dR/dx: nearly singular across a nearly straight chain), and
   the residual where SNES starts is handed to it (``SNESSetInitialFunction``: no second
-  evaluation).  Measured on the thesis clot (1,500 steps, ad hoc): the residual at the
-  extrapolated guess is 2.7e-5 (median), after the chord step 5e-9, below the tolerance
-  2.0e-8, so SNES finds its start converged (its convergence test only; no Jacobian,
-  linear solve or line search) where it took a Newton iteration before: on 9,952 of the
-  10,000 steps of docs/benchmarks/fullrun.md.  SNES still decides: a start above the
+  evaluation); the chord step is skipped where the extrapolated start passes SNES's
+  test already.  Measured on the thesis clot (1,500 steps, ad hoc, with session 5's
+  linear guess): the residual at the extrapolated guess was 2.7e-5 (median), after the
+  chord step 5e-9, below the tolerance 2.0e-8, so SNES finds its start converged (its
+  convergence test only; no Jacobian, linear solve or line search) where it took a
+  Newton iteration before: on all 10,000 steps of docs/benchmarks/fullrun.md (9,952
+  with the linear guess).  SNES still decides: a start above the
   tolerance gets its Newton iterations as before, and a failed solve restarts from the
   positions, not from the predicted guess.  The factorisation's positions (and lysis
   scale) are part of :meth:`state`.
@@ -166,7 +168,7 @@ class Equilibrium:
         # tension-only bonds switch on and off: their Jacobian is not smooth enough to reuse
         self.lag = 1 if law.tension_only else int(lag)
         self._age, self._jac_at = 0, None
-        #: start Newton from the linear extrapolation of the last two solutions
+        #: start Newton from the extrapolation in time of the last solutions
         self.extrapolate = True
         #: (free beads, their last solutions, oldest first: up to EXTRAPOLATE_FROM)
         self._xprev = None
@@ -458,10 +460,8 @@ class Equilibrium:
         self._lprev_full = lprev      # (for a rebuild within this solve: _run_snes)
         # In one C call (InteriorResidual.predict): lprev[active] and scale[active] into
         # the residual (_lprev views them); Xw = X (the residual holds _Xw); cur =
-        # X[free]; the first guess start: the interior moves smoothly, so adding the
-        # last step's motion of the solution is an O(dt^2) guess where the current
-        # position is O(dt) (measured on the thesis clot: it turns two-iteration solves
-        # into one-iteration solves) ...
+        # X[free]; the first guess start, extrapolated from the last solutions
+        # (module docstring, "First guess") ...
         cur, start = self._cur, self._start      # (work arrays of this topology)
         extrapolate = self.extrapolate and self._same_free()
         chord = None if not self.predictor else (
@@ -515,8 +515,7 @@ class Equilibrium:
         # (free beads, their last solutions); after a snap-through the motion is no
         # smooth continuation: extrapolate again from the next solutions
         past = self._xprev[1] if self._same_free() and self.snap_through is None else ()
-        past = past[len(past) + 1 - EXTRAPOLATE_FROM:] if len(past) >= EXTRAPOLATE_FROM \
-            else past   # (the newest EXTRAPOLATE_FROM - 1)
+        past = past[-(EXTRAPOLATE_FROM - 1):]   # (the newest, to keep with this one)
         # the solution into one of the work buffers the kept solutions do not hold
         sol = next(b for b in self._sols if all(b is not p for p in past))
         self._res.scatter_solution(self.x, net.X, sol)   # sol = x, X[free] = x
