@@ -29,7 +29,8 @@ from petsc_capi cimport (PetscErrorCode, PetscInt, PETSC_ERR_ARG_SIZ, PETSC_ERR_
                          SNESConvergedReason, SNESGetConvergedReason,
                          SNESGetFunctionNorm, SNESGetIterationNumber,
                          SNESSetFunction, SNESSetInitialFunction, VecGetArray, VecGetArrayRead,
-                         VecGetLocalSize, VecRestoreArray, VecRestoreArrayRead, check)
+                         VecGetLocalSize, VecNorm, VecRestoreArray, VecRestoreArrayRead,
+                         NORM_2, check)
 
 
 cdef Py_ssize_t _check(const double[:, ::1] X, const int64_t[:, ::1] bonds,
@@ -234,6 +235,68 @@ def snap_bonds(const double[:, ::1] X, const int64_t[:, ::1] bonds, const double
     return c
 
 
+def snap_spring_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
+                       const double[::1] L0, uint8_t[::1] alive, double ratio,
+                       int64_t[::1] snapped, double kappa, bint tension_only,
+                       double[:, ::1] F, double[::1] lengths,
+                       const double[::1] scale=None):
+    """:func:`snap_bonds`, then :func:`spring_forces` at the same positions, in one pass.
+
+    The end of a step tests every bond for snapping at the new positions, and the next
+    step starts with the spring forces and lengths at those same positions: one pass
+    over the bonds serves both (a pass of the thesis clot's 921 bonds cost ~8 us inside
+    the time step).  ``snapped``, the count returned, ``lengths`` and ``F`` are exactly
+    those of the two calls in turn -- the bonds that snap contribute no force, the sums
+    run in the same order -- except where an alive bond that did not snap has zero
+    length: ``F`` is then not complete, and the second number returned is that bond
+    (-1 otherwise), for the caller to report as :func:`spring_forces` does.
+
+    Returns
+    -------
+    (int, int)
+        Bonds snapped (their indices are the first entries of ``snapped``); the first
+        alive bond of zero length, or -1.
+    """
+    cdef Py_ssize_t m = _check(X, bonds, L0, alive.shape[0]), k, i, j, c = 0
+    cdef Py_ssize_t bad = -1
+    cdef double rx, ry, l, t
+    cdef bint scaled = scale is not None
+    if snapped.shape[0] < m or lengths.shape[0] != m:
+        raise ValueError("snap_spring_forces: snapped and lengths must hold one entry "
+                         "per bond")
+    if F.shape[0] != X.shape[0] or F.shape[1] != 2:
+        raise ValueError("snap_spring_forces: F must be (n, 2)")
+    if scaled and scale.shape[0] != m:
+        raise ValueError("snap_spring_forces: scale must be (m,)")
+    with nogil:
+        F[:, :] = 0.0
+        for k in range(m):
+            l = _bond_vector(X, bonds, k, &rx, &ry)
+            lengths[k] = l
+            if not alive[k]:
+                continue
+            if l / L0[k] >= ratio:          # (snap_bonds's test)
+                alive[k] = 0
+                snapped[c] = k
+                c += 1
+                continue
+            if bad >= 0:
+                continue
+            if l == 0.0:
+                bad = k
+                continue
+            # (spring_forces's sums, in its order)
+            t = _bracket(l, L0[k], l, kappa, 0.0, tension_only) * (scale[k] if scaled
+                                                                    else 1.0)
+            t = t / l
+            i, j = bonds[k, 0], bonds[k, 1]
+            F[i, 0] += t * rx
+            F[i, 1] += t * ry
+            F[j, 0] -= t * rx
+            F[j, 1] -= t * ry
+    return c, bad
+
+
 def triangle_area_sum(const double[:, ::1] X, const int64_t[:, ::1] tri):
     """Sum of the signed areas of the triangles ``tri`` (k, 3) at positions X.
 
@@ -399,6 +462,10 @@ cdef class InteriorResidual:
     cdef double kappa, eta_dt, drag
     #: the bond whose zero length made the last SNES evaluation fail, or -1
     cdef readonly Py_ssize_t failed_bond
+    #: whether the last :meth:`predict` (with ``skip``) found its start passing SNES's
+    #: test, and SNES's 2-norm of the residual there (-1 when it did not)
+    cdef readonly bint start_passed
+    cdef readonly double start_norm
 
     def __init__(self, double[:, ::1] Xw, free, bonds, L0, double kappa, double eta,
                  double dt, bint tension_only):
@@ -497,7 +564,8 @@ cdef class InteriorResidual:
 
     def predict(self, const double[:, ::1] X, const double[::1] lprev,
                 const int64_t[::1] active, scale, past, double[::1] cur,
-                double[::1] start, chord, SNES snes, Vec x, Vec f, double atol=-1.0):
+                double[::1] start, chord, SNES snes, Vec x, Vec f, double atol=-1.0,
+                bint skip=False):
         """Everything the equilibrium does before SNES, in one call.
 
         :meth:`begin` (data, cur, the extrapolated start); then, with a ``chord``
@@ -508,6 +576,13 @@ cdef class InteriorResidual:
         SNES's vector ``x`` too, and its residual there goes to ``snes`` as the function
         value at its next solve's start (``f``, SNESSetInitialFunction: SNES skips that
         evaluation).  Without ``chord``: start into x, and SNES evaluates as usual.
+
+        ``skip`` (with a ``chord``): SNES's own test at its start -- the 2-norm of f by
+        ``VecNorm``, as SNES computes it, below ``atol`` (SNESConvergedDefault's
+        CONVERGED_FNORM_ABS at iteration 0) -- is made here; where it passes,
+        ``start_passed`` is set, ``start_norm`` holds that norm and SNES is left
+        untouched (no initial function set), so that the caller need not call
+        SNESSolve, which would stop at once.
 
         Returns
         -------
@@ -522,6 +597,7 @@ cdef class InteriorResidual:
         cdef bint taken = False
         cdef Py_ssize_t bad = -1
         cdef double[::1] rw, xc
+        self.start_passed, self.start_norm = False, -1.0
         check(VecGetLocalSize(x.vec, &m))
         if m != n2:
             raise ValueError("InteriorResidual.predict: x must have 2 entries per free bead")
@@ -556,7 +632,12 @@ cdef class InteriorResidual:
                 for q in range(n2):     # (R(start), from begin)
                     pf[q] = rw[q]
             check(VecRestoreArray(f.vec, &pf))
-            check(SNESSetInitialFunction(snes.snes, f.vec))
+            if skip:
+                check(VecNorm(f.vec, NORM_2, &c_norm))
+                self.start_passed = c_norm < atol    # (False for a NaN norm)
+                self.start_norm = c_norm if self.start_passed else -1.0
+            if not self.start_passed:
+                check(SNESSetInitialFunction(snes.snes, f.vec))
         check(VecGetArray(x.vec, &px))
         for q in range(n2):
             px[q] = start[q]

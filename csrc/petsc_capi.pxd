@@ -23,6 +23,9 @@ cdef extern from "petsc.h" nogil:
     PetscErrorCode VecRestoreArrayRead(PetscVec, const PetscScalar**)
     PetscErrorCode VecGetLocalSize(PetscVec, PetscInt*)
     PetscErrorCode VecSet(PetscVec, PetscScalar)
+    ctypedef enum NormType:
+        NORM_2
+    PetscErrorCode VecNorm(PetscVec, NormType, double*)
     ctypedef PetscErrorCode (*SNESFunction)(PetscSNES, PetscVec, PetscVec, void*) noexcept
     PetscErrorCode SNESSetFunction(PetscSNES, PetscVec, SNESFunction, void*)
     PetscErrorCode SNESSetInitialFunction(PetscSNES, PetscVec)

@@ -234,3 +234,40 @@ def test_spring_forces_equal_forces_with_dashpots_at_rest(tension_only, scaled):
     net.X[net.bonds[5, 1]] = net.X[net.bonds[5, 0]]       # an alive bond of zero length
     with pytest.raises(ValueError, match="zero length"):
         law.spring_forces()
+
+
+@pytest.mark.parametrize("tension_only,scaled", [(False, False), (True, False), (False, True)])
+def test_snap_with_forces_equals_snap_then_spring_forces(tension_only, scaled):
+    # the end of a step's one pass: the bonds snapped, then the next step's spring
+    # forces and lengths at the same positions, bit for bit as the two calls in turn
+    def make():
+        net = semi_ellipse(0.0, 0.3, 0.2, n_boundary=20, n_interior=15, seed=3)
+        rng = np.random.default_rng(5)
+        net.X[...] += 0.01 * rng.standard_normal(net.X.shape)
+        net.alive[3] = False
+        law = BondLaw(net, kappa=1.3, eta=0.2, dt=1e-2, tension_only=tension_only,
+                      snap_ratio=1.05)                     # some bonds are beyond it
+        if scaled:
+            law.scale = np.random.default_rng(6).uniform(0.5, 1.0, net.n_bonds)
+        return net, law
+    net, law = make()
+    ref_snapped = law.snap()
+    F_ref, l_ref = law.spring_forces()
+    net2, law2 = make()
+    out = (np.full((net2.n_beads, 2), np.nan), np.full(net2.n_bonds, np.nan))
+    snapped, complete = law2.snap(forces_out=out)
+    assert 0 < len(ref_snapped) < net.n_bonds // 2
+    assert complete and np.array_equal(snapped, ref_snapped)
+    assert np.array_equal(net2.alive, net.alive)
+    assert np.array_equal(out[0], F_ref) and np.array_equal(out[1], l_ref)
+    # an alive bond of zero length: the snap test as before, the forces not complete
+    net3, law3 = make()
+    b = next(k for k in range(net3.n_bonds) if net3.alive[k] and k not in ref_snapped
+             and not np.isin(net3.bonds[k], net3.bonds[ref_snapped]).any())
+    net3.X[net3.bonds[b, 1]] = net3.X[net3.bonds[b, 0]]
+    net4, law4 = make()
+    net4.X[...] = net3.X
+    snapped, complete = law3.snap(forces_out=out)
+    assert not complete and np.array_equal(snapped, law4.snap())
+    with pytest.raises(ValueError, match=f"bond {b} has zero length"):
+        law3.spring_forces()

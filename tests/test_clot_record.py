@@ -51,3 +51,26 @@ def test_record_matches_direct_recomputation():
         snapped_steps += h["bonds_alive"] < bonds_before
     assert snapped_steps >= 2          # the cache was rebuilt after snaps, and checked
     assert clot.history[-1]["bonds_alive"] < clot.net.n_bonds
+
+
+def test_forces_from_the_snap_test_change_nothing(monkeypatch):
+    # the next step's spring forces made by the snap test's pass (ClotModel._topology)
+    # give the run, bit for bit, that the forces computed at each step's start give
+    from clot_petsc.clot.bonds import BondLaw
+    from clot_petsc.simulation import Simulation
+    over = ["clot.snap_ratio=1.00003", "clot.stiffness_factor=1", "clot.n_boundary=40"]
+
+    def run():
+        sim = Simulation(sc.resolve("clot_quick", over))
+        for _ in range(20):
+            sim.step()
+        return sim.clot, sim.stepper.u.getArray().copy()
+    fused, u_fused = run()
+    snap = BondLaw.snap
+    monkeypatch.setattr(BondLaw, "snap", lambda self, X=None, forces_out=None: (
+        snap(self, X) if forces_out is None else (snap(self, X), False)))
+    plain, u_plain = run()
+    assert fused._next_forces is not None and plain._next_forces is None
+    assert fused.history[-1]["bonds_alive"] < fused.net.n_bonds      # bonds snapped
+    assert np.array_equal(fused.net.X, plain.net.X) and np.array_equal(u_fused, u_plain)
+    assert fused.history == plain.history and fused.events == plain.events

@@ -471,3 +471,40 @@ def test_chord_that_never_helps_is_switched_off_until_the_topology_changes(monke
     net.alive[np.flatnonzero(net.alive)[0]] = False      # a bond snaps: a new topology
     eq.solve(law.lengths())
     assert not eq._chord_failed and eq._chord is not None
+
+
+def _shear_with(options_set, steps=12):
+    """_sheared(True) with SNES options set (or none): the equilibrium's record of each
+    solve, whether SNES was called, and the positions."""
+    net, law, eq = _pulled_clot(True)
+    calls = []
+    run = eq._run_snes
+    eq._run_snes = lambda *a, **k: (calls.append(1), run(*a, **k))[1]
+    bnd = net.kind == BOUNDARY
+    rec = []
+    for k in range(steps):
+        lprev = law.lengths()
+        net.X[bnd, 0] += 2e-6 * net.X[bnd, 1]
+        n_calls = len(calls)
+        its = eq.solve(lprev, step=k)
+        rec.append((its, eq.reason, eq.residual_norm, len(calls) > n_calls))
+    return rec, net.X.copy(), eq
+
+
+def test_start_that_passes_snes_test_skips_snes_with_the_same_outcome(options):
+    # where the predicted start passes SNES's own test (||R|| < atol), SNES would stop
+    # at once: the equilibrium makes that test itself and does not call SNES; the
+    # record (iterations, reason, the residual's norm) and the positions are those of
+    # the run where SNES is called every step (a user SNES option -- here a tolerance
+    # equal to the default -- sends every solve through SNES)
+    fast, X_fast, eq = _shear_with(None)
+    assert eq._may_skip
+    skipped = [r for r in fast if not r[3]]
+    assert len(skipped) >= 6
+    assert all(r[0] == 0 and r[1] == "CONVERGED_FNORM_ABS" and r[2] < eq.atol
+               for r in skipped)
+    options("clot_snes_max_it", 50)          # the default: only its presence matters
+    slow, X_slow, eq2 = _shear_with(True)
+    assert not eq2._may_skip and all(r[3] for r in slow)
+    assert [r[:3] for r in fast] == [r[:3] for r in slow]
+    assert np.array_equal(X_fast, X_slow)

@@ -1,4 +1,5 @@
-"""Spreading and interpolation on 2 ranks agree with 1 rank (child job under mpiexec)."""
+"""Spreading, interpolation and the implicit coupling's marker sums on 2 ranks agree with
+1 rank (child jobs under mpiexec)."""
 import os
 import shutil
 import subprocess
@@ -9,12 +10,12 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-@pytest.mark.mpi
-def test_transfer_two_ranks_match_one_rank():
+def _check_on_two_ranks(script):
+    """Run tests/mpi/SCRIPT on 2 ranks; fail with its output unless it says OK."""
     if shutil.which("mpiexec") is None:
         pytest.skip("no mpiexec on PATH")
     cmd = [os.path.join("run", "mpiexec"), "-n", "2", sys.executable,
-           os.path.join("tests", "mpi", "ib_transfer_check.py")]
+           os.path.join("tests", "mpi", script)]
     # An explicit env: with env=None the child inherits the C environment, where this
     # process's own MPI_Init (petsc4py imported by other tests) has put singleton
     # OMPI_/PMIX_ variables that make the child mpiexec fail silently; os.environ is the
@@ -24,6 +25,16 @@ def test_transfer_two_ranks_match_one_rank():
         res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
                              timeout=120)
     except subprocess.TimeoutExpired as exc:
-        pytest.fail(f"ib_transfer_check.py hung (a rank stuck in a collective?): {exc}")
+        pytest.fail(f"{script} hung (a rank stuck in a collective?): {exc}")
     assert res.returncode == 0, f"stdout:\n{res.stdout}\nstderr:\n{res.stderr}"
-    assert "ib_transfer_check: OK" in res.stdout
+    assert f"{script[:-3]}: OK" in res.stdout
+
+
+@pytest.mark.mpi
+def test_transfer_two_ranks_match_one_rank():
+    _check_on_two_ranks("ib_transfer_check.py")
+
+
+@pytest.mark.mpi
+def test_implicit_marker_sums_broadcast_or_summed_as_on_one_rank():
+    _check_on_two_ranks("marker_sum_check.py")

@@ -145,17 +145,31 @@ class BondLaw:
                              self.tension_only, K, self.scale)
         return K
 
-    def snap(self, X=None):
+    def snap(self, X=None, forces_out=None):
         """Kill, for good, every alive bond with l / L0 >= snap_ratio.
+
+        ``forces_out``: arrays (n, 2) and (m,) that receive, from the same pass over the
+        bonds, :meth:`spring_forces` at these positions after the snap (the next
+        step's first need).
 
         Returns
         -------
         (k,) int
             Indices of the bonds that snapped in this call (in increasing order).
+        bool, only with ``forces_out``
+            Whether the forces are complete (False where an alive bond has zero length:
+            :meth:`spring_forces` reports it).
         """
         net = self.network
         if self._snapped is None or self._snapped.shape[0] != net.n_bonds:
             self._snapped = np.empty(net.n_bonds, dtype=np.int64)   # (kept: every step)
-        k = _bonds.snap_bonds(self._X(X), net.bonds, net.L0, net.alive.view(np.uint8),
-                              self.snap_ratio, self._snapped)
-        return self._snapped[:k].copy() if k else _NONE
+        if forces_out is None:
+            k = _bonds.snap_bonds(self._X(X), net.bonds, net.L0, net.alive.view(np.uint8),
+                                  self.snap_ratio, self._snapped)
+        else:
+            k, bad = _bonds.snap_spring_forces(
+                self._X(X), net.bonds, net.L0, net.alive.view(np.uint8), self.snap_ratio,
+                self._snapped, self.kappa, self.tension_only, forces_out[0], forces_out[1],
+                self.scale)
+        snapped = self._snapped[:k].copy() if k else _NONE
+        return snapped if forces_out is None else (snapped, bad < 0)

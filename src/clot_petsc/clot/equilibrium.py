@@ -50,9 +50,13 @@ Design decisions
   chord step 5e-9, below the tolerance 2.0e-8, so SNES finds its start converged (its
   convergence test only; no Jacobian, linear solve or line search) where it took a
   Newton iteration before: on all 10,000 steps of docs/benchmarks/fullrun.md (9,952
-  with the linear guess).  SNES still decides: a start above the
-  tolerance gets its Newton iterations as before, and a failed solve restarts from the
-  positions, not from the predicted guess.  The factorisation's positions (and lysis
+  with the linear guess).  SNES's test decides: at a start below the tolerance SNES
+  would stop at once (CONVERGED_FNORM_ABS, 0 iterations), so ``predict`` makes that
+  test itself (the norm by ``VecNorm``, as SNES does) and SNESSolve is not called,
+  unless the user set SNES options under the prefix (a monitor, a forced iteration,
+  another type: then every solve goes through SNES); a start above the tolerance gets
+  its Newton iterations as before, and a failed solve restarts from the positions,
+  not from the predicted guess.  The factorisation's positions (and lysis
   scale) are part of :meth:`state`.
 * **Isolated interior beads** (INTERIOR kind but no alive bond) are not unknowns: nothing
   acts on them, they would only add zero rows.  They stay where they are (the topology
@@ -120,6 +124,7 @@ SNAP_THROUGH_DRAG = (1e-4, 1e-3, 1e-2, 1e-1, 1.0)
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items()
             if not k.startswith("_") and isinstance(v, int)}
+_FNORM_ABS = PETSc.SNES.ConvergedReason.CONVERGED_FNORM_ABS
 
 # Block (row bead, column bead, sign) of one bond (i, j): dF_i/dX_i = -K, dF_i/dX_j = K,
 # dF_j/dX_j = -K, dF_j/dX_i = K.
@@ -192,6 +197,7 @@ class Equilibrium:
         self._reason = PETSc.SNES.ConvergedReason.CONVERGED_ITS
         self.atol = self.rtol = self.tolerance = 0.0
         self._key = None
+        self._may_skip = False
         #: take one chord step (the material stiffness) before SNES; see "First guess"
         self.predictor = True
         self._chord = self._chord_X = None   # its factorisation, where it was made
@@ -327,6 +333,15 @@ class Equilibrium:
         snes.setFromOptions()
         self.rtol, self.atol = snes.getTolerances()[:2]
         self.snes = snes
+        #: whether a start that passes SNES's test (||R|| < atol) may be accepted
+        #: without calling SNES: only for this module's own SNES set-up (newtonls, no
+        #: -clot_snes_* option but the line search's), where SNES would stop at its
+        #: start with CONVERGED_FNORM_ABS; any user SNES option (a monitor, a forced
+        #: iteration, another type or tolerance) sends every solve through SNES
+        ours = self.prefix + "snes_linesearch_"
+        self._may_skip = snes.getType() == PETSc.SNES.Type.NEWTONLS and not any(
+            k.startswith(self.prefix + "snes_") and not k.startswith(ours)
+            for k in PETSc.Options().getAll())
         pc = ksp.getPC()
         self._cholmod = (pc.getType() == PETSc.PC.Type.CHOLESKY
                          and pc.getFactorSolverType() == "cholmod")
@@ -472,11 +487,16 @@ class Equilibrium:
             # unless it makes the residual larger (a material stiffness far from dR/dx:
             # slack or nearly straight chains); SNES gets the residual at its start
             # (it skips evaluating it) and the start in self.x
-            self._res.predict(net.X, lprev, self.active, self.law.scale,
-                              self._xprev[1] if extrapolate else None, cur, start, chord,
-                              self.snes, self.x, self._r0, self.atol)
-            self._run_snes(start, preset=True)
-            reason = self.snes.getConvergedReason()
+            res = self._res
+            res.predict(net.X, lprev, self.active, self.law.scale,
+                        self._xprev[1] if extrapolate else None, cur, start, chord,
+                        self.snes, self.x, self._r0, self.atol, self._may_skip)
+            if res.start_passed:
+                # SNES's own test at its start, made in predict: SNES would stop there
+                reason = _FNORM_ABS
+            else:
+                self._run_snes(start, preset=True)
+                reason = self.snes.getConvergedReason()
             if reason < 0 and self.lag > 1:
                 # the reused Jacobian was too stale: once more with full Newton
                 # (from the last solution, not the extrapolated guess)
@@ -491,7 +511,10 @@ class Equilibrium:
                 self._snap_through(cur)
         except (ValueError, PETSc.Error) as exc:
             raise SimulationError(f"clot equilibrium failed at step {step}: {exc}") from exc
-        reason, self.iterations, self.residual_norm = _bonds.snes_outcome(self.snes)
+        if res.start_passed:
+            self.iterations, self.residual_norm = 0, res.start_norm
+        else:
+            reason, self.iterations, self.residual_norm = _bonds.snes_outcome(self.snes)
         self._reason = reason
         if self.iterations:   # (with none, the start's norm is the final one)
             history = self.snes.getConvergenceHistory()[0]

@@ -83,6 +83,9 @@ class ClotModel:
         self._X0 = self._X1 = self._F0 = None
         self._Fbuf = np.empty((network.n_beads, 2))
         self._lbuf = [np.empty(network.n_bonds), self.lprev]
+        #: (F, l) at the current positions for the next step, made by the snap test
+        #: (_topology), or None
+        self._next_forces = None
         self.events = []
         self.history = []
         self.emboli_exited = 0
@@ -124,6 +127,7 @@ class ClotModel:
     def set_state(self, st, stepper):
         n = self.net
         self._moving_key = self._rec_key = None   # caches of the topology before
+        self._next_forces = None
         n.X[...] = st["X"]
         n.kind[...] = st["kind"]
         n.alive[...] = st["alive"].astype(bool)
@@ -205,9 +209,13 @@ class ClotModel:
         if self.coupling == "implicit":
             # the dashpots at rest (l = lprev); the lengths into the buffer that is not
             # self.lprev (which it becomes at the end of the step)
-            lb = self._lbuf
-            F, l_now = self.law.spring_forces(
-                net.X, out=(self._Fbuf, lb[0] if lb[0] is not self.lprev else lb[1]))
+            if self._next_forces is not None:   # (made by the last step's snap test)
+                F, l_now = self._next_forces
+                self._next_forces = None
+            else:
+                lb = self._lbuf
+                F, l_now = self.law.spring_forces(
+                    net.X, out=(self._Fbuf, lb[0] if lb[0] is not self.lprev else lb[1]))
             if (self._topology_changed or self.implicit.stale(self._X0, moved=moved)
                     or self._lysis_drift()):
                 base = self.law.kappa + self.law.eta / dt
@@ -299,7 +307,20 @@ class ClotModel:
         """Snap, re-detect the boundary, label fragments, drop exited emboli; the
         fragments."""
         net = self.net
-        snapped = self.law.snap()
+        self._next_forces = None
+        if self.coupling == "implicit" and self.lysis is None:
+            # the next step's spring forces and lengths at these positions, from the
+            # snap test's pass over the bonds (into the length buffer that is not
+            # self.lprev, as _force would); they stay valid while nothing but the model's
+            # own step touches the network -- an embolus leaving or a restart drops them
+            lb = self._lbuf
+            out = (self._Fbuf, lb[0] if lb[0] is not self.lprev else lb[1])
+            snapped, complete = self.law.snap(forces_out=out)
+            if complete:
+                self._next_forces = out
+        else:   # (lysis changes the bonds after the snap test; the explicit coupling's
+            #      force has its dashpot)
+            snapped = self.law.snap()
         t = stepper.t
         if snapped.size:
             self._event(step, t, "snap", bonds=snapped.tolist())
@@ -368,6 +389,7 @@ class ClotModel:
                 self.active[beads] = False
                 touching = np.isin(self.net.bonds, beads).any(axis=1)
                 self.net.alive[touching] = False
+                self._next_forces = None   # (their bonds' forces were in them)
                 self.emboli_exited += 1
                 self._topology_changed = True
                 self._frags = None

@@ -162,6 +162,7 @@ class ImplicitForce:
         self.rebuilds = 0
         self.mode = self.N = None
         self._rows = self._maps = None
+        self._sum_root = None   # the one rank that holds all of J's columns (or None)
         self._work = None   # correct()'s marker-space arrays (z, C U, U) for this n
         self.iterations, self.residual, self.total_iterations = 0, 0.0, 0
         #: wall seconds of the correction's projection (a pressure solve: fluid-solver work
@@ -177,7 +178,25 @@ class ImplicitForce:
         self.Jv_loc = Jv[:, self._owned_cols].tocsr()
         # the C products in both directions, on the PETSc vectors themselves
         self._jmap = _ib_transfer.MarkerMap(self.Ju_loc, self.Jv_loc, len(self._owned_cols))
+        self._sum_root = self._sole_contributor(self.Ju_loc.nnz + self.Jv_loc.nnz > 0)
         return Ju, Jv
+
+    def _sole_contributor(self, mine):
+        """The one rank whose owned faces the markers' supports touch, or None (none
+        or several, or one rank in all).
+
+        A marker-space sum J (u, v) over ranks then has one nonzero term: broadcast from
+        that rank instead of an ``Allreduce``.  The result is the same to the bit (the
+        other terms are zeros), but only the receivers wait: an ``Allreduce`` makes the
+        owner wait for the slowest rank too, a synchronisation that measured ~20 us a
+        step on 2 ranks for the thesis clot, all of it on one side of the subdomain
+        boundary (docs/notes/session7.md).  Decided once per rebuild of J (one
+        ``allgather`` of a flag).
+        """
+        if self._mpi.Get_size() == 1:
+            return None
+        owners = [r for r, has in enumerate(self._mpi.allgather(bool(mine))) if has]
+        return owners[0] if len(owners) == 1 else None
 
     def stale(self, X, K=None, moved=None):
         """Whether N must be rebuilt for markers X (moved too far, or a new set).
@@ -281,7 +300,8 @@ class ImplicitForce:
         """
         self._spread_into(w, self._du, self._dv)
         stepper._phi2.set(0.0)
-        stepper.project_increment(self._du, self._dv, add_pressure=False)
+        with self._ph["ib projection"]:   # (a pressure solve the coupling adds, as in correct)
+            stepper.project_increment(self._du, self._dv, add_pressure=False)
         return self.interpolate(self._du, self._dv)
 
     @contextmanager
@@ -425,9 +445,15 @@ class ImplicitForce:
         """J (u, v): marker-space vector (2n,), bead-major, summed over ranks (into
         ``out`` if given)."""
         z = np.empty(2 * self.n) if out is None else out
-        self._jmap.interpolate(u, v, z)
-        if self._mpi.Get_size() > 1:
-            self._mpi.Allreduce(MPI.IN_PLACE, z, op=MPI.SUM)
+        root = self._sum_root
+        if root is None:
+            self._jmap.interpolate(u, v, z)
+            if self._mpi.Get_size() > 1:
+                self._mpi.Allreduce(MPI.IN_PLACE, z, op=MPI.SUM)
+        else:   # one rank holds all the terms (_sole_contributor)
+            if self._mpi.Get_rank() == root:
+                self._jmap.interpolate(u, v, z)
+            self._mpi.Bcast(z, root=root)
         return z
 
     def correct(self, stepper):
