@@ -17,7 +17,9 @@ Marker work = the 'clot ...' stages (forces, spreading, the implicit marker-spac
 interior equilibrium, topology), the issue's list; the per-step diagnostics ('clot
 diagnostics') are reported beside it; fluid step = advection, velocity
 solves, pressure solve, correction.  The implicit coupling's extra projection
-('ib projection', a pressure solve that the coupling adds to the flow) is listed apart.
+('ib projection': the grid work that the coupling adds to the flow, each step's
+projected increment -- a pressure solve and its addition to u, v -- and at a rebuild the
+probes of the marker mobility N) is listed apart.
 """
 from __future__ import annotations
 
@@ -61,7 +63,8 @@ def run_once(steps, out, logview=None, ranks=2):
 def split_phases(ph):
     """(fluid step, marker work, diagnostics, extra projection) in seconds from a run's
     phase wall timers (summary.json's phase_seconds), which include nested phases:
-    'clot spread' runs inside 'advection', 'ib projection' inside 'clot implicit'."""
+    'clot spread' runs inside 'advection', 'ib projection' inside 'clot implicit' (and
+    inside 'clot forces' at a rebuild of the implicit maps)."""
     spread, proj = ph.get("clot spread", 0.0), ph.get("ib projection", 0.0)
     diag = ph.get("clot diagnostics", 0.0)
     fluid = sum(ph.get(k, 0.0) for k in FLUID) - spread

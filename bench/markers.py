@@ -109,8 +109,9 @@ def report():
           f"| **whole step (wall)** | {c1['ms_per_step']:.3f} | {c2['ms_per_step']:.3f} |", "",
           f"Network: {c1['beads']} beads, {c1['boundary']} on the boundary.  'advection' "
           "includes 'clot spread' (spreading the explicit force, called from inside the "
-          "stepper); 'clot implicit' includes 'ib projection', the pressure solve that "
-          "projects the implicit force's correction.  The marker work is the issue's list "
+          "stepper); 'clot implicit' includes 'ib projection', the grid work of the "
+          "implicit force's correction (its pressure solve, its addition to the flow).  "
+          "The marker work is the issue's list "
           "(forces, spreading, interpolation, equilibrium, topology; the per-step "
           "diagnostics apart); the extra projection "
           "is a fluid solve that the stable coupling adds, shown on its own line.", "",

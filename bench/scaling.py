@@ -134,8 +134,9 @@ def main():
                          fluid_ms=round(fluid, 2),
                          ib_projection_ms=round(ph.get("ib projection", 0.0), 2),
                          # (wall timers are inclusive: 'clot implicit' holds the
-                         # 'ib projection', a pressure solve, and 'advection' holds
-                         # 'clot spread')
+                         # 'ib projection', a pressure solve and the velocity update
+                         # -- 'clot forces' does at a rebuild, for N's probes -- and
+                         # 'advection' holds 'clot spread')
                          marker_ms=round(sum(v for k, v in ph.items() if k.startswith("clot"))
                                          - ph.get("ib projection", 0.0), 2),
                          setup_and_warmup_s=round(r["warm_s"], 1),

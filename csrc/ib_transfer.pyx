@@ -563,15 +563,16 @@ def spread_owned(const double[:, ::1] X, const double[:, ::1] F, double[:, ::1] 
     check_shapes(X, F, FU, FV, "spread_owned")
     if FU.shape[0] and FU.shape[1]:
         _spread_owned(X, F, &FU[0, 0], &FV[0, 0], FU.shape[1], FU.shape[0], xs, ys, nyv,
-                      hx, hy, kernel_id)
+                      hx, hy, kernel_id, 1.0)
 
 
 cdef int _spread_owned(const double[:, ::1] X, const double[:, ::1] F, double* FU,
                        double* FV, Py_ssize_t xm, Py_ssize_t ym, Py_ssize_t xs,
                        Py_ssize_t ys, Py_ssize_t nyv, double hx, double hy,
-                       int kernel_id) except -1:
-    """:func:`spread_owned` on the raw (ym, xm) C-ordered blocks FU, FV."""
-    cdef double half = 0.0, sx, sy, inv = 1.0 / (hx * hy)
+                       int kernel_id, double scale) except -1:
+    """:func:`spread_owned` on the raw (ym, xm) C-ordered blocks FU, FV, the forces times
+    ``scale``."""
+    cdef double half = 0.0, sx, sy, inv = scale / (hx * hy)
     cdef Py_ssize_t npts = 0, n = X.shape[0], k
     cdef Py_ssize_t vye = ys + ym if ys + ym < nyv else nyv
     cdef double wx[MAXPTS]
@@ -608,9 +609,10 @@ cdef inline void _add_owned(int kid, double half, Py_ssize_t npts, double s, dou
 def spread_vecs(const double[:, ::1] X, const double[:, ::1] F, Vec fu_vec, Vec fv_vec,
                 Py_ssize_t xs, Py_ssize_t xm, Py_ssize_t ys, Py_ssize_t ym, Py_ssize_t nyv,
                 double hx, double hy, Py_ssize_t nx, Py_ssize_t ny, Py_ssize_t width,
-                int kernel_id):
+                int kernel_id, double scale=1.0, bint add=False):
     """``Transfer.spread`` in one call: check every marker, then :func:`spread_owned`
-    into two PETSc global vectors, zeroed first.
+    into two PETSc global vectors, zeroed first -- or, with ``add``, ``scale`` times the
+    force density added to what they hold (a right-hand side: no pass over the grid).
 
     The checks are those of :func:`locate` (every support within ``width`` ghost points
     of the nx x ny grid, positions finite) and finite forces; the vectors are only
@@ -649,13 +651,14 @@ def spread_vecs(const double[:, ::1] X, const double[:, ::1] F, Vec fu_vec, Vec 
     cdef double* pv = NULL
     # (PETSc's C API on the petsc4py handles, csrc/petsc_capi.pxd; VecRestoreArray
     # marks the vectors modified)
-    check(VecSet(fu_vec.vec, 0.0))
-    check(VecSet(fv_vec.vec, 0.0))
+    if not add:
+        check(VecSet(fu_vec.vec, 0.0))
+        check(VecSet(fv_vec.vec, 0.0))
     check(VecGetArray(fu_vec.vec, &pu))
     try:
         check(VecGetArray(fv_vec.vec, &pv))
         try:
-            _spread_owned(X, F, pu, pv, xm, ym, xs, ys, nyv, hx, hy, kernel_id)
+            _spread_owned(X, F, pu, pv, xm, ym, xs, ys, nyv, hx, hy, kernel_id, scale)
         finally:
             check(VecRestoreArray(fv_vec.vec, &pv))
     finally:

@@ -183,6 +183,30 @@ def test_force_conservation(grid, name):
     np.testing.assert_allclose(total, F.sum(axis=0), rtol=1e-12, atol=1e-12)
 
 
+def test_spread_added_to_a_right_hand_side(grid):
+    # add=True: scale times the force density added to what the vectors hold (the
+    # stepper's right-hand side), nothing else touched; the default overwrites
+    rng = np.random.default_rng(4)
+    X = _markers(rng, 12, grid)
+    F = rng.standard_normal(X.shape)
+    tr = Transfer(grid)
+    fu, fv = tr.spread(X, F, grid.create_vec(), grid.create_vec())
+    ru, rv = grid.create_vec(), grid.create_vec()
+    base = rng.standard_normal(grid.owned.shape)
+    for vec in (ru, rv):
+        grid.owned_array(vec)[...] = base
+        grid.modified(vec)
+    tr.spread(X, F, ru, rv, add=True, scale=0.25)
+    for got, density in ((ru, fu), (rv, fv)):
+        np.testing.assert_allclose(grid.owned_array(got), base + 0.25 * grid.owned_array(density),
+                                   rtol=1e-14, atol=1e-14 * np.abs(base).max())
+        untouched = grid.owned_array(density) == 0.0
+        assert untouched.any() and np.array_equal(grid.owned_array(got)[untouched],
+                                                  base[untouched])
+    tr.spread(X, F, ru, rv)                       # the default: overwritten
+    assert np.array_equal(grid.owned_array(ru), grid.owned_array(fu))
+
+
 def test_force_beyond_wall_is_dropped(grid):
     # a marker half a cell above the bottom wall loses the part spread below y = 0
     tr = Transfer(grid, kernel="peskin4")

@@ -74,7 +74,6 @@ class Simulation:
             from .ib.obstacle import build_obstacle
             self.obstacle = build_obstacle(scene, self.grid)
         self.bodies = [b for b in (self.clot, self.obstacle) if b is not None]
-        self._fu_tmp = self._fv_tmp = None
 
     def step(self):
         """One time step of the flow and of the immersed bodies the scene has."""
@@ -86,15 +85,9 @@ class Simulation:
         if len(fills) == 1:
             force = fills[0]
         else:
-            if self._fu_tmp is None:
-                self._fu_tmp, self._fv_tmp = self.grid.create_vec(), self.grid.create_vec()
-
-            def force(t, fu, fv):  # sum of the bodies' spread forces
-                fills[0](t, fu, fv)
-                for f in fills[1:]:
-                    f(t, self._fu_tmp, self._fv_tmp)
-                    fu.axpy(1.0, self._fu_tmp)
-                    fv.axpy(1.0, self._fv_tmp)
+            def force(t, ru, rv, scale):  # each body adds its spread force
+                for f in fills:
+                    f(t, ru, rv, scale)
 
         def after(stp):
             for b in self.bodies:

@@ -94,14 +94,15 @@ class ManufacturedFlow:
         return v_t + u_x * v + u * v_x + 2 * v * v_y + p_y - lap_v / Re
 
     def forcing(self, grid):
-        """A body-force callback ``f(t, fu_vec, fv_vec)`` for :meth:`Stepper.step`."""
+        """A body-force callback ``f(t, ru_vec, rv_vec, scale)`` for
+        :meth:`Stepper.step`: adds scale times the forcing to the right-hand sides."""
         Xu, Yu = grid.coords("u")
         Xv, Yv = grid.coords("v")
 
-        def fill(t, fu, fv):
-            grid.owned_array(fu)[...] = self.force_u(t, Xu, Yu)
-            grid.owned_array(fv)[...] = self.force_v(t, Xv, Yv)
-            grid.zero_dummy_v(fv)
+        def fill(t, ru, rv, scale):
+            grid.owned_array(ru)[...] += scale * self.force_u(t, Xu, Yu)
+            grid.owned_array(rv)[...] += scale * self.force_v(t, Xv, Yv)
+            grid.modified(ru, rv)
         return fill
 
     def set_initial(self, grid, u, v, t=0.0):

@@ -236,10 +236,11 @@ class ClotModel:
         self._F_applied = self._F_explicit
         self._l_now = l_now
 
-        def fill(t, fu, fv):   # called by the stepper (inside its 'advection' phase)
+        def fill(t, ru, rv, scale):   # called by the stepper (in its 'advection' phase)
             try:
                 with self._ph["clot spread"]:
-                    self.transfer.spread(self._X0, self._F_explicit, fu, fv)
+                    self.transfer.spread(self._X0, self._F_explicit, ru, rv, add=True,
+                                         scale=scale)
             except ValueError as exc:
                 raise SimulationError(f"step {stepper.step_count}: {exc}; the clot has blown "
                                       "up" + self._hint()) from None

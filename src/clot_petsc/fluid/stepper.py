@@ -11,7 +11,9 @@ Two schemes, chosen by ``time.scheme``:
     Adams--Bashforth 2 for N, Crank--Nicolson for viscosity, body forces at t^{n+1/2},
     incremental pressure correction: the old gradient enters (1), p^{n+1/2} = p^{n-1/2} + phi.
 
-``f`` is the body-force slot (the immersed boundary adds its force there).  Every sub-step
+``f`` is the body-force slot: a callback adds dt f into the right-hand side of (2) on
+the faces it touches (the immersed boundary spreads its force there: no force field over
+the whole grid is formed, zeroed or read).  Every sub-step
 is a PETSc log stage, so ``-log_view`` shows where the time goes.  Nothing is built inside
 :meth:`Stepper.step`: matrices, factorisations, KSPs and vectors are made in ``__init__``.
 """
@@ -71,7 +73,6 @@ class Stepper:
         self.ksp_p = make_ksp(g, self.Lp, self.op_p, "pressure_", pressure_solver, rtol)
         # --- state and work vectors (made once)
         self.u, self.v, self.p = g.create_vec(), g.create_vec(), g.create_vec()
-        self.fu, self.fv = g.create_vec(), g.create_vec()  # body force slot
         self._ru, self._rv, self._rp = g.create_vec(), g.create_vec(), g.create_vec()
         self._phi, self._phi2, self._w = g.create_vec(), g.create_vec(), g.create_vec()
         self._Nu_old = self._Nv_old = None
@@ -189,8 +190,10 @@ class Stepper:
         Parameters
         ----------
         force : callable, optional
-            ``force(t, fu_vec, fv_vec)`` fills the explicit body force (at t^n for
-            ``chorin``, t^{n+1/2} for ``ab2cn``).
+            ``force(t, ru_vec, rv_vec, scale)`` adds ``scale`` (= dt) times the explicit
+            body-force density (at t^n for ``chorin``, t^{n+1/2} for ``ab2cn``) to the
+            velocity right-hand sides, global vectors of the grid layout (the dummy v
+            row is zeroed after it).
         after_projection : callable, optional
             ``after_projection(stepper)`` may correct the projected velocity (and p~)
             in place: the slot where the immersed boundary applies its implicit force.
@@ -205,13 +208,11 @@ class Stepper:
             else:
                 NuS, NvS = Nu, Nv
             self._Nu_old, self._Nv_old = Nu, Nv
-            if force is not None:
-                force(tf, self.fu, self.fv)
-                g.modified(self.fu, self.fv)
             ru, rv = g.owned_array(self._ru), g.owned_array(self._rv)
-            ru[...] = g.owned_array(self.u) + dt * (self.inflow.driving(tf) - NuS
-                                                    + g.owned_array(self.fu))
-            rv[...] = g.owned_array(self.v) + dt * (g.owned_array(self.fv) - NvS)
+            ru[...] = g.owned_array(self.u) + dt * (self.inflow.driving(tf) - NuS)
+            rv[...] = g.owned_array(self.v) - dt * NvS
+            if force is not None:   # (writes the same arrays through PETSc's C API)
+                force(tf, self._ru, self._rv, dt)
             if self.theta < 1.0:
                 # incremental pressure: old gradient; explicit half of the viscosity
                 self.Gx.mult(self.p, self._w)

@@ -165,8 +165,10 @@ class ImplicitForce:
         self._sum_root = None   # the one rank that holds all of J's columns (or None)
         self._work = None   # correct()'s marker-space arrays (z, C U, U) for this n
         self.iterations, self.residual, self.total_iterations = 0, 0.0, 0
-        #: wall seconds of the correction's projection (a pressure solve: fluid-solver work
-        #: that the implicit coupling adds), apart from the marker-space arithmetic
+        #: wall seconds of the coupling's projections ('ib projection': the grid work the
+        #: implicit coupling adds to the flow -- each step's projected increment, its
+        #: pressure solve and its addition to u, v; the probes of N at a rebuild), apart
+        #: from the marker-space arithmetic
         self.timers = {}
         self._ph = phases(self.timers, "ib projection")
 
@@ -487,10 +489,10 @@ class ImplicitForce:
             with self._keep_phi2(stepper):
                 self.U, self.CU = self._gmres(z, stepper)
         self._spread_into(self.CU, self._du, self._dv, scale=-1.0)
-        with self._ph["ib projection"]:
+        with self._ph["ib projection"]:   # (the projected increment, onto the flow)
             stepper.project_increment(self._du, self._dv)
-        u.axpy(1.0, self._du)
-        v.axpy(1.0, self._dv)
+            u.axpy(1.0, self._du)
+            v.axpy(1.0, self._dv)
         # J u^{n+1}: the C interpolation reads only the markers' faces (z - N C U would
         # equal it to round-off, at the price of reading the dense N C A every step)
         return self.interpolate(u, v, out=ubuf).reshape(-1, 2)

@@ -80,8 +80,8 @@ class TetheredBody:
             self._F0 = self.kt * (self.Y - self.X)
             self.implicit.prepare(self.X, self.K, self.dt, stepper)
 
-        def fill(t, fu, fv):
-            self.transfer.spread(self.X, self._F0, fu, fv)
+        def fill(t, ru, rv, scale):   # (the stepper's body-force slot)
+            self.transfer.spread(self.X, self._F0, ru, rv, add=True, scale=scale)
         return fill
 
     def after_projection(self, stepper):

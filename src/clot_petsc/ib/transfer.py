@@ -111,7 +111,7 @@ class Transfer:
         return (ix >= o.xs) & (ix < o.xe) & (iy >= o.ys) & (iy < o.ye)
 
     # ------------------------------------------------------------------ spreading
-    def spread(self, X, F, fu_vec, fv_vec):
+    def spread(self, X, F, fu_vec, fv_vec, add=False, scale=1.0):
         """Spread marker forces into face force densities (global vectors).
 
         Parameters
@@ -120,7 +120,11 @@ class Transfer:
             Replicated marker positions and forces.
         fu_vec, fv_vec : PETSc.Vec
             Global vectors of the grid layout; overwritten with the force density on the
-            u faces and on the v faces (dummy v row zero).
+            u faces and on the v faces (dummy v row zero) ...
+        add : bool
+            ... or, if True, ``scale`` times the force density is added to them (the
+            stepper's right-hand side: only the markers' supports are touched).
+        scale : float
 
         Returns
         -------
@@ -142,7 +146,7 @@ class Transfer:
         # localToGlobal, the same sums on every rank count (see the kernel)
         bad, k, which = _ib_transfer.spread_vecs(
             X, F, fu_vec, fv_vec, o.xs, o.xe - o.xs, o.ys, o.ye - o.ys, g.ny - 1, g.hx, g.hy,
-            g.nx, g.ny, STENCIL_WIDTH, self.kernel.kid)
+            g.nx, g.ny, STENCIL_WIDTH, self.kernel.kid, scale, add)
         if bad:
             if which == 3:
                 raise ValueError("F has non-finite values (markers blew up?)")
