@@ -463,7 +463,7 @@ class Equilibrium:
         net = self.network
         self.snap_through = None
         lprev = np.asarray(lprev, dtype=np.float64)
-        if lprev.ndim != 1 or len(lprev) != net.n_bonds:
+        if lprev.shape != (len(net.bonds),):
             raise ValueError(f"equilibrium: lprev must have shape ({net.n_bonds},)")
         if self._topology_changed():
             self._build()
@@ -540,7 +540,9 @@ class Equilibrium:
         past = self._xprev[1] if self._same_free() and self.snap_through is None else ()
         past = past[-(EXTRAPOLATE_FROM - 1):]   # (the newest, to keep with this one)
         # the solution into one of the work buffers the kept solutions do not hold
-        sol = next(b for b in self._sols if all(b is not p for p in past))
+        for sol in self._sols:
+            if all(sol is not p for p in past):
+                break
         self._res.scatter_solution(self.x, net.X, sol)   # sol = x, X[free] = x
         self._xprev = (self.free, past + (sol,))
         return self.iterations

@@ -154,6 +154,7 @@ class ImplicitForce:
         self.refresh = float(refresh)
         self.solver, self.rtol, self.dense_max = solver, float(rtol), int(dense_max)
         self._mpi = grid.comm.tompi4py()
+        self._rank, self._nranks = self._mpi.Get_rank(), self._mpi.Get_size()
         J, I = grid.owned_indices()
         self._owned_cols = (J * grid.nx + I).ravel()
         self._du, self._dv = grid.create_vec(), grid.create_vec()
@@ -450,10 +451,10 @@ class ImplicitForce:
         root = self._sum_root
         if root is None:
             self._jmap.interpolate(u, v, z)
-            if self._mpi.Get_size() > 1:
+            if self._nranks > 1:
                 self._mpi.Allreduce(MPI.IN_PLACE, z, op=MPI.SUM)
         else:   # one rank holds all the terms (_sole_contributor)
-            if self._mpi.Get_rank() == root:
+            if self._rank == root:
                 self._jmap.interpolate(u, v, z)
             self._mpi.Bcast(z, root=root)
         return z

@@ -82,6 +82,7 @@ class Transfer:
         self.interpolation = interpolation
         self._fu_loc = self._fv_loc = None   # ghosted work arrays of spread_ghosted
         self._mpi = grid.comm.tompi4py()
+        self._spread_args = None   # spread's grid arguments (made at its first call)
 
     def __repr__(self):
         return (f"Transfer(kernel={self.kernel.name!r}, "
@@ -140,13 +141,15 @@ class Transfer:
         F = _markers(F, "F", check=False)
         if F.shape != X.shape:
             raise ValueError(f"spread: F has shape {F.shape}, X has {X.shape}")
-        g, o = self.grid, self.grid.owned
+        if self._spread_args is None:   # (the grid's, fixed: made once)
+            g, o = self.grid, self.grid.owned
+            self._spread_args = (o.xs, o.xe - o.xs, o.ys, o.ye - o.ys, g.ny - 1, g.hx, g.hy,
+                                 g.nx, g.ny, STENCIL_WIDTH)
         # the checks of _locate (and finite forces), then every rank adds all
         # (replicated) markers to the faces it owns: no ghosted arrays, no
         # localToGlobal, the same sums on every rank count (see the kernel)
-        bad, k, which = _ib_transfer.spread_vecs(
-            X, F, fu_vec, fv_vec, o.xs, o.xe - o.xs, o.ys, o.ye - o.ys, g.ny - 1, g.hx, g.hy,
-            g.nx, g.ny, STENCIL_WIDTH, self.kernel.kid, scale, add)
+        bad, k, which = _ib_transfer.spread_vecs(X, F, fu_vec, fv_vec, *self._spread_args,
+                                                 self.kernel.kid, scale, add)
         if bad:
             if which == 3:
                 raise ValueError("F has non-finite values (markers blew up?)")
