@@ -11,9 +11,10 @@ Per step (MODEL.md sections 3 and 8):
 3. ``finish``: move the boundary beads -- implicit coupling: with the end-of-step
    velocity U = J u^{n+1} that its force used (backward Euler, so the bond rates the
    force assumed are the rates the bonds get); explicit coupling: the thesis's modified
-   Euler with u^n and u^{n+1} -- bring the interior to equilibrium with SNES, snap over-stretched bonds,
-   re-detect the boundary, label fragments, drop emboli that reach the outflow, record
-   events and diagnostics.
+   Euler with u^n and u^{n+1} -- bring the interior to equilibrium with SNES, snap over-stretched bonds
+   (the same pass over the bonds makes the next step's spring forces and lengths at
+   these positions), re-detect the boundary, label fragments, drop emboli that reach the
+   outflow, record events and diagnostics.
 
 The network is replicated on every rank and every rank does the same marker arithmetic,
 so the clot evolves identically everywhere; only the grid work is distributed.

@@ -27,7 +27,8 @@ set changed.  Each step costs one extra projection and a small dense solve.
 J here is the delta interpolation restricted to faces inside the channel (zero beyond
 walls, inflow and outflow) so that it is exactly the adjoint of spreading.  It is built
 in global (natural) indexing on every rank from the replicated marker positions; each
-rank applies the columns it owns and marker-space vectors are summed over ranks.
+rank applies the columns it owns and marker-space vectors are summed over ranks (or
+broadcast from the one rank that owns every column, where one does: the same sums).
 
 Two ways to solve the marker system (``solver``)
 ------------------------------------------------
