@@ -508,3 +508,20 @@ def test_start_that_passes_snes_test_skips_snes_with_the_same_outcome(options):
     assert not eq2._may_skip and all(r[3] for r in slow)
     assert [r[:3] for r in fast] == [r[:3] for r in slow]
     assert np.array_equal(X_fast, X_slow)
+
+
+def test_caller_topology_key_skips_the_flags_comparison():
+    # with the caller's key unchanged the alive flags and kinds are not compared; a new
+    # key compares them and rebuilds where they changed (a bond gone)
+    net, law, eq = _pulled_clot(True)
+    compared = []
+    changed = eq._topology_changed
+    eq._topology_changed = lambda: (compared.append(1), changed())[1]
+    eq.solve(law.lengths(), topology=0)
+    eq.solve(law.lengths(), topology=0)
+    assert len(compared) == 1
+    bonds_before = len(eq.active)
+    net.alive[eq.active[0]] = False
+    eq.solve(law.lengths(), topology=1)
+    assert len(compared) == 2 and len(eq.active) == bonds_before - 1
+    assert eq.residual_norm <= eq.tolerance

@@ -59,6 +59,15 @@ class BondLaw:
         #: per-bond factor on kappa and eta (1 = intact); lysis lowers it; None = all 1
         self.scale = None
         self._snapped = None   # snap()'s work array
+        self._alive_view = self._alive_of = None   # (_alive_u8)
+
+    def _alive_u8(self):
+        """The network's alive flags as uint8 (a view, for the kernels; made once per
+        flags array: the network changes it in place)."""
+        alive = self.network.alive
+        if self._alive_of is not alive:
+            self._alive_view, self._alive_of = alive.view(np.uint8), alive
+        return self._alive_view
 
     def __repr__(self):
         return (f"BondLaw(kappa={self.kappa:g}, eta={self.eta:g}, dt={self.dt:g}, "
@@ -114,7 +123,7 @@ class BondLaw:
         net = self.network
         F = np.zeros_like(X)
         T = np.empty(net.n_bonds)
-        _bonds.bond_forces(X, net.bonds, net.L0, self._lprev(lprev), net.alive.view(np.uint8),
+        _bonds.bond_forces(X, net.bonds, net.L0, self._lprev(lprev), self._alive_u8(),
                            self.kappa, self.eta, self.dt, self.tension_only, F, T, self.scale)
         return (F, T) if return_tension else F
 
@@ -128,7 +137,7 @@ class BondLaw:
         X = self._X(X)
         net = self.network
         F, lengths = (np.empty_like(X), np.empty(net.n_bonds)) if out is None else out
-        _bonds.spring_forces(X, net.bonds, net.L0, net.alive.view(np.uint8), self.kappa,
+        _bonds.spring_forces(X, net.bonds, net.L0, self._alive_u8(), self.kappa,
                              self.tension_only, F, lengths, self.scale)
         return F, lengths
 
@@ -141,7 +150,7 @@ class BondLaw:
         net = self.network
         K = np.empty((net.n_bonds, 2, 2))
         _bonds.bond_jacobian(X, net.bonds, net.L0, self._lprev(lprev),
-                             net.alive.view(np.uint8), self.kappa, self.eta, self.dt,
+                             self._alive_u8(), self.kappa, self.eta, self.dt,
                              self.tension_only, K, self.scale)
         return K
 
@@ -164,11 +173,11 @@ class BondLaw:
         if self._snapped is None or self._snapped.shape[0] != net.n_bonds:
             self._snapped = np.empty(net.n_bonds, dtype=np.int64)   # (kept: every step)
         if forces_out is None:
-            k = _bonds.snap_bonds(self._X(X), net.bonds, net.L0, net.alive.view(np.uint8),
+            k = _bonds.snap_bonds(self._X(X), net.bonds, net.L0, self._alive_u8(),
                                   self.snap_ratio, self._snapped)
         else:
             k, bad = _bonds.snap_spring_forces(
-                self._X(X), net.bonds, net.L0, net.alive.view(np.uint8), self.snap_ratio,
+                self._X(X), net.bonds, net.L0, self._alive_u8(), self.snap_ratio,
                 self._snapped, self.kappa, self.tension_only, forces_out[0], forces_out[1],
                 self.scale)
         snapped = self._snapped[:k].copy() if k else _NONE

@@ -197,6 +197,7 @@ class Equilibrium:
         self._reason = PETSc.SNES.ConvergedReason.CONVERGED_ITS
         self.atol = self.rtol = self.tolerance = 0.0
         self._key = None
+        self._given = None     # the caller's topology key at the last comparison
         self._may_skip = False
         #: take one chord step (the material stiffness) before SNES; see "First guess"
         self.predictor = True
@@ -440,7 +441,7 @@ class Equilibrium:
 
     # ------------------------------------------------------------ solve
 
-    def solve(self, lprev, step=None):
+    def solve(self, lprev, step=None, topology=None):
         """Move the interior beads of the network to equilibrium, warm-started in place.
 
         Parameters
@@ -449,6 +450,10 @@ class Equilibrium:
             Bond lengths at the previous time step (dashpot term).
         step : int, optional
             Time step number, for the error message.
+        topology : hashable, optional
+            The caller's key of the network's topology, which must change whenever the
+            alive flags or the kinds do (the clot model's count of relabellings): while
+            it is the last solve's, the flags are not compared.
 
         Returns
         -------
@@ -465,8 +470,10 @@ class Equilibrium:
         lprev = np.asarray(lprev, dtype=np.float64)
         if lprev.shape != (len(net.bonds),):
             raise ValueError(f"equilibrium: lprev must have shape ({net.n_bonds},)")
-        if self._topology_changed():
-            self._build()
+        if topology is None or topology != self._given or self._key is None:
+            if self._topology_changed():
+                self._build()
+            self._given = topology
         if self.N == 0:
             self.residual_norm, self.iterations = 0.0, 0
             self._reason = PETSc.SNES.ConvergedReason.CONVERGED_ITS

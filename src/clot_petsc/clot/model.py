@@ -129,6 +129,7 @@ class ClotModel:
         n = self.net
         self._moving_key = self._rec_key = None   # caches of the topology before
         self._next_forces = None
+        self._topo_version += 1   # (a new topology for every cache keyed on it)
         n.X[...] = st["X"]
         n.kind[...] = st["kind"]
         n.alive[...] = st["alive"].astype(bool)
@@ -290,7 +291,7 @@ class ClotModel:
                 raise SimulationError(
                     f"step {step}: boundary bead {mv[k]} left the channel, at "
                     f"({X1[k, 0]:.4g}, {X1[k, 1]:.4g}); the clot has blown up" + self._hint())
-            self.equilibrium.solve(self._l_now, step=step)
+            self.equilibrium.solve(self._l_now, step=step, topology=self._topo_key())
         if self.equilibrium.ldlt and not ldlt:
             # (CHOLMOD prints its own "not positive definite" warning: say what follows)
             log.info(f"clot_petsc: step {step}: the interior's Jacobian is not positive "
