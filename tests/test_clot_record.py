@@ -74,3 +74,42 @@ def test_forces_from_the_snap_test_change_nothing(monkeypatch):
     assert fused.history[-1]["bonds_alive"] < fused.net.n_bonds      # bonds snapped
     assert np.array_equal(fused.net.X, plain.net.X) and np.array_equal(u_fused, u_plain)
     assert fused.history == plain.history and fused.events == plain.events
+
+
+def test_embolus_leaving_through_the_outflow_is_dropped():
+    # a soft clot near the outflow breaks up at once; the first embolus to reach the
+    # last cells leaves the model (its beads inactive, its bonds gone, counted, logged),
+    # and the run goes on -- bit for bit as with the spring forces made at each step's
+    # start instead of by the snap test's pass
+    from clot_petsc.clot.bonds import BondLaw
+    from clot_petsc.simulation import Simulation
+    over = ["clot.cx=4.6", "clot.a=0.15", "clot.b=0.15", "clot.n_boundary=30",
+            "clot.snap_ratio=1.0003", "clot.stiffness_factor=1", "flow.inflow=poiseuille"]
+
+    def run(after=20):
+        sim = Simulation(sc.resolve("clot_quick", over))
+        clot = sim.clot
+        for _ in range(600):
+            sim.step()
+            if clot.emboli_exited:
+                break
+        exit_step = sim.stepper.step_count
+        for _ in range(after):
+            sim.step()
+        return clot, exit_step
+    clot, exit_step = run()
+    exits = [e for e in clot.events if e["event"] == "embolus_exit"]
+    assert clot.emboli_exited >= 1 and len(exits) == clot.emboli_exited
+    assert exits[0]["step"] == exit_step and exits[0]["beads"] > 0
+    gone = ~clot.active
+    assert np.count_nonzero(gone) >= exits[0]["beads"]
+    assert not clot.net.alive[np.isin(clot.net.bonds, np.flatnonzero(gone)).any(axis=1)].any()
+    assert clot.history[-1]["emboli_exited"] == clot.emboli_exited
+    snap = BondLaw.snap
+    try:
+        BondLaw.snap = lambda self, X=None, forces_out=None: (
+            snap(self, X) if forces_out is None else (snap(self, X), False))
+        plain, _ = run()
+    finally:
+        BondLaw.snap = snap
+    assert np.array_equal(clot.net.X, plain.net.X) and clot.events == plain.events
