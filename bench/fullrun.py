@@ -149,8 +149,10 @@ def main():
           "step = advection + velocity solves + pressure solve + correction, less the "
           "spreading called from inside advection; marker work = the clot phases (forces, "
           "spreading, the implicit marker-space solve with its interpolation, equilibrium, "
-          "topology) less the implicit coupling's extra projection and the per-step "
-          "diagnostics, both reported below.  Target (issue 3): marker work at most 25 % "
+          "topology) less the implicit coupling's extra projection ('ib projection': "
+          "its pressure solve and the velocity update, and the probes of the marker "
+          "mobility N at a rebuild -- grid work the coupling adds to the flow) and the "
+          "per-step diagnostics, both reported below.  Target (issue 3): marker work at most 25 % "
           "of the fluid step.", "",
           f"## Per phase (PETSc log stages, one more run under -log_view: {lv_wall:.2f} s, "
           "the logging's own overhead included)", "",
