@@ -235,6 +235,47 @@ def snap_bonds(const double[:, ::1] X, const int64_t[:, ::1] bonds, const double
     return c
 
 
+cdef Py_ssize_t _spring_pass(const double[:, ::1] X, const int64_t[:, ::1] bonds,
+                             const double[::1] L0, uint8_t* alive, double ratio,
+                             int64_t* snapped, Py_ssize_t* nsnapped, double kappa,
+                             bint tension_only, double[:, ::1] F, double[::1] lengths,
+                             const double* scale) noexcept nogil:
+    """One pass over the bonds: every length into ``lengths``; each alive bond with
+    l / L0 >= ratio killed (alive[k] = 0) and listed in ``snapped`` (``nsnapped``
+    counts them; no test where ``snapped`` is NULL); the spring forces of the others, their dashpots at rest (the bracket
+    of _add_bond_force with lprev = l: its dashpot term is 0; times scale[k] unless
+    ``scale`` is NULL), summed into F (zeroed first) in bond order.  Returns the first
+    alive bond of zero length that did not snap (F then lacks it and the bonds after
+    it), or -1."""
+    cdef Py_ssize_t m = lengths.shape[0], k, i, j, bad = -1
+    cdef double rx, ry, l, t
+    F[:, :] = 0.0
+    for k in range(m):
+        l = _bond_vector(X, bonds, k, &rx, &ry)
+        lengths[k] = l
+        if not alive[k]:
+            continue
+        if snapped != NULL and l / L0[k] >= ratio:    # (snap_bonds's test)
+            alive[k] = 0
+            snapped[nsnapped[0]] = k
+            nsnapped[0] += 1
+            continue
+        if bad >= 0:
+            continue
+        if l == 0.0:
+            bad = k
+            continue
+        t = _bracket(l, L0[k], l, kappa, 0.0, tension_only) * (scale[k] if scale != NULL
+                                                                else 1.0)
+        t = t / l
+        i, j = bonds[k, 0], bonds[k, 1]
+        F[i, 0] += t * rx
+        F[i, 1] += t * ry
+        F[j, 0] -= t * rx
+        F[j, 1] -= t * ry
+    return bad
+
+
 def snap_spring_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
                        const double[::1] L0, uint8_t[::1] alive, double ratio,
                        int64_t[::1] snapped, double kappa, bint tension_only,
@@ -257,9 +298,8 @@ def snap_spring_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
         Bonds snapped (their indices are the first entries of ``snapped``); the first
         alive bond of zero length, or -1.
     """
-    cdef Py_ssize_t m = _check(X, bonds, L0, alive.shape[0]), k, i, j, c = 0
+    cdef Py_ssize_t m = _check(X, bonds, L0, alive.shape[0]), c = 0
     cdef Py_ssize_t bad = -1
-    cdef double rx, ry, l, t
     cdef bint scaled = scale is not None
     if snapped.shape[0] < m or lengths.shape[0] != m:
         raise ValueError("snap_spring_forces: snapped and lengths must hold one entry "
@@ -269,31 +309,9 @@ def snap_spring_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
     if scaled and scale.shape[0] != m:
         raise ValueError("snap_spring_forces: scale must be (m,)")
     with nogil:
-        F[:, :] = 0.0
-        for k in range(m):
-            l = _bond_vector(X, bonds, k, &rx, &ry)
-            lengths[k] = l
-            if not alive[k]:
-                continue
-            if l / L0[k] >= ratio:          # (snap_bonds's test)
-                alive[k] = 0
-                snapped[c] = k
-                c += 1
-                continue
-            if bad >= 0:
-                continue
-            if l == 0.0:
-                bad = k
-                continue
-            # (spring_forces's sums, in its order)
-            t = _bracket(l, L0[k], l, kappa, 0.0, tension_only) * (scale[k] if scaled
-                                                                    else 1.0)
-            t = t / l
-            i, j = bonds[k, 0], bonds[k, 1]
-            F[i, 0] += t * rx
-            F[i, 1] += t * ry
-            F[j, 0] -= t * rx
-            F[j, 1] -= t * ry
+        bad = _spring_pass(X, bonds, L0, &alive[0] if m else NULL, ratio,
+                           &snapped[0] if m else NULL, &c, kappa, tension_only, F, lengths,
+                           &scale[0] if scaled and m else NULL)
     return c, bad
 
 
@@ -821,32 +839,16 @@ def spring_forces(const double[:, ::1] X, const int64_t[:, ::1] bonds,
     coupling's force that is taken every step (clot_petsc.clot.model).  Raises
     ValueError on an alive bond of zero length, like :func:`bond_forces`.
     """
-    cdef Py_ssize_t m = _check(X, bonds, L0, lengths.shape[0]), k, i, j
+    cdef Py_ssize_t m = _check(X, bonds, L0, lengths.shape[0]), c = 0
     cdef Py_ssize_t bad = -1
-    cdef double rx, ry, l, t
     cdef bint scaled = scale is not None
     if alive.shape[0] != m or F.shape[0] != X.shape[0] or F.shape[1] != 2:
         raise ValueError("spring_forces: alive must be (m,) and F (n, 2)")
     if scaled and scale.shape[0] != m:
         raise ValueError("spring_forces: scale must be (m,)")
-    with nogil:
-        F[:, :] = 0.0
-        for k in range(m):
-            l = _bond_vector(X, bonds, k, &rx, &ry)
-            lengths[k] = l
-            if not alive[k]:
-                continue
-            if l == 0.0:
-                bad = k
-                break
-            # the bracket of _add_bond_force with lprev = l (its dashpot term is 0)
-            t = _bracket(l, L0[k], l, kappa, 0.0, tension_only) * (scale[k] if scaled
-                                                                    else 1.0)
-            t = t / l
-            i, j = bonds[k, 0], bonds[k, 1]
-            F[i, 0] += t * rx
-            F[i, 1] += t * ry
-            F[j, 0] -= t * rx
-            F[j, 1] -= t * ry
+    with nogil:   # (no snap test: ``alive`` is only read)
+        bad = _spring_pass(X, bonds, L0, <uint8_t*>&alive[0] if m else NULL, 0.0,
+                           NULL, &c, kappa, tension_only, F, lengths,
+                           &scale[0] if scaled and m else NULL)
     if bad >= 0:
         raise ValueError(f"spring_forces: bond {bad} has zero length (beads coincide)")

@@ -9,15 +9,14 @@ the ghosted reference spreading (summation order) or in the interpolation, or an
 difference between the ranks' interpolated velocities makes every rank exit with
 status 1.
 """
-import sys
-import traceback
-
 import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
 from clot_petsc.grid import MACGrid
 from clot_petsc.ib import KERNELS, Transfer
+
+import two_ranks   # (tests/mpi: the scripts' common frame)
 
 LX, LY, NX, NY = 2.0, 1.0, 32, 24
 RTOL = 1e-12
@@ -100,28 +99,9 @@ def check(layout, comm, log):
     return fails
 
 
-def main():
-    comm = MPI.COMM_WORLD
-    if comm.Get_size() != 2:
-        print("ib_transfer_check.py needs exactly 2 ranks", file=sys.stderr)
-        return 2
-    rank = comm.Get_rank()
-
-    def log(msg):
-        print(f"[rank {rank}] {msg}", file=sys.stderr, flush=True)
-
-    fails = sum(check(layout, comm, log) for layout in ((2, 1), (1, 2)))
-    total = comm.allreduce(fails, op=MPI.SUM)
-    if rank == 0:
-        print("ib_transfer_check: " + ("OK" if total == 0 else f"{total} failures"))
-    return 0 if total == 0 else 1
+def checks(comm, log):
+    return sum(check(layout, comm, log) for layout in ((2, 1), (1, 2)))
 
 
 if __name__ == "__main__":
-    try:
-        code = main()
-    except Exception:  # one rank failing alone would leave the other waiting
-        traceback.print_exc()
-        sys.stderr.flush()
-        MPI.COMM_WORLD.Abort(3)
-    sys.exit(code)
+    two_ranks.run("ib_transfer_check", checks)

@@ -9,15 +9,13 @@ one-rank copy (PETSc.COMM_SELF) on every rank.  The beads must agree with the on
 run to 1e-12 of the clot's size and be identical on both ranks; any failure makes every
 rank exit with status 1.
 """
-import sys
-import traceback
-
 import numpy as np
-from mpi4py import MPI
 from petsc4py import PETSc
 
 from clot_petsc import scene as sc
 from clot_petsc.simulation import Simulation
+
+import two_ranks   # (tests/mpi: the scripts' common frame)
 
 CASES = ((3.5, 1), (2.5, None))   # (clot centre, the rank expected to broadcast)
 
@@ -46,28 +44,9 @@ def check(cx, root, comm, log):
     return fails
 
 
-def main():
-    comm = MPI.COMM_WORLD
-    if comm.Get_size() != 2:
-        print("marker_sum_check.py needs exactly 2 ranks", file=sys.stderr)
-        return 2
-    rank = comm.Get_rank()
-
-    def log(msg):
-        print(f"[rank {rank}] {msg}", file=sys.stderr, flush=True)
-
-    fails = sum(check(cx, root, comm, log) for cx, root in CASES)
-    total = comm.allreduce(fails, op=MPI.SUM)
-    if rank == 0:
-        print("marker_sum_check: " + ("OK" if total == 0 else f"{total} failures"))
-    return 0 if total == 0 else 1
+def checks(comm, log):
+    return sum(check(cx, root, comm, log) for cx, root in CASES)
 
 
 if __name__ == "__main__":
-    try:
-        code = main()
-    except Exception:  # one rank failing alone would leave the other waiting
-        traceback.print_exc()
-        sys.stderr.flush()
-        MPI.COMM_WORLD.Abort(3)
-    sys.exit(code)
+    two_ranks.run("marker_sum_check", checks)
