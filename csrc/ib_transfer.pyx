@@ -134,6 +134,35 @@ cdef int kernel_size(int kid, double* half, Py_ssize_t* npts) except -1:
     return 0
 
 
+cdef inline void _weights(int kid, double s, Py_ssize_t i0, Py_ssize_t m0,
+                          Py_ssize_t m1, double* w) noexcept nogil:
+    """w[m] = phi(s - (i0 + m)) for m0 <= m < m1.
+
+    Peskin's 4-point kernel from one square root: with r = s - i0 = 1 + f (the first
+    point's distance; f in [0, 1) up to round-off) the four distances are 1 + f, f,
+    1 - f, 2 - f, and both branches of phi reduce to q = sqrt(1 + 4 f - 4 f^2):
+    phi = (3 - 2f -+ q) / 8 at 1 + f and f, (1 + 2f +- q) / 8 at 1 - f and 2 - f
+    (the same values to round-off; four square roots and eight branches fewer per
+    marker and direction, the kernel's hot loop in spreading and interpolation).
+    """
+    cdef Py_ssize_t m
+    cdef double f, q
+    if kid == PESKIN4:
+        f = (s - <double>i0) - 1.0
+        q = sqrt(1.0 + 4.0 * f - 4.0 * f * f)
+        if m0 <= 0 < m1:
+            w[0] = (3.0 - 2.0 * f - q) * 0.125
+        if m0 <= 1 < m1:
+            w[1] = (3.0 - 2.0 * f + q) * 0.125
+        if m0 <= 2 < m1:
+            w[2] = (1.0 + 2.0 * f + q) * 0.125
+        if m0 <= 3 < m1:
+            w[3] = (1.0 + 2.0 * f - q) * 0.125
+        return
+    for m in range(m0, m1):
+        w[m] = phi_of(kid, s - <double>(i0 + m))
+
+
 cdef inline int stencil(int kid, double half, Py_ssize_t npts, double s, Py_ssize_t g0,
                         Py_ssize_t glen, double* w, Py_ssize_t* lo) noexcept nogil:
     """Weights w[m] = phi(s - (i0 + m)) and local start lo = i0 - g0; 1 if outside.
@@ -148,8 +177,7 @@ cdef inline int stencil(int kid, double half, Py_ssize_t npts, double s, Py_ssiz
     lo[0] = i0 - g0
     if lo[0] < 0 or lo[0] + npts > glen:
         return 1
-    for m in range(npts):
-        w[m] = phi_of(kid, s - <double>(i0 + m))
+    _weights(kid, s, i0, 0, npts, w)
     return 0
 
 
@@ -527,8 +555,7 @@ cdef inline int owned_stencil(int kid, double half, Py_ssize_t npts, double s,
     a1[0] = npts if i0 + npts <= o1 else o1 - i0
     if a0[0] >= a1[0]:
         return 0
-    for m in range(a0[0], a1[0]):
-        w[m] = phi_of(kid, s - <double>(i0 + m))
+    _weights(kid, s, i0, a0[0], a1[0], w)
     return 1
 
 
