@@ -173,6 +173,34 @@ def test_spread_matches_direct_sum(grid):
 
 
 @pytest.mark.parametrize("name", NAMES)
+def test_spread_and_interpolation_weights_match_the_reference_kernels(grid, name):
+    # the C stencils (Peskin 4-point from one square root per marker and direction)
+    # against the numpy kernels, for random markers and markers on, and within round-off
+    # of, the face lattice (the stencil's first point and fractional offset at its edges)
+    rng = np.random.default_rng(11)
+    gh = grid.ghosted
+    X = _markers(rng, 60, grid, margin=3.5)
+    on = np.array([[0.5, 0.5], [1.0, 0.25], [1.25, 0.5]])
+    X = np.vstack([X, on, np.nextafter(on, 0.0), np.nextafter(on, 9.0)])
+    kid = KERNELS[name].kid
+    for k in range(len(X)):
+        F = np.array([[1.0, -2.0]])
+        FU, FV = np.zeros(gh.shape), np.zeros(gh.shape)
+        _ib_transfer.spread(X[k:k + 1], F, FU, FV, gh.xs, gh.ys, grid.hx, grid.hy, kid)
+        UL, VL = rng.standard_normal(gh.shape), rng.standard_normal(gh.shape)
+        out = np.empty((1, 2))
+        _ib_transfer.interpolate(UL, VL, X[k:k + 1], out, gh.xs, gh.ys, grid.hx, grid.hy,
+                                 kid)
+        for c, (field, A, L) in enumerate((("u", FU, UL), ("v", FV, VL))):
+            Xf, Yf = grid.coords(field, gh)
+            ref = delta_2d(name, Xf - X[k, 0], Yf - X[k, 1], grid.hx, grid.hy)
+            np.testing.assert_allclose(A, F[0, c] * ref, rtol=0,
+                                       atol=1e-13 / (grid.hx * grid.hy))
+            assert out[0, c] == pytest.approx((L * ref).sum() * grid.hx * grid.hy,
+                                              rel=1e-12, abs=1e-13)
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_force_conservation(grid, name):
     rng = np.random.default_rng(2)
     X = _markers(rng, 30, grid, margin=KERNELS[name].support + 0.5)
