@@ -197,7 +197,7 @@ class ImplicitForce:
         boundary (docs/notes/session7.md).  Decided once per rebuild of J (one
         ``allgather`` of a flag).
         """
-        if self._mpi.Get_size() == 1:
+        if self._nranks == 1:
             return None
         owners = [r for r, has in enumerate(self._mpi.allgather(bool(mine))) if has]
         return owners[0] if len(owners) == 1 else None
