@@ -523,12 +523,12 @@ class Equilibrium:
         else:
             reason, self.iterations, self.residual_norm = _bonds.snes_outcome(self.snes)
         self._reason = reason
-        if self.iterations:   # (with none, the start's norm is the final one)
+        # the residual's norm at the start (with no iteration, the final one)
+        f0 = self.residual_norm
+        if self.iterations:
             history = self.snes.getConvergenceHistory()[0]
-            start = float(history[0]) if len(history) else self.residual_norm
-        else:
-            start = self.residual_norm
-        self.tolerance = max(self.atol, self.rtol * start)
+            f0 = float(history[0]) if len(history) else f0
+        self.tolerance = max(self.atol, self.rtol * f0)
         if reason < 0:
             raise SimulationError(
                 f"clot equilibrium failed at step {step}: SNES {self.reason} after "
