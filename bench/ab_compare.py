@@ -66,7 +66,7 @@ def main():
                 res[(k, ranks)].append(sample(src, ranks))
                 print(k, ranks, f"{res[(k, ranks)][-1]:.3f} ms/step", flush=True)
     stamp = f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M}"
-    L = ["# Thesis clot step: before and after, interleaved", "",
+    L = ["# Thesis clot step: two source trees, interleaved", "",
          f"Made by `bench/ab_compare.py` on {stamp} UTC (2-core Xeon VM whose speed drifts: "
          f"the two trees alternate, {a.repeats} samples each).  ms per step, 500 steps after "
          "20 warm-up steps of the default scene; median (min-max).", "",

@@ -1,12 +1,12 @@
-"""Measure the stability of the fluid-clot coupling against MODEL.md section 8's estimate.
+"""Measure the stability of the fluid-clot coupling against the estimate of its limit.
 
 The thesis case geometry (250 x 50, h = 0.02, dt = 1e-3, Re 346, semi-ellipse clot)
 starts from a developed Poiseuille flow, which jolts the clot; for each stiffness factor
 the growth of the boundary beads' mean speed per step over steps 5..40 is measured, for
 the thesis's explicit coupling and for the default implicit one.  A factor > 1 is an
-instability.  MODEL.md estimates the explicit limit eta_c = 2 h^2 / (C dt) with
-C ~ 0.03 ... 0.2, i.e. eta_c ~ 4 ... 27 here, a critical factor of ~400 ... 2800 at Re 346
-(eta* = 9.5e-3 x factor).
+instability.  The explicit limit is estimated as eta_c = 2 h^2 / (C dt) (docs/model.md,
+'Coupling') with C ~ 0.03 ... 0.2 set by the network, i.e. eta_c ~ 4 ... 27 here, a
+critical factor of ~400 ... 2800 at Re 346 (eta* = 9.5e-3 x factor).
 
     .venv/bin/python bench/coupling_stability.py      # writes docs/benchmarks/coupling_stability.md
 """
@@ -60,7 +60,9 @@ def main():
              f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC.  Thesis geometry at Re 346, "
              "250 x 50 (h = 0.02), dt = 1e-3, developed Poiseuille start; *growth* is the "
              "median per-step ratio of the boundary beads' mean speed over steps 5-40 "
-             "(> 1: unstable).  MODEL.md section 8 predicts the explicit limit at "
+             "(> 1: unstable).  The estimate eta_c = 2 h^2 / (C dt) of the explicit "
+             "coupling's dashpot limit (docs/model.md, 'Coupling'), with C ~ 0.03-0.2 set by "
+             "the network, puts it at "
              "eta* ~ 4-27 (factor ~ 400-2800).", "",
              "| factor | kappa* | eta* | coupling | steps run | growth per step | "
              "max mean speed | outcome |", "|---|---|---|---|---|---|---|---|"]

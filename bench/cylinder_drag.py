@@ -1,5 +1,5 @@
-"""Grid convergence of the drag on a tethered cylinder (issue 5: "a flow-with-obstacle
-case against its finest-grid solution"), per delta kernel.
+"""Grid convergence of the drag on a tethered cylinder (a flow-with-obstacle case against
+its finest-grid solution), per delta kernel.
 
     .venv/bin/python bench/cylinder_drag.py      # -> docs/benchmarks/cylinder_drag.md/csv
 

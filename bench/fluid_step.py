@@ -55,7 +55,8 @@ SIZES = ((250, 50), (500, 100), (1000, 200), (2000, 400))
 QUICK_SIZES = ((250, 50), (500, 100))
 COMBOS = (("fft", "fft"), ("direct", "fft"), ("amg", "fft"), ("amg", "jacobi"))
 AB2CN_SIZES = ((250, 50), (2000, 400))
-#: Seibold's MATLAB code under Octave 7.3, flow only, ms per step (PETSC-NOTES.md)
+#: Seibold's MATLAB code under Octave 7.3, flow only, 1 process, ms per step (the *vs Octave*
+#: reference of docs/benchmarks/fluid_step.md)
 OCTAVE_MS = {(250, 50): 3.9, (500, 100): 26.0, (1000, 200): 174.0, (2000, 400): 842.0}
 WARMUP = 5
 #: timed steps per size; slow (iterative-pressure) configurations get fewer at 2000x400

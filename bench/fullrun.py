@@ -1,4 +1,4 @@
-"""The whole thesis case on 2 ranks (issue 3): wall time and per-phase profile.
+"""The whole thesis case on 2 ranks: wall time and per-phase profile.
 
 Runs the default scene (thesis case: Re 346, factor 1e5, 250x50, dt 1e-3) for 10,000
 steps on 2 ranks exactly as a user does (`python -m clot_petsc run`, no plots),
@@ -14,9 +14,9 @@ docs/benchmarks/fullrun.md and the raw log to docs/benchmarks/fullrun_logview_2r
 (``--ranks 1`` writes docs/benchmarks/fullrun_1rank.md and fullrun_logview_1rank.txt.)
 
 Marker work = the 'clot ...' stages (forces, spreading, the implicit marker-space solve,
-interior equilibrium, topology), the issue's list; the per-step diagnostics ('clot
-diagnostics') are reported beside it; fluid step = advection, velocity
-solves, pressure solve, correction.  The implicit coupling's extra projection
+interior equilibrium, topology), the work held to 25 % of the fluid step; the per-step
+diagnostics ('clot diagnostics') are reported beside it; fluid step = advection,
+velocity solves, pressure solve, correction.  The implicit coupling's extra projection
 ('ib projection': the grid work that the coupling adds to the flow, each step's
 projected increment -- a pressure solve and its addition to u, v -- and at a rebuild the
 probes of the marker mobility N) is listed apart.
@@ -110,8 +110,8 @@ def main():
     with open(tmp / "logview" / "diagnostics.csv") as fh:
         its = collections.Counter(int(r["snes_iterations"]) for r in csv.DictReader(fh))
     fluid = sum(st.get(k, 0.0) for k in FLUID)
-    # the issue's list of the marker work; the per-step diagnostics (its own stage since
-    # session 5: before, they were part of 'clot topology') are reported beside it
+    # the marker work held to 25 % of the fluid step; the per-step diagnostics (their
+    # own stage, 'clot diagnostics') are reported beside it
     diag = st.get("clot diagnostics", 0.0)
     marker = sum(v for k, v in st.items() if k.startswith("clot")) - diag
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
@@ -140,7 +140,7 @@ def main():
           f"| median | **{statistics.median(walls):.2f}** | {statistics.median(loops):.2f} "
           f"| | | **{statistics.median(ratios):.1f} %** |",
           "", f"Process wall: the whole command (start-up of {R} Python rank{'s' if R > 1 else ''}, set-up, the "
-          "steps, the final output).  Target (issue 3): at most 20 s on 2 ranks.  This VM's speed "
+          "steps, the final output).  Target: at most 20 s on 2 ranks.  This VM's speed "
           "drifts by up to 1.5x between runs a minute apart (same code, same command): the "
           "fastest run is what the code does on an undisturbed machine, the median what a "
           "user of this VM sees.", "",
@@ -152,7 +152,7 @@ def main():
           "topology) less the implicit coupling's extra projection ('ib projection': "
           "its pressure solve and the velocity update, and the probes of the marker "
           "mobility N at a rebuild -- grid work the coupling adds to the flow) and the "
-          "per-step diagnostics, both reported below.  Target (issue 3): marker work at most 25 % "
+          "per-step diagnostics, both reported below.  Target: marker work at most 25 % "
           "of the fluid step.", "",
           f"## Per phase (PETSc log stages, one more run under -log_view: {lv_wall:.2f} s, "
           "the logging's own overhead included)", "",
@@ -169,7 +169,7 @@ def main():
           f"{1e3 * marker / a.steps:.3f} ms a step = **{100 * marker / fluid:.0f} %** of the "
           "fluid step (target: at most 25 %)",
           f"- the per-step diagnostics (clot diagnostics: boundary speed, stretch, area, "
-          f"forces, spacing; not in the issue's list): {1e3 * diag / a.steps:.3f} ms a step; "
+          f"forces, spacing; outside the target): {1e3 * diag / a.steps:.3f} ms a step; "
           f"with them the clot's work is {100 * (marker + diag) / fluid:.0f} % of the fluid "
           "step",
           "- interior equilibrium, SNES Newton iterations a step (the -log_view run): "

@@ -1,4 +1,4 @@
-"""Large problems (issue 6): clots of 1e4 and 1e5 beads, several clots, and the
+"""Large problems: clots of 1e4 and 1e5 beads, several clots, and the
 4000 x 800 grid; set-up time, time per step, GMRES iterations and the peak memory per
 rank beside the estimate that `check` prints.
 
@@ -181,9 +181,8 @@ def main():
          "median of the next steps (2-10); *fluid/marker ms*: per step, the stepper's phases "
          "and the clot's (incl. the coupling's projections); *peak RSS*: VmHWM, largest rank; "
          "*check's estimate*: what `python -m clot_petsc check` prints for that scene and "
-         "rank count.  Default solvers throughout (since session 4 the 1e5-bead interior is "
-         "factorised by CHOLMOD by default; sessions 2-3 passed "
-         "`-clot_pc_factor_mat_solver_type mumps` here).  Raw numbers: `large.json`.", ""]
+         "rank count.  Default solvers throughout (the 1e5-bead interior is factorised by "
+         "CHOLMOD).  Raw numbers: `large.json`.", ""]
     L += table(rows)
     L += ["", f"1 and 2 ranks give the same beads (largest difference): {diffs}.", ""]
     kd = by.get(("1e4 beads", "1000x200", 1, "dense"))

@@ -111,7 +111,7 @@ def report():
           "includes 'clot spread' (spreading the explicit force, called from inside the "
           "stepper); 'clot implicit' includes 'ib projection', the grid work of the "
           "implicit force's correction (its pressure solve, its addition to the flow).  "
-          "The marker work is the issue's list "
+          "The marker work is what the 25 % target covers "
           "(forces, spreading, interpolation, equilibrium, topology; the per-step "
           "diagnostics apart); the extra projection "
           "is a fluid solve that the stable coupling adds, shown on its own line.", "",

@@ -1,4 +1,4 @@
-"""Parallel scaling with a clot (issue 6): strong scaling at 1000x200 and 2000x400, weak
+"""Parallel scaling with a clot: strong scaling at 1000x200 and 2000x400, weak
 scaling, per-phase times, efficiency, and equality of results across rank counts.
 
 Each configuration is a worker process under run/mpiexec -n P (P = 1, 2; and 4 with

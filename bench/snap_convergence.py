@@ -1,6 +1,6 @@
 """Grid convergence of the quantities users read from a clot run: the time of the first
-bond snap, and the boundary-speed curve (issue 5: "the clot case against its finest-grid
-run ... time of first snap, time of first embolus, average boundary speed curve").
+bond snap, and the boundary-speed curve (the clot case against its finest-grid run: time
+of first snap, time of first embolus, average boundary-speed curve).
 
     .venv/bin/python bench/snap_convergence.py            # -> docs/benchmarks/snap_convergence.md/csv
     .venv/bin/python bench/snap_convergence.py --until embolus --grids 125x25,250x50,500x100 \

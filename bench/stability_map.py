@@ -1,4 +1,4 @@
-"""The full stability map (issue 5): outcome of every extreme case, as a table and figure.
+"""The full stability map: outcome of every extreme case, as a table and figure.
 
 Two maps, each case classified by clot_petsc.stability.classify (clean / refused /
 stopped / garbage), developed Poiseuille flow from the start (the harshest start):

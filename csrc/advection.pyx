@@ -2,7 +2,8 @@
 """Conservative advection terms on the MAC grid (thesis eq. 2.1.45-2.1.46, section 3.1).
 
 Why Cython: the terms are a 2-D stencil over every face each step; numpy slicing makes
-a dozen temporaries per term and ran 9-11x slower (PETSc-NOTES.md).
+a dozen temporaries per term, each a pass over the whole grid, where one C loop makes
+one pass and no temporary.
 
 The discretisation is Seibold's: products of face averages, differenced conservatively,
 with an optional donor-cell blend ``gamma`` in [0, 1] (0 = central, second order; 1 =

@@ -4,12 +4,11 @@ in one C pass over the sparse LU factors of S_ii (clot_petsc.clot.stiffness).
 
 Why Cython: the condensation runs every time step.  Done with scipy it is two fancy-
 indexing gathers, SuperLU's solve (argument checks, a copy, the permutations) and a
-sparse product, whose call overheads cost three times the arithmetic on the thesis clot
-(396 interior unknowns, 12,588 nonzeros in L and U; measured ad hoc in session 5: 34 us
-against 11 for this kernel, hot).  Here the factors are taken from
-scipy's SuperLU once per factorisation (:class:`CondensedForce`), their diagonals
-split off, and each step runs the gather, both triangular solves, the product with
-S_bi and the subtraction without leaving C.
+sparse product, whose call overheads outweigh the arithmetic on a clot of a few hundred
+interior unknowns (the thesis clot: 396, with 12,588 nonzeros in L and U).  Here the
+factors are taken from scipy's SuperLU once per factorisation (:class:`CondensedForce`),
+their diagonals split off, and each step runs the gather, both triangular solves, the
+product with S_bi and the subtraction without leaving C.
 
 SuperLU factorises Pr A Pc = L U (scipy.sparse.linalg.splu): A = Pr^T L U Pc^T, so
 A x = b is  c[perm_r[i]] = b[i],  L w = c,  U y = w,  x[i] = y[perm_c[i]].

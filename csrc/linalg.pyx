@@ -2,13 +2,12 @@
 """Dense matrix-vector products for the small dense maps of the marker space.
 
 Why by hand: the implicit coupling multiplies a (4 n, 2 n) dense matrix (n markers: a
-few hundred rows) by a vector every time step.  This machine's numpy calls the
-reference BLAS, whose dgemv keeps one dependent chain of additions per row and ran at
-1.6 GFlop/s on the thesis clot's 200 x 200 map (ad hoc, session 5: 25 us against 7 for
-this kernel, hot); four rows at a time, each its own
-chain, keep the floating-point units busy.  Each row's sum runs in column order, like
-the reference dgemv, so the result is the same to round-off (not bit for bit: the
-compiler may contract a * b + c into one fused operation).
+few hundred rows) by a vector every time step.  Where numpy calls the reference BLAS,
+its dgemv keeps one dependent chain of additions per row, which leaves the
+floating-point units mostly idle on a map this small; four rows at a time, each its own
+chain, keep them busy.  Each row's sum runs in column order, like the reference dgemv,
+so the result is the same to round-off (not bit for bit: the compiler may contract
+a * b + c into one fused operation).
 """
 import numpy as np
 

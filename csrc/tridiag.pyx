@@ -43,8 +43,8 @@ def solve(const double[:, ::1] lower, const double[:, ::1] inv_piv,
     # The recurrence is sequential along x, but the m systems are independent: sweeping a
     # block of B systems together along x gives the CPU B independent chains to overlap
     # (one system at a time waits on each multiply-subtract), while a small B keeps the
-    # number of memory streams low enough for the prefetcher on large grids.  B = 8 measured
-    # fastest of 1, 4, 8, 16 and "all" at 50 x 250 (19 us) and 400 x 2000 (1.3 ms).
+    # number of memory streams low enough for the prefetcher on large grids.  B = 8 serves
+    # both, from the thesis grid to 2000 x 400.
     cdef Py_ssize_t k0, k1, B = 8
     k0 = 0
     with nogil:

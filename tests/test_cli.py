@@ -207,10 +207,11 @@ def test_error_on_one_rank_stops_all_ranks(tmp_path):
     import subprocess
     import sys
     from conftest import ROOT
-    env = dict(os.environ, CLOT_PETSC_FAULT="1:5")
-    cmd = [str(ROOT / "run" / "mpiexec"), "-n", "2", sys.executable, "-m", "clot_petsc", "run",
-           "clot_quick", "time.steps=2000", "--quiet", "--out", str(tmp_path / "r")]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env, cwd=ROOT)
+    cmd = [str(ROOT / "run" / "mpiexec"), "-n", "2", sys.executable,
+           str(ROOT / "tests" / "fault_run.py"), "1:5", "run", "clot_quick",
+           "time.steps=2000", "--quiet", "--out", str(tmp_path / "r")]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120,
+                       env=dict(os.environ), cwd=ROOT)
     assert p.returncode != 0
     assert "injected fault on rank 1 at step 5" in p.stderr
 

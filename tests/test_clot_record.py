@@ -42,9 +42,10 @@ def test_record_matches_direct_recomputation():
     snapped_steps = 0
     for _ in range(30):
         bonds_before = int(np.count_nonzero(clot.net.alive))
-        X0 = clot.net.X[clot.moving()].copy()
+        mv = clot.moving()
+        X0 = clot.net.X[mv].copy()
         sim.step()
-        X1 = clot.net.X[clot._mv]
+        X1 = clot.net.X[mv]
         h, ref = clot.history[-1], reference(clot, X0, X1)
         for k, v in ref.items():
             assert h[k] == pytest.approx(float(v), rel=1e-12, abs=1e-14), k

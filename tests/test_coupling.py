@@ -6,6 +6,8 @@ import pytest
 from clot_petsc import scene as sc
 from clot_petsc.clot.model import ClotModel
 from clot_petsc.clot.network import BOUNDARY, Network
+from clot_petsc.coupling.integrator import CoupledIntegrator
+from clot_petsc.coupling.schemes import make_coupling
 from clot_petsc.errors import SimulationError
 from clot_petsc.fluid.inflow import SteadyProfile
 from clot_petsc.fluid.stepper import Stepper
@@ -25,7 +27,7 @@ def run_steps(sim, n):
 
 
 def test_explicit_coupling_blows_up_at_thesis_stiffness():
-    """Factor 1e5 (eta* ~ 950): MODEL.md section 8 predicts growth ~100x per step."""
+    """Factor 1e5 (eta* ~ 950): docs/model.md's stability estimate predicts growth ~100x per step."""
     sim = clot_sim("clot.coupling=explicit", "flow.inflow=poiseuille")
     with pytest.raises(SimulationError):
         run_steps(sim, 40)
@@ -47,12 +49,12 @@ def test_end_of_step_marker_velocity_is_the_interpolated_velocity():
     is the velocity J u^{n+1} interpolated from the corrected field, at every step; also
     after the mobility N was rebuilt."""
     sim = clot_sim("flow.inflow=poiseuille", "clot.implicit_refresh=0.001")
-    imp = sim.clot.implicit
+    imp = sim.integrator.coupling("clot").marker_solve
     for _ in range(8):
         sim.step()
         assert imp.mode == "dense"
         measured = imp.interpolate(sim.stepper.u, sim.stepper.v).reshape(-1, 2)
-        U = sim.clot._U_end
+        U = sim.integrator.record("clot").U
         assert np.abs(U - measured).max() <= 1e-10 * np.abs(measured).max()
         # the correction J^T C U reaches no dummy v face (the upper-wall row stays 0)
         g = sim.grid
@@ -110,8 +112,8 @@ def ring_model(coupling, kappa, eta, n=80):
     L0 = np.full(n, 0.9 * 2 * np.pi * np.sqrt(0.2 * 0.1) / n)
     net = Network(X, np.full(n, BOUNDARY), bonds, L0, np.zeros((0, 3), int),
                   np.zeros((0, 3), int))
-    return st, ClotModel(net, g, kappa, eta, 1e-3, Scales.from_reynolds(10.0),
-                         coupling=coupling)
+    cm = ClotModel(net, g, kappa, eta, 1e-3, Scales.from_reynolds(10.0), coupling=coupling)
+    return CoupledIntegrator(st, [cm], [make_coupling(coupling, g, "clot", 1e-3)]), cm
 
 
 def polygon_area(X):
@@ -126,13 +128,11 @@ def roundness(X):
 
 @pytest.mark.parametrize("coupling", ["implicit", "explicit"])
 def test_elastic_ring_relaxes_to_circle_of_same_area(coupling):
-    st, cm = ring_model(coupling, kappa=50.0, eta=0.0)
+    integ, cm = ring_model(coupling, kappa=50.0, eta=0.0)
     a0 = polygon_area(cm.net.X)
     shapes = []
     for k in range(1600):
-        f = cm.force(st)
-        st.step(force=f, after_projection=cm.after_projection)
-        cm.finish(st)
+        integ.advance()
         if k % 400 == 399:
             shapes.append(roundness(cm.net.X))
     assert roundness(cm.net.X) < 1.05                   # from 2.0 to a circle
@@ -141,17 +141,13 @@ def test_elastic_ring_relaxes_to_circle_of_same_area(coupling):
 
 
 def test_ring_with_stiff_dashpot_explicit_blows_up_implicit_does_not():
-    st, cm = ring_model("explicit", kappa=50.0, eta=200.0)
+    integ, cm = ring_model("explicit", kappa=50.0, eta=200.0)
     with pytest.raises(SimulationError, match="left the channel|not finite|blown up"):
         for _ in range(300):
-            f = cm.force(st)
-            st.step(force=f, after_projection=cm.after_projection)
-            cm.finish(st)
-    st, cm = ring_model("implicit", kappa=50.0, eta=200.0)
+            integ.advance()
+    integ, cm = ring_model("implicit", kappa=50.0, eta=200.0)
     for _ in range(300):
-        f = cm.force(st)
-        st.step(force=f, after_projection=cm.after_projection)
-        cm.finish(st)
+        integ.advance()
     assert roundness(cm.net.X) < 2.0 and np.isfinite(cm.net.X).all()
 
 
@@ -168,7 +164,8 @@ def test_implicit_refresh_trades_rebuilds_for_lag():
         X0 = sim.clot.net.X.copy()
         for _ in range(200):
             sim.step()
-        runs[refresh] = (sim.clot.implicit.rebuilds, sim.clot.net.X.copy())
+        solve = sim.integrator.coupling("clot").marker_solve
+        runs[refresh] = (solve.rebuilds, sim.clot.net.X.copy())
     assert runs[0.5][0] < runs[0.05][0]
     moved = np.abs(runs[0.05][1] - X0).max()
     diff = np.abs(runs[0.5][1] - runs[0.05][1]).max()

@@ -14,8 +14,8 @@ import scipy.sparse as sp
 from clot_petsc import scene as sc
 from clot_petsc.clot import network as nw
 from clot_petsc.clot.network import BOUNDARY, INTERIOR
-from clot_petsc.clot.stiffness import (BoundaryResponse, SparseFactor,
-                                       material_stiffness)
+from clot_petsc.clot.stiffness import BoundaryResponse, material_stiffness
+from clot_petsc.markerspace import SparseFactor
 from clot_petsc.ib.implicit import ImplicitForce
 from clot_petsc.simulation import Simulation
 from conftest import ROOT, run_cli
@@ -26,7 +26,7 @@ def run(scene, steps, *overrides):
     cus = []
     for _ in range(steps):
         sim.step()
-        cus.append(sim.clot.implicit.CU.copy())
+        cus.append(sim.integrator.coupling("clot").marker_solve.CU.copy())
     return sim, cus
 
 
@@ -35,9 +35,9 @@ def test_krylov_equals_dense_on_the_thesis_clot():
     dense, cu_d = run("thesis_re346_f1e5", 15, "clot.implicit_solver=dense")
     kry, cu_k = run("thesis_re346_f1e5", 15, "clot.implicit_solver=krylov",
                     "clot.implicit_rtol=1e-10")
-    assert dense.clot.implicit.mode == "dense" and kry.clot.implicit.mode == "krylov"
-    assert kry.clot.implicit.N is None                    # no N was built
-    assert 0 < kry.clot.implicit.iterations < 200 and kry.clot.implicit.residual <= 1e-10
+    assert dense.integrator.coupling("clot").marker_solve.mode == "dense" and kry.integrator.coupling("clot").marker_solve.mode == "krylov"
+    assert kry.integrator.coupling("clot").marker_solve.N is None                    # no N was built
+    assert 0 < kry.integrator.coupling("clot").marker_solve.iterations < 200 and kry.integrator.coupling("clot").marker_solve.residual <= 1e-10
     for a, b in zip(cu_d, cu_k):                          # the implicit force, each step
         assert np.abs(a - b).max() <= 1e-7 * np.abs(a).max()
     start = Simulation(sc.resolve("thesis_re346_f1e5")).clot.net.X
@@ -68,7 +68,7 @@ def test_krylov_stable_at_factor_1e5():
     assert speeds[-1] <= speeds[100] <= speeds[20]
     assert max(energy) <= 1.05 * energy[0]
     assert all(r["snes_residual"] <= r["snes_tolerance"] for r in h)
-    assert sim.clot.implicit.residual <= 1e-8
+    assert sim.integrator.coupling("clot").marker_solve.residual <= 1e-8
 
 
 def same_results(a, b):
@@ -110,9 +110,10 @@ def test_auto_mode_follows_the_marker_count():
     with pytest.raises(ValueError):
         ImplicitForce(MACGrid(5.0, 1.0, 50, 10), solver="lu")
     sim = Simulation(sc.resolve("clot_quick", ["flow.inflow=poiseuille"]))
-    sim.clot.implicit.dense_max = 10          # 60 boundary beads: above, so GMRES
+    # 60 boundary beads: above, so GMRES
+    sim.integrator.coupling("clot").marker_solve.dense_max = 10
     sim.step()
-    assert sim.clot.implicit.mode == "krylov"
+    assert sim.integrator.coupling("clot").marker_solve.mode == "krylov"
 
 
 @pytest.fixture(scope="module")
@@ -183,7 +184,7 @@ def test_condensed_force_kernel_matches_dense_schur_force(clot):
 
 
 def test_dense_condensation_in_blocks_equals_one_block(clot, monkeypatch):
-    import clot_petsc.clot.stiffness as st
+    import clot_petsc.markerspace as st
     net, moving = clot
     whole = BoundaryResponse(net, 3.0).update(net.X, net.alive, moving).toarray()
     monkeypatch.setattr(st, "DENSE_BLOCK_DOUBLES", 500)   # a few columns a block
@@ -213,11 +214,12 @@ def test_obstacle_dense_stiffness_in_krylov_mode():
     """A tethered body hands a dense K: the Krylov mode takes it as it is."""
     base = Simulation(sc.resolve("obstacle_cylinder", ["time.steps=5"]))
     kry = Simulation(sc.resolve("obstacle_cylinder", ["time.steps=5"]))
-    kry.obstacle.implicit.solver, kry.obstacle.implicit.rtol = "krylov", 1e-11
+    solve = kry.integrator.coupling("obstacle").marker_solve
+    solve.solver, solve.rtol = "krylov", 1e-11
     for _ in range(5):
         base.step()
         kry.step()
-    assert kry.obstacle.implicit.mode == "krylov"
+    assert kry.integrator.coupling("obstacle").marker_solve.mode == "krylov"
     assert np.allclose(base.obstacle.X, kry.obstacle.X, rtol=0, atol=1e-12)
     a, b = base.stepper.u.getArray(), kry.stepper.u.getArray()
     assert np.abs(a - b).max() <= 1e-8 * np.abs(a).max()
@@ -272,6 +274,7 @@ def test_krylov_sparse_block_preconditioner_equals_dense(monkeypatch):
     dense, cu_d = run("clot_quick", 5, "clot.implicit_solver=dense")
     monkeypatch.setattr(im, "DENSE_CONDENSE_MAX", 0)
     kry, cu_k = run("clot_quick", 5, "clot.implicit_solver=krylov", "clot.implicit_rtol=1e-10")
-    assert kry.clot.implicit._pc_block is not None and not kry.clot.response.K.dense_known
+    assert kry.integrator.coupling("clot").marker_solve._pc_block is not None
+    assert not kry.clot.response.K.dense_known
     for a, b in zip(cu_d, cu_k):
         assert np.abs(a - b).max() <= 1e-7 * np.abs(a).max()

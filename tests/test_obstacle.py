@@ -2,7 +2,7 @@
 import numpy as np
 
 from clot_petsc import scene as sc
-from clot_petsc.ib.obstacle import circle_markers, polygon_markers
+from clot_petsc.obstacle import circle_markers, polygon_markers
 from clot_petsc.simulation import Simulation
 
 
@@ -27,7 +27,7 @@ def test_tethered_cylinder_drag_lift_and_no_slip():
     assert np.abs(lift).max() < 1e-8 * np.abs(drag).max()  # symmetric about the axis
     assert h[-1]["max_offset"] < 0.05 * sim.grid.hx        # the tethers hold it
     # no slip on the body: the fluid velocity at the markers is ~0 next to the mean 1
-    assert np.abs(sim.obstacle._U).max() < 1e-2
+    assert np.abs(sim.integrator.record("obstacle").U).max() < 1e-2
     # steady: the drag has settled (last 10 % vary by under 2 %)
     tail = drag[-20:]
     assert (tail.max() - tail.min()) < 0.02 * tail.mean()

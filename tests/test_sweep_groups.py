@@ -74,11 +74,12 @@ def test_exception_in_one_group_ends_the_job(tmp_path):
     case and waits to gather the rows: the whole job must end, not hang.  (At its step
     10 the fault sometimes came before group 0 had written its summary: a race between
     7 steps and group 0's final writes, lost once on a fresh clone.)"""
-    env = dict(os.environ, CLOT_PETSC_FAULT="0:40")
-    cmd = [str(ROOT / "run" / "mpiexec"), "-n", "2", sys.executable, "-m", "clot_petsc",
+    cmd = [str(ROOT / "run" / "mpiexec"), "-n", "2", sys.executable,
+           str(ROOT / "tests" / "fault_run.py"), "0:40",
            "sweep", "clot_quick", "--vary", "time.steps=3,40", "--groups", "2", "--quiet",
            "--out", str(tmp_path / "sw")]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env, cwd=ROOT)
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120,
+                       env=dict(os.environ), cwd=ROOT)
     assert p.returncode != 0
     assert "injected fault on rank 0 at step 40" in p.stderr
     assert (tmp_path / "sw" / "clot_quick__steps-3" / "summary.json").exists()

@@ -3,12 +3,13 @@
 * Advective CFL at the peak of the inflow profile: the advection terms are explicit, so a
   step above CFL 1 is refused before anything runs (``time.check_stability = false``
   lets it through, for studies of the instability itself).
-* The explicit (thesis) clot coupling's dashpot limit, MODEL.md section 8:
-  eta_c = 2 h^2 / (C dt).  ``C_DASHPOT`` is calibrated on the measured onset
-  (docs/benchmarks/coupling_stability.md: stable at eta* = 2.85, unstable at 9.5 with
-  h = 0.02, dt = 1e-3), taking the stable side, so the prediction errs towards caution.
-  The explicit coupling past this limit gets a warning with the numbers (it is kept to
-  reproduce the thesis); the default implicit coupling has no such limit.
+* The explicit (thesis) clot coupling's dashpot limit (docs/model.md, 'Coupling' and
+  'Stability checks'): eta_c = 2 h^2 / (C dt).  ``C_DASHPOT`` is calibrated on the
+  measured onset (docs/benchmarks/coupling_stability.md: stable at eta* = 2.85, unstable
+  at 9.5 with h = 0.02, dt = 1e-3), taking the stable side, so the prediction errs
+  towards caution.  The explicit coupling past this limit gets a warning with the
+  numbers (it is kept to reproduce the thesis); the default implicit coupling has no such
+  limit.
 * Viscosity is implicit in both schemes: no diffusive limit.
 * Memory per rank, calibrated on measured peaks (VmHWM; docs/benchmarks/large.md):
   the interpreter and libraries (``BASE_BYTES``), the rank's share of the grid
@@ -35,10 +36,9 @@ C_DASHPOT = 0.28
 #: memory model (module docstring): bytes per rank, per cell, per bead, per clot
 BASE_BYTES = 95 * 2 ** 20
 CELL_BYTES = 700
-#: on several ranks a cell costs more: the parallel fast solver's transposes (measured
-#: 890-970 bytes a cell from 1000 x 200 to 4000 x 800 on 2 ranks), since session 4 its
-#: partition solve's spikes (flow alone, 4000 x 800 on 2 ranks: peak 1577 MiB a rank
-#: against 1527 with the transposes, 970 bytes a cell; this model gives 1545)
+#: on several ranks a cell costs more: the parallel fast solver's partition solve keeps
+#: its spikes and the rows of its reduced systems per mode (calibrated on the 2-rank
+#: peaks of docs/benchmarks/large.md, like the rest of the model)
 CELL_BYTES_PARALLEL = 950
 BEAD_BYTES = 8 * 2 ** 10
 CLOT_FIXED_BYTES = 16 * 2 ** 20
@@ -89,7 +89,7 @@ def _marker_bytes(clot, nb, interior):
     that form the dense K_eff (module docstring)."""
     if clot["coupling"] != "implicit":
         return 0
-    from .clot.stiffness import DENSE_BLOCK_DOUBLES
+    from .markerspace import DENSE_BLOCK_DOUBLES
     from .ib.implicit import AUTO_DENSE_MAX, RESTART
     solver = clot["implicit_solver"]
     dense = solver == "dense" or (solver == "auto" and nb <= AUTO_DENSE_MAX)

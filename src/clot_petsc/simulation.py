@@ -2,14 +2,14 @@
 
 A flow-only scene builds the grid, the inflow and the stepper -- nothing else is imported
 or constructed (``clot_petsc.clot`` and ``clot_petsc.ib`` stay unimported).  A scene with
-an enabled [clot] section adds the clot model (network, SNES, delta transfer, coupling).
+an enabled [clot] or [obstacle] section adds that body and its coupling scheme; the
+coupled step is :class:`clot_petsc.coupling.integrator.CoupledIntegrator`'s, the loop
+between steps a :class:`clot_petsc.schedule.Schedule`.
 """
 from __future__ import annotations
 
 import json
 import math
-import os
-import signal
 import time
 from pathlib import Path
 
@@ -20,14 +20,14 @@ from .errors import SimulationError
 from .fluid.inflow import make_inflow
 from .fluid.stepper import Stepper
 from .grid import MACGrid
-from .io.atomic import write_csv, write_text
-from .io.console import log
+from .io.atomic import write_text
 from .io.fields import write_fields
 from .scene import to_toml
+from .schedule import SIGNAL_EVERY
 
 
 def choose_solvers(scene, grid):
-    """Resolve ``auto`` solver families (see docs/benchmarks.md for the measurements).
+    """Resolve ``auto`` solver families (measured in docs/benchmarks/solvers.md).
 
     The fast-transform solver is exact and was the fastest at every measured size on 1
     and 2 ranks; it needs the default x-only process layout, which every grid here has.
@@ -38,9 +38,6 @@ def choose_solvers(scene, grid):
         fam[which] = ("fft" if grid.proc_sizes[1] == 1 else "amg") if choice == "auto" else choice
     return fam
 
-
-#: how often (steps) the ranks agree on whether a signal arrived
-SIGNAL_EVERY = 10
 
 
 class Simulation:
@@ -67,34 +64,38 @@ class Simulation:
         if fl["inflow"] in ("poiseuille", "uniform"):  # steady inflow: start developed
             self.grid.set_from_function(self.stepper.u, "u", lambda X, Y: self.inflow(0.0, Y))
         self.clot = self.obstacle = None
+        bodies, schemes = [], []
+        if scene["clot"]["enabled"] or scene["obstacle"]["enabled"]:
+            from .coupling.schemes import make_coupling  # (only a scene with a body
+            #                                                 imports the IB parts)
         if scene["clot"]["enabled"]:
-            from .clot.build import build_clot  # only a clot scene imports the clot parts
-            self.clot, self.scales = build_clot(scene, self.grid)
+            from .clot.build import build_clot
+            from .ib.kernels import get_kernel
+            c = scene["clot"]
+            # emboli leave the model where their markers' supports reach the outflow
+            margin = (get_kernel(c["kernel"]).support + 1.0) * self.grid.hx
+            self.clot, self.scales = build_clot(scene, self.grid,
+                                                exit_x=self.grid.lx - margin)
+            bodies.append(self.clot)
+            schemes.append(make_coupling(c["coupling"], self.grid, "clot", tm["dt"],
+                                         kernel=c["kernel"],
+                                         interpolation=c["interpolation"],
+                                         solver=c["implicit_solver"],
+                                         rtol=c["implicit_rtol"],
+                                         refresh=c["implicit_refresh"]))
         if scene["obstacle"]["enabled"]:
-            from .ib.obstacle import build_obstacle
+            from .obstacle import build_obstacle
             self.obstacle = build_obstacle(scene, self.grid)
-        self.bodies = [b for b in (self.clot, self.obstacle) if b is not None]
+            bodies.append(self.obstacle)
+            schemes.append(make_coupling("implicit", self.grid, "obstacle", tm["dt"],
+                                         kernel=scene["obstacle"]["kernel"]))
+        self.bodies = bodies
+        from .coupling.integrator import CoupledIntegrator
+        self.integrator = CoupledIntegrator(self.stepper, bodies, schemes)
 
     def step(self):
         """One time step of the flow and of the immersed bodies the scene has."""
-        st = self.stepper
-        if not self.bodies:
-            st.step()
-            return
-        fills = [b.force(st) for b in self.bodies]
-        if len(fills) == 1:
-            force = fills[0]
-        else:
-            def force(t, ru, rv, scale):  # each body adds its spread force
-                for f in fills:
-                    f(t, ru, rv, scale)
-
-        def after(stp):
-            for b in self.bodies:
-                b.after_projection(stp)
-        st.step(force=force, after_projection=after)
-        for b in self.bodies:
-            b.finish(st)
+        self.integrator.advance()
 
     # ------------------------------------------------------------------ checks
     def check_health(self):
@@ -140,10 +141,10 @@ class Simulation:
     # ------------------------------------------------------------------ checkpoints
     def _components(self):
         comps = {"fluid": (self.stepper.state(), self.stepper.GRID_STATE)}
-        if self.clot is not None:
-            comps["clot"] = (self.clot.state(), ())
-        if self.obstacle is not None:
-            comps["obstacle"] = (self.obstacle.state(), ())
+        for body in self.bodies:
+            comps[body.name] = (body.state(), ())
+        comps["coupling"] = ({f"{name}:{k}": v for name, st in self.integrator.state().items()
+                              for k, v in st.items()}, ())
         return comps
 
     def save_checkpoint(self, out):
@@ -155,10 +156,16 @@ class Simulation:
         from .io.checkpoint import load
         _, comps = load(path, self.grid)
         self.stepper.set_state(comps["fluid"])
-        if self.clot is not None:
-            self.clot.set_state(comps["clot"], self.stepper)
-        if self.obstacle is not None:
-            self.obstacle.set_state(comps["obstacle"], self.stepper)
+        for body in self.bodies:
+            body.set_state(comps[body.name])
+        coupling = {}
+        for key, v in comps.get("coupling", {}).items():
+            name, k = key.split(":", 1)
+            coupling.setdefault(name, {})[k] = v
+        for body in self.bodies:   # (checkpoints that kept N_at with the body)
+            if body.name not in coupling and "N_at" in comps[body.name]:
+                coupling[body.name] = {"N_at": comps[body.name]["N_at"]}
+        self.integrator.set_state(coupling)
 
     # ------------------------------------------------------------------ loop
     def run(self, outdir, steps=None, stop_after=None):
@@ -168,7 +175,10 @@ class Simulation:
         SIGINT (on any rank) ends the run within ``SIGNAL_EVERY`` steps, on every rank
         alike, after writing a checkpoint; ``stop_after`` does the same after that many
         steps (for tests).  Returns the summary dict, with ``interrupted`` set if stopped.
+        What happens between steps is a :class:`clot_petsc.schedule.Schedule`; code
+        outside the package adds callbacks through :func:`clot_petsc.schedule.register`.
         """
+        from .schedule import catch_signals
         g = self.grid
         steps = self.scene["time"]["steps"] if steps is None else steps
         out = Path(outdir)
@@ -178,92 +188,34 @@ class Simulation:
             out.mkdir(parents=True, exist_ok=True)
             write_text(out / "scene.toml", to_toml(self.scene))
         comm.Barrier()
-        caught = []
-        old = {sig: signal.signal(sig, lambda signum, frame: caught.append(signum))
-               for sig in (signal.SIGTERM, signal.SIGINT)}
-        try:
-            return self._loop(out, steps, stop_after, caught)
-        except SimulationError as exc:
-            # keep what led up to the blow-up: the records so far and why it stopped
-            if rank == 0:
-                if self.clot is not None:
-                    self.write_clot_records(out)
-                write_text(out / "summary.json", json.dumps(
-                    {"steps": self.stepper.step_count, "t": self.stepper.t,
-                     "stopped": str(exc)}, indent=2) + "\n")
-            raise
-        finally:
-            for sig, handler in old.items():
-                signal.signal(sig, handler)
+        with catch_signals() as caught:
+            try:
+                return self._loop(out, steps, stop_after, caught)
+            except SimulationError as exc:
+                # keep what led up to the blow-up: the records so far and why it stopped
+                if rank == 0:
+                    self.write_body_records(out)
+                    write_text(out / "summary.json", json.dumps(
+                        {"steps": self.stepper.step_count, "t": self.stepper.t,
+                         "stopped": str(exc)}, indent=2) + "\n")
+                raise
 
     def _loop(self, out, steps, stop_after, caught):
+        """The steps, each followed by the run's schedule, then the end-of-run files."""
+        from . import schedule as sch
         st, g = self.stepper, self.grid
         rank = g.rank
-        comm = g.comm.tompi4py()
-        ckpt = self.scene["output"]["checkpoint"]
         first = st.step_count
-        every = self.scene["output"]["interval"]
-        snapshots = set(self.scene["output"]["snapshots"])
-        progress = self.scene["output"]["progress"]
         t0 = time.perf_counter()
-        cfl = 0.0
-        interrupted = None
-        warned_spacing = False
-        # test hook: CLOT_PETSC_FAULT="RANK:STEP" raises on that rank alone, to check that
-        # an error on one rank stops the whole job (tests/test_cli.py)
-        fault = os.environ.get("CLOT_PETSC_FAULT")
-        fault = tuple(int(x) for x in fault.split(":")) if fault else None
-        # detachment studies need only the first emboli: end the run once that many formed
-        # (the clot is replicated, so every rank decides alike)
-        stop_emboli = self.scene["clot"]["stop_at_emboli"] if self.clot is not None else 0
-        ended_early = None
+        schedule = sch.build(self, out, first, steps, caught, stop_after=stop_after,
+                             signal_every=SIGNAL_EVERY)
         for n in range(first + 1, steps + 1):
-            if fault is not None and fault == (rank, n):
-                raise RuntimeError(f"injected fault on rank {rank} at step {n}")
             self.step()
-            if self.clot is not None and not warned_spacing and self.clot.history and \
-                    self.clot.history[-1]["spacing_ratio"] > 1.0:
-                warned_spacing = True
-                log.warning(f"clot_petsc: step {n}: boundary beads are "
-                            f"{self.clot.history[-1]['spacing_ratio']:.2f} grid cells apart "
-                            "somewhere; fluid leaks through a boundary sparser than 1 cell")
-            # a signal may reach the ranks at different steps: agree before acting on it,
-            # every SIGNAL_EVERY steps (an allreduce every step would add a
-            # synchronisation of the ranks to a step of about 1 ms), so a signal ends the
-            # run within SIGNAL_EVERY steps
-            sig = 0
-            if n % SIGNAL_EVERY == 0 or n == steps:
-                sig = caught[-1] if caught else 0
-                if comm.Get_size() > 1:
-                    sig = comm.allreduce(sig, op=MPI.MAX)
-            if stop_after is not None and n - first >= stop_after:
-                sig = sig or signal.SIGTERM
-            if sig:
-                self.save_checkpoint(out)
-                interrupted = int(sig)
-                log.warning(f"clot_petsc: stopped by signal {sig} after step {st.step_count}; "
-                            f"checkpoint written; continue with: run --restart {out}")
+            if schedule.after_step(n):
                 break
-            if ckpt and n % ckpt == 0 and n < steps:
-                self.save_checkpoint(out)
-            if n % 10 == 0 or n == steps:
-                cfl = self.check_health()
-            if (every and n % every == 0) or st.step_count in snapshots:
-                self.write(out / f"fields_{st.step_count:06d}.h5")
-            if stop_emboli and self._emboli_formed() >= stop_emboli:
-                ended_early = f"{stop_emboli} emboli formed (clot.stop_at_emboli)"
-                log.info(f"clot_petsc: step {st.step_count}: {ended_early}; run ends")
-                break
-            if progress and (n % progress == 0 or n == steps):
-                el = time.perf_counter() - t0
-                rate = (n - first) / el if el > 0 else float("inf")
-                extra = ""
-                if self.clot is not None:
-                    h = self.clot.history[-1]
-                    extra = (f"  t_phys {h['t_phys']:.4f} s  bonds {h['bonds_alive']}  "
-                             f"emboli {h['emboli'] + h['emboli_exited']}")
-                log.info(f"step {st.step_count:7d}  t = {st.t:.4f}{extra}  {rate:7.1f} "
-                         f"steps/s  ETA {(steps - n) / rate:6.1f} s  CFL {cfl:.3f}")
+        stop = schedule.stopped
+        interrupted = stop.signal if stop is not None and stop.signal else None
+        ended_early = stop.reason if stop is not None and not stop.signal else None
         wall = time.perf_counter() - t0
         if interrupted is None:
             self.write(out / "fields_final.h5")
@@ -273,17 +225,9 @@ class Simulation:
                    "max_divergence": float(g.comm.tompi4py().allreduce(
                        np.abs(st.divergence()).max(), op=MPI.MAX))}
         summary["phase_seconds"] = self.phase_seconds()
-        if self.clot is not None:
-            summary["clot"] = self.clot_summary()
-        if self.obstacle is not None and self.obstacle.history:
-            h = self.obstacle.history[-1]
-            summary["obstacle"] = {"drag": h["drag"], "lift": h["lift"],
-                                   "max_offset": h["max_offset"]}
+        summary.update(self.body_summaries())
         if rank == 0:
-            if self.clot is not None:
-                self.write_clot_records(out)
-            if self.obstacle is not None and self.obstacle.history:
-                write_csv(out / "obstacle.csv", self.obstacle.history)
+            self.write_body_records(out)
             write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
             from .io.xdmf import write_xdmf
             write_xdmf(out)
@@ -292,66 +236,76 @@ class Simulation:
                 make_all(out)
         return summary
 
-    # ------------------------------------------------------------------ clot results
+    def progress_text(self):
+        """The model's part of a progress line, after the flow time.
+
+        Returns
+        -------
+        str
+            ``'  t_phys ... s  bonds ...  emboli ...'`` for a clot scene, '' otherwise.
+        """
+        return "" if self.clot is None else self.clot.progress_text()
+
+    def stop_reason(self):
+        """Why the run should end now, before its last step, if it should.
+
+        A detachment study needs only the first emboli: ``clot.stop_at_emboli`` > 0 ends
+        the run once that many formed.  The clot is replicated, so every rank answers
+        alike.
+
+        Returns
+        -------
+        str or None
+            The reason (``ended_early`` in summary.json), None to go on.
+        """
+        if self.clot is None:
+            return None
+        return self.clot.stop_reason(self.scene["clot"]["stop_at_emboli"])
+
+    def pending_warnings(self):
+        """Warnings about the run that arose since the last call, each handed out once
+        (a boundary sparser than a grid cell tends to stay so, and one line says it).
+
+        Returns
+        -------
+        list of str
+            One line each, without the step (the caller adds it).
+        """
+        return [] if self.clot is None else self.clot.pending_warnings()
+
+    # ------------------------------------------------------------------ results
     def phase_seconds(self):
         """Wall seconds per named phase of this process's steps, averaged over ranks
-        (collective): the stepper's phases, and the clot's with its implicit
-        coupling's.  Nested phases are included in their parents ('clot spread' in
-        'advection', 'ib projection' in 'clot implicit'); PETSc's -log_view stages of
-        the same names count them apart.  The same figures as -log_view's without its
-        logging overhead (bench/fullrun.py reports both)."""
+        (collective): the stepper's phases, each body's and its coupling's.  Nested
+        phases are included in their parents ('clot spread' in 'advection', 'ib
+        projection' in 'clot implicit'); PETSc's -log_view stages of the same names
+        count them apart.  The same figures as -log_view's without its logging overhead
+        (bench/fullrun.py reports both)."""
         mine = dict(self.stepper.timers)
-        if self.clot is not None:
-            mine.update(self.clot.timers)
-            if self.clot.implicit is not None:
-                mine.update(self.clot.implicit.timers)
+        mine.update(self.integrator.phase_timers())
         every = self.grid.comm.tompi4py().allgather(mine)
         names = sorted({k for d in every for k in d})
         return {k: float(np.mean([d[k] for d in every if k in d])) for k in names}
 
-    def _emboli_formed(self):
-        return sum(1 for e in self.clot.events if e["event"] == "fragment" and e["embolus"])
-
     def clot_summary(self):
-        """What happened to the clot: first snap, first embolus, emboli, in both times."""
-        c = self.clot
-        ev = c.events
-        first = {}
-        for kind, key in (("snap", "first_snap"), ("embolus", "first_embolus")):
-            hit = [e for e in ev if e["event"] == kind or
-                   (kind == "embolus" and e["event"] == "fragment" and e["embolus"])]
-            first[key] = ({"step": hit[0]["step"], "t": hit[0]["t"], "t_phys_s": hit[0]["t_phys"]}
-                          if hit else None)
-        h = c.history[-1] if c.history else {}
-        emb = [e for e in ev if e["event"] == "fragment" and e["embolus"]]
-        return dict(first, bonds_initial=int(c.net.n_bonds),
-                    bonds_alive=h.get("bonds_alive", int(c.net.n_bonds)),
-                    emboli_formed=len(emb), emboli_exited=c.emboli_exited,
-                    emboli_beads=[e["beads"] for e in emb],
-                    emboli_area=[e["area"] for e in emb],
-                    max_stretch=max((r["max_stretch"] for r in c.history), default=1.0),
-                    coupling=c.coupling, kappa_star=c.law.kappa, eta_star=c.law.eta,
-                    time_scale_s=self.scales.T)
+        """What happened to the clot (see :meth:`ClotModel.summary`)."""
+        return self.clot.summary()
 
-    def write_clot_records(self, out):
-        """diagnostics.csv (one row a step) and events.json, written then renamed."""
-        if self.clot.history:
-            write_csv(out / "diagnostics.csv", self.clot.history)
-        write_text(out / "events.json", json.dumps(self.clot.events, indent=1) + "\n")
+    def body_summaries(self):
+        """{body name: its summary} for summary.json (bodies with nothing to say left
+        out)."""
+        return {b.name: s for b in self.bodies if (s := b.summary())}
+
+    def write_body_records(self, out):
+        """Each body's own result files (rank 0)."""
+        for b in self.bodies:
+            b.write_records(out)
 
     def write(self, path):
         st = self.stepper
-        extra = None
-        if self.clot is not None:
-            n, c = self.clot.net, self.clot
-            extra = {"beads": n.X, "bead_kind": n.kind, "bead_active": c.active,
-                     "bonds": n.bonds, "bond_alive": n.alive, "bond_rest_length": n.L0}
-            if c.history:  # the diagnostics time series so far, one column per quantity
-                cols = list(c.history[0])
-                extra["diagnostics"] = np.array([[r[k] for k in cols] for r in c.history],
-                                                dtype=float)
-                extra["diagnostics_columns"] = np.array(cols, dtype="S")
-            extra["events_json"] = np.frombuffer(json.dumps(c.events).encode(), dtype=np.uint8)
+        extra = {}
+        for b in self.bodies:
+            extra.update(b.fields())
         write_fields(path, self.grid, {"u": st.u, "v": st.v, "p": st.p},
                      attrs={"t": st.t, "step": st.step_count, "scene": to_toml(self.scene)},
-                     inflow=self.inflow, t=st.t, extra=extra)
+                     inflow=self.inflow, t=st.t, extra=extra or None)

@@ -1,5 +1,5 @@
 """The stability suite: every extreme case must end clean, refused, or stopped -- never as
-silent garbage (issue 5; ``tests/test_stability_suite.py`` runs a reduced set in CI,
+silent garbage (``tests/test_stability_suite.py`` runs a reduced set in CI,
 ``bench/stability_map.py`` the full map).
 
 A case is a built-in scene plus overrides.  Outcomes:

@@ -1,7 +1,7 @@
 """Physical <-> dimensionless scales of the clot problem (thesis Tables 2.I and 4.I).
 
 The thesis fixes *one* characteristic length and lets only the velocity scale change
-with the Reynolds number (docs: MODEL.md section 5):
+with the Reynolds number (docs/model.md, 'Units'):
 
     U_ref = Q / (pi D^2 / 4)                     mean carotid velocity
     L     = Re_L mu / (rho U_ref),  Re_L = 346   the characteristic length
@@ -54,7 +54,7 @@ class Scales:
         Fibrin-bond spring constant [N/m].
     eta : float
         Fibrin-bond viscous coefficient [N/(m/s)] (chapter 4's value; chapter 2's
-        1.4e-3 is a slip, MODEL.md section 5).
+        1.4e-3 is a slip).
     re_length : float
         Reynolds number that defines L through U_ref (346 in the thesis).
     """

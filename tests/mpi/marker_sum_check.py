@@ -28,7 +28,7 @@ def check(cx, root, comm, log):
         two.step()
         one.step()
     fails = 0
-    got = two.clot.implicit._sum_root
+    got = two.integrator.coupling("clot").marker_solve._sum_root
     if got != root:
         log(f"cx={cx}: the marker sums' root is {got}, expected {root}")
         fails += 1

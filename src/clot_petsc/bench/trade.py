@@ -1,4 +1,4 @@
-"""Speed against accuracy: error against wall time for the knobs users turn (issue 5).
+"""Speed against accuracy: error against wall time for the knobs users turn.
 
 Three problems with a known or reference answer:
 

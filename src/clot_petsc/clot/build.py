@@ -42,8 +42,9 @@ def build_network(clot):
                     for k, x in enumerate(clot["centers"]))
 
 
-def build_clot(scene, grid):
-    """(ClotModel, Scales) for a scene with an enabled [clot] section."""
+def build_clot(scene, grid, exit_x=None):
+    """(ClotModel, Scales) for a scene with an enabled [clot] section; emboli leave the
+    model past ``exit_x`` (see :class:`ClotModel`)."""
     c, u = scene["clot"], scene["units"]
     if c["interpolation"] == "bilinear" and c["coupling"] == "implicit":
         raise SceneError("clot.interpolation = 'bilinear' works only with clot.coupling = "
@@ -53,14 +54,9 @@ def build_clot(scene, grid):
                                   kappa=u["kappa"], eta=u["eta"])
     f = c["stiffness_factor"]
     model = ClotModel(build_network(c), grid, scales.kappa_star(f), scales.eta_star(f),
-                      scene["time"]["dt"], scales, coupling=c["coupling"], kernel=c["kernel"],
-                      interpolation=c["interpolation"], tension_only=c["tension_only"],
-                      snap_ratio=c["snap_ratio"], jacobian_lag=c["jacobian_lag"])
-    if model.implicit is not None:
-        # the marker-space solve (ib/implicit.py); ClotModel makes it with the defaults
-        model.implicit.solver = c["implicit_solver"]
-        model.implicit.rtol = c["implicit_rtol"]
-        model.implicit.refresh = c["implicit_refresh"]
+                      scene["time"]["dt"], scales, coupling=c["coupling"],
+                      tension_only=c["tension_only"], snap_ratio=c["snap_ratio"],
+                      jacobian_lag=c["jacobian_lag"], exit_x=exit_x)
     ly = scene["lysis"]
     if ly["enabled"]:
         from .lysis import Lysis

@@ -568,7 +568,7 @@ class Equilibrium:
         bonds' lysis factors (None: all 1), kept with X for a restart."""
         import scipy.sparse as sp
         from .. import _condense
-        from .stiffness import spd_splu
+        from ..markerspace import spd_splu
         law = self.law
         # the blocks kmat e e^T of the active bonds, into the Jacobian's own CSR pattern
         # (as _assemble does with the full blocks): no matrix over all beads, no slicing

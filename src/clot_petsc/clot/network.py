@@ -1,4 +1,4 @@
-"""The bead-spring network of the clot and the builders that make one (MODEL.md section 3).
+"""The bead-spring network of the clot and the builders that make one (thesis section 2.2.2).
 
 A :class:`Network` is plain data: bead positions and kinds, the bonds (edges of a Delaunay
 triangulation) with their rest lengths and alive flags, and the triangles with the bond
@@ -43,9 +43,9 @@ from scipy.spatial import Delaunay, cKDTree
 
 from .. import _bonds
 from ..errors import SceneError
+from .kinds import ANCHOR, BOUNDARY, INTERIOR, KIND_NAMES  # noqa: F401 (re-exported)
+from .topology import classify as classify_kinds
 
-INTERIOR, BOUNDARY, ANCHOR = 0, 1, 2
-KIND_NAMES = {INTERIOR: "interior", BOUNDARY: "boundary", ANCHOR: "anchor"}
 
 #: Triangles with area below this fraction of their longest edge squared are degenerate.
 SLIVER_RATIO = 1e-9
@@ -168,8 +168,7 @@ def _triangulate(X, kind, outline=None, classify=True, outline_of_beads=False):
     L0 = np.linalg.norm(X[bonds[:, 1]] - X[bonds[:, 0]], axis=1)
     net = Network(X, kind, bonds, L0, tri, inverse.reshape(-1, 3))
     if classify:
-        from .topology import classify as _classify  # topology imports this module
-        net.kind = _classify(net)
+        net.kind = classify_kinds(net)
     return net
 
 
@@ -382,8 +381,8 @@ def merge(networks):
 
     Beads, bonds and triangles keep their order, clot after clot; indices are shifted.
     The model treats the result like any network whose bonds have snapped into pieces:
-    each clot is a fragment anchored to the wall (MODEL.md section 3), one that loses its
-    anchors becomes an embolus.  ``parts`` records the bead offsets of the clots.
+    each clot is a fragment anchored to the wall (docs/model.md, 'Clot'), one that loses
+    its anchors becomes an embolus.  ``parts`` records the bead offsets of the clots.
     """
     nets = list(networks)
     if not nets:

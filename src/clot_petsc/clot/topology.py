@@ -1,6 +1,6 @@
 """What is left of the network after bonds snap: triangles, boundary, fragments, emboli.
 
-The rules (MODEL.md section 3):
+The rules (docs/model.md, 'Clot'):
 
 * a triangle survives while its three bonds are alive;
 * an alive bond on exactly one surviving triangle, or on none, is a *boundary edge*: its
@@ -24,7 +24,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .network import ANCHOR, BOUNDARY, INTERIOR
+from .kinds import ANCHOR, BOUNDARY, INTERIOR
 
 
 def surviving_triangles(net):

@@ -14,7 +14,7 @@ v (node)       Dirichlet / Dirichlet DST-I / DST-I        k + 1, ny - 1 unknowns
 
 ``lambda_k = -4 sin^2(pi k' / (2 ny)) / hy^2``.  After the y-transform every mode k is a
 tridiagonal system in x, factored once and solved by the Cython Thomas kernel.  Cost per
-solve: O(nx ny log ny), about 20x cheaper than CG + BoomerAMG (PETSC-NOTES.md).
+solve: O(nx ny log ny), far cheaper than CG + BoomerAMG (docs/benchmarks/solvers.md).
 
 Parallel: the grid must be split along x only (the default), so that every rank holds
 full columns and transforms them locally.  The tridiagonal systems in x then span the
@@ -33,11 +33,11 @@ per mode and one fused correction pass.  It is exact (a direct solve; it differs
 serial one by round-off only).
 ``'transpose'``: an all-to-all transposes so that each rank holds whole x-lines of a
 subset of modes, the solves run locally, and a second all-to-all transposes back.  It
-moves the whole field twice per solve: on 2 ranks of this machine (cProfile) its
-Alltoallv and packing took about 0.3 ms of a 2.9 ms step at 250 x 50 and 8 ms of a
-2000 x 400 step (docs/notes/session3.md, session4.md).  Kept for rank counts beyond
-``PARTITION_MAX_RANKS``: the partition set-up forms the dense (2P, 2P) reduced system of
-every mode (26 MB at 32 ranks and ny = 800) and its per-solve gather grows as P ny.
+moves the whole field twice per solve (two ``Alltoallv`` and their packing), where the
+partition method moves 2 numbers per mode and rank; hence the partition default.  Kept
+for rank counts beyond ``PARTITION_MAX_RANKS``: the partition set-up forms the dense
+(2P, 2P) reduced system of every mode (26 MB at 32 ranks and ny = 800) and its
+per-solve gather grows as P ny.
 """
 from __future__ import annotations
 

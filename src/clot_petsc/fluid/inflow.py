@@ -1,18 +1,20 @@
 """Inflow profiles and the imposed pressure gradient that drives the channel.
 
-The pressure is split p = -A(t) x + p0 + p~ (MODEL.md section 2): the uniform driving
-``A(t)`` enters the u-momentum equation as a body force, p~ is what the projection solves
-for.  For a driving A(t) = A1 + A2 sin(w t) and a fluid starting from rest, the flow in a
-channel without obstacles is the exact solution of u_t = A(t) + u_yy / Re, u(0, y) = 0,
-u = 0 on the walls; in a sine series (s = y / ly, lambda_n = (n pi / ly)^2 / Re):
+The pressure is split p = -A(t) x + p0 + p~ (docs/model.md, 'Pressure split and inflow'):
+the uniform driving ``A(t)`` enters the u-momentum equation as a body force, p~ is what
+the projection solves for.  For a driving A(t) = A1 + A2 sin(w t) and a fluid starting
+from rest, the flow in a channel without obstacles is the exact solution of
+u_t = A(t) + u_yy / Re, u(0, y) = 0, u = 0 on the walls; in a sine series
+(s = y / ly, lambda_n = (n pi / ly)^2 / Re):
 
     u(t, y) = sum_{n odd} c_n b_n(t) sin(n pi s),   c_n = 4 / (n pi)
     b_n(t)  = A1 (1 - e^{-lambda_n t}) / lambda_n
             + A2 (lambda_n sin w t - w cos w t + w e^{-lambda_n t}) / (lambda_n^2 + w^2)
 
-With A2 = 0 this is the thesis's start-up Poiseuille series (MODEL.md section 2); with
-A1 = 12 U / (Re ly^2) its steady limit is 6 U s (1 - s), mean speed U.  The same series
-serves as the inflow profile and, in tests, as the exact answer in the whole channel.
+With A2 = 0 this is the thesis's start-up Poiseuille series (same section of
+docs/model.md); with A1 = 12 U / (Re ly^2) its steady limit is 6 U s (1 - s), mean speed
+U.  The same series serves as the inflow profile and, in tests, as the exact answer in the
+whole channel.
 
 Every profile offers ``profile(t, y)`` and ``profile.bind(y)`` -> ``f(t)`` for the fixed
 heights the stepper needs each step (the sine table of the series is built once).

@@ -1,8 +1,9 @@
 """Discrete operators of the MAC scheme, assembled once as PETSc matrices.
 
 Every operator here is built from 1-D three-point operators along x and along y
-(a Kronecker sum), with the thesis's ghost-cell closures (thesis section 3.1.2, restated
-in MODEL.md section 2) applied in 1-D.  Two consumers share that description:
+(a Kronecker sum), with the thesis's ghost-cell closures (thesis section 3.1.2; as
+derived here, docs/model.md, 'Closures') applied in 1-D.  Two consumers share that
+description:
 
 * :func:`assemble` turns it into a distributed AIJ matrix (the operator of record);
 * the fast-transform solver diagonalises the y-part with a sine/cosine transform and

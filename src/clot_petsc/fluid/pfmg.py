@@ -16,10 +16,10 @@ are copied into:
   see the same matrix and the same true residual as every other family;
 * a structured copy that differed from the AIJ matrix would only slow CG down, never change
   the answer (the tests check that the two matrices are equal anyway);
-* its price, measured at 500 x 100 on one rank: the copies in and out and the Python call
-  add about 7 % to a V-cycle, and a whole solve takes about 20 % longer than CG run
-  directly on the structured matrix (the outer CG also reads the AIJ matrix), which would
-  need a stand-in object for the KSP everywhere the code holds one.
+* its price is the copies in and out and the Python call around each V-cycle, and an
+  outer CG that reads the AIJ matrix: a solve costs somewhat more than CG run directly
+  on the structured matrix, which would need a stand-in object for the KSP everywhere
+  the code holds one.
 
 With equal ownership ranges, split over (Px, Py, 1) processes, a rank owns the same
 points in both DMDAs and both store them x fastest, then y: the owned part of a 2-D

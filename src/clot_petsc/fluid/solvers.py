@@ -5,12 +5,13 @@ A scene names a solver *family* per operator; the family configures the KSP and 
 so any command-line option wins
 (``-pressure_ksp_type gmres``, ``-velocity_pc_type gamg``, ``-pressure_ksp_monitor``...).
 
-Families (measured per solve in docs/benchmarks/solvers.md, per run in trade.md):
+Families (timed per solve in docs/benchmarks/solvers.md, per run in
+docs/benchmarks/trade.md):
 
 ``fft``     preonly + the exact fast-transform PC (uniform grid, split along x only);
 ``direct``  preonly + Cholesky computed once and reused (MUMPS on several ranks);
 ``amg``     CG + hypre BoomerAMG, converged on the true (unpreconditioned) residual,
-            because BoomerAMG's preconditioned norm stops early (PETSC-NOTES.md);
+            because BoomerAMG's preconditioned norm stops early;
 ``pfmg``    CG + one hypre PFMG V-cycle (structured multigrid on a 3-D DMDA copy of the
             operator, :mod:`.pfmg`), converged on the true residual like ``amg``; the
             PFMG options are ``-<prefix>pc_pfmg_*``;

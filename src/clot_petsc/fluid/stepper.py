@@ -1,4 +1,5 @@
-"""The projection time step of the channel flow (thesis section 3.1.1, MODEL.md section 2).
+"""The projection time step of the channel flow (thesis section 3.1.1; docs/model.md,
+'Time schemes').
 
 Two schemes, chosen by ``time.scheme``:
 
@@ -13,9 +14,16 @@ Two schemes, chosen by ``time.scheme``:
 
 ``f`` is the body-force slot: a callback adds dt f into the right-hand side of (2) on
 the faces it touches (the immersed boundary spreads its force there: no force field over
-the whole grid is formed, zeroed or read).  Every sub-step
-is a PETSc log stage, so ``-log_view`` shows where the time goes.  Nothing is built inside
-:meth:`Stepper.step`: matrices, factorisations, KSPs and vectors are made in ``__init__``.
+the whole grid is formed, zeroed or read).
+
+The step is offered whole (:meth:`Stepper.step`, what a flow-only scene calls) and in
+its parts, for a coupled integrator that acts between them: :meth:`Stepper.predict`
+(steps 1-2), :meth:`Stepper.project` (steps 3-4), :meth:`Stepper.project_increment` (a
+further projected correction, e.g. an implicit immersed-boundary force),
+:meth:`Stepper.project_probe` (the projection of a probe field, which leaves the flow's
+state untouched) and :meth:`Stepper.end_step`.  Every sub-step is a PETSc log stage, so
+``-log_view`` shows where the time goes.  Nothing is built inside a step: matrices,
+factorisations, KSPs and vectors are made in ``__init__``.
 """
 from __future__ import annotations
 
@@ -75,6 +83,9 @@ class Stepper:
         self.u, self.v, self.p = g.create_vec(), g.create_vec(), g.create_vec()
         self._ru, self._rv, self._rp = g.create_vec(), g.create_vec(), g.create_vec()
         self._phi, self._phi2, self._w = g.create_vec(), g.create_vec(), g.create_vec()
+        #: the pressure of probe projections: apart from _phi2, so that probes never
+        #: change the start an iterative solver takes for the flow's own correction
+        self._phi_probe = g.create_vec()
         self._Nu_old = self._Nv_old = None
         self._uloc, self._vloc = g.da.createLocalVec(), g.da.createLocalVec()
         o = g.owned
@@ -162,30 +173,53 @@ class Stepper:
         self._Nu_old = st.get("grid_Nu_old")
         self._Nv_old = st.get("grid_Nv_old")
 
-    def project_increment(self, du, dv, add_pressure=True):
-        """Make a velocity increment divergence-free, in place (homogeneous BCs).
+    def project_increment(self, du, dv):
+        """Make a velocity increment divergence-free, in place (homogeneous BCs), and add
+        its pressure to p~.
 
-        Used by the implicit immersed-boundary coupling, whose force is applied after
-        the main projection.  The pressure increment is added to p~ if ``add_pressure``
-        (not for the probes that measure the markers' mobility).
+        The slot of a force applied after the main projection (the implicit
+        immersed-boundary coupling); the pressure solve starts from the last such
+        correction's pressure, which is part of the checkpoint.
         """
+        self._project(du, dv, self._phi2, "pressure (IB correction)")
+        self.p.axpy(1.0, self._phi2)
+
+    def project_probe(self, du, dv):
+        """Make a probe increment divergence-free, in place, leaving the flow untouched.
+
+        For the coupling's measurements of the markers' mobility: the pressure solve
+        starts from zero and its result is not added to p~, so probes (and a restart that
+        repeats them) never change the flow's state.
+        """
+        self._phi_probe.set(0.0)
+        self._project(du, dv, self._phi_probe, "pressure (IB probe)")
+
+    def _project(self, du, dv, phi, what):
         d = self._rp
         self.Du.mult(du, d)
         self.Dv.multAdd(dv, d, d)
         d.scale(-1.0 / self.dt)
-        self.iterations["p"] = solve(self.ksp_p, d, self._phi2, "pressure (IB correction)",
-                                     self.step_count)
-        self.Gx.mult(self._phi2, self._w)
+        self.iterations["p"] = solve(self.ksp_p, d, phi, what, self.step_count)
+        self.Gx.mult(phi, self._w)
         du.axpy(-self.dt, self._w)
-        self.Gy.mult(self._phi2, self._w)
+        self.Gy.mult(phi, self._w)
         dv.axpy(-self.dt, self._w)
-        if add_pressure:
-            self.p.axpy(1.0, self._phi2)
-        return self._phi2
 
     # ------------------------------------------------------------------ the step
-    def step(self, force=None, after_projection=None):
-        """Advance one step.
+    def step(self, force=None):
+        """Advance one step: :meth:`predict`, :meth:`project`, :meth:`end_step`."""
+        self.predict(force)
+        self.project()
+        self.end_step()
+
+    def end_step(self):
+        """Advance the clock: the step's velocity and pressure are in place."""
+        self.t += self.dt
+        self.step_count += 1
+
+    def predict(self, force=None):
+        """Steps (1)-(2): explicit terms and body force, then the implicit viscosity;
+        u**, v** into ``u``, ``v``.
 
         Parameters
         ----------
@@ -194,9 +228,6 @@ class Stepper:
             body-force density (at t^n for ``chorin``, t^{n+1/2} for ``ab2cn``) to the
             velocity right-hand sides, global vectors of the grid layout (the dummy v
             row is zeroed after it).
-        after_projection : callable, optional
-            ``after_projection(stepper)`` may correct the projected velocity (and p~)
-            in place: the slot where the immersed boundary applies its implicit force.
         """
         g, dt = self.grid, self.dt
         t0, t1 = self.t, self.t + dt
@@ -238,6 +269,11 @@ class Stepper:
         with self._phases["velocity solve"]:
             self.iterations["u"] = solve(self.ksp_u, self._ru, self.u, "u velocity", self.step_count)
             self.iterations["v"] = solve(self.ksp_v, self._rv, self.v, "v velocity", self.step_count)
+
+    def project(self):
+        """Steps (3)-(4): the pressure Poisson solve and the projection of u**, v**."""
+        g, dt = self.grid, self.dt
+        t1 = self.t + dt
         with self._phases["pressure solve"]:
             rp = g.owned_array(self._rp)
             rp[...] = -self.divergence(t=t1) / dt
@@ -252,7 +288,3 @@ class Stepper:
                 self._phi.copy(self.p)
             else:
                 self.p.axpy(1.0, self._phi)
-        if after_projection is not None:
-            after_projection(self)
-        self.t = t1
-        self.step_count += 1

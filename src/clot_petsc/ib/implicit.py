@@ -1,6 +1,6 @@
 """Implicit immersed-boundary force with a linear stiffness, solved in marker space.
 
-Why (MODEL.md section 8): with the thesis's parameters the bond dashpot, coupled
+Why (docs/model.md, the stability of the coupling): with the thesis's parameters the bond dashpot, coupled
 explicitly, amplifies itself by a factor of order 100 per step.  Here the markers' force
 over the step is taken at the end of the step, linearised,
 
@@ -18,7 +18,7 @@ pressure).  With P the discrete projection and C = dt^2 K / (hx hy)
 Then J u^{n+1} = U: the velocity the force used is the velocity the markers get, and
 u^{n+1} = (I + P J^T C J P)^{-1} u_p is a contraction -- stable for any eta, dt, grid.
 Viscous diffusion within the step is neglected in this correction (it spreads momentum
-over sqrt(dt/Re), far below the grid spacing: MODEL.md section 8), an O(dt nu / h^2)
+over sqrt(dt/Re), far below the grid spacing: docs/model.md), an O(dt nu / h^2)
 splitting error.  N, the projected overlap of the markers' delta functions, costs one
 pressure solve per marker component; it depends only on the marker positions, so it is
 rebuilt only when markers have moved by more than ``refresh`` grid cells or the marker
@@ -58,8 +58,6 @@ so that ranks can never disagree on the number of (collective) projections.
 Krylov solve above (docs/benchmarks/large.md measured where the crossover is).
 """
 from __future__ import annotations
-
-from contextlib import contextmanager
 
 import numpy as np
 import scipy.linalg as la
@@ -166,7 +164,7 @@ class ImplicitForce:
         self._rows = self._maps = None
         self._sum_root = None   # the one rank that holds all of J's columns (or None)
         self._work = None   # correct()'s marker-space arrays (z, C U, U) for this n
-        self.iterations, self.residual, self.total_iterations = 0, 0.0, 0
+        self.iterations, self.residual = 0, 0.0
         #: wall seconds of the coupling's projections ('ib projection': the grid work the
         #: implicit coupling adds to the flow -- each step's projected increment, its
         #: pressure solve and its addition to u, v; the probes of N at a rebuild), apart
@@ -192,10 +190,9 @@ class ImplicitForce:
         A marker-space sum J (u, v) over ranks then has one nonzero term: broadcast from
         that rank instead of an ``Allreduce``.  The result is the same to the bit (the
         other terms are zeros), but only the receivers wait: an ``Allreduce`` makes the
-        owner wait for the slowest rank too, a synchronisation that measured ~20 us a
-        step on 2 ranks for the thesis clot, all of it on one side of the subdomain
-        boundary (docs/notes/session7.md).  Decided once per rebuild of J (one
-        ``allgather`` of a flag).
+        owner wait for the slowest rank too, twice a step, where a clot lies on one side
+        of a subdomain boundary.  Decided once per rebuild of J (one ``allgather`` of a
+        flag).
         """
         if self._nranks == 1:
             return None
@@ -228,13 +225,13 @@ class ImplicitForce:
             return self.solver
         return "dense" if n <= self.dense_max else "krylov"
 
-    def prepare(self, X, K, dt, stepper):
+    def prepare(self, X, K, dt, fluid):
         """Set this step's markers X (n, 2) and stiffness K (2n, 2n, bead-major).
 
         K is a dense array or a :class:`clot_petsc.clot.stiffness.CondensedStiffness`;
         a new object means a new stiffness (everything is rebuilt).
         """
-        from ..clot.stiffness import CondensedStiffness
+        from ..markerspace import CondensedStiffness
         g = self.grid
         X = np.ascontiguousarray(X, dtype=float)
         self.n = n = len(X)
@@ -255,8 +252,7 @@ class ImplicitForce:
             self.C = self.c * Ks.toarray()
             if not keep_N:
                 self._build_J(X)
-                with self._keep_phi2(stepper):
-                    self._build_N(stepper)
+                self._build_N(fluid)
                 self._N_at = X.copy()
                 self.rebuilds += 1
             # N and K (hence C) are both lagged, so the whole marker-space map
@@ -273,14 +269,13 @@ class ImplicitForce:
         else:
             self.N = self._CA = self._maps = None
             Ju, Jv = self._build_J(X)
-            with self._keep_phi2(stepper):
-                self._build_preconditioner(Ks, Ju, Jv, stepper)
+            self._build_preconditioner(Ks, Ju, Jv, fluid)
             self._N_at = X.copy()
             self.rebuilds += 1
         self._K_at = K
 
     # ---------------------------------------------------------------- dense mode
-    def _build_N(self, stepper):
+    def _build_N(self, fluid):
         """N = J P J^T, one projection per marker component.
 
         A loop over marker components, each iteration a full distributed pressure solve:
@@ -291,39 +286,22 @@ class ImplicitForce:
         e = np.zeros(2 * n)
         for k in range(2 * n):
             e[k] = 1.0
-            N[:, k] = self.apply_N(e, stepper)
+            N[:, k] = self.apply_N(e, fluid)
             e[k] = 0.0
         self.N = 0.5 * (N + N.T)
 
-    def apply_N(self, w, stepper):
-        """N w = J P J^T w: spread, project (no pressure update), interpolate.
-
-        The projection's pressure vector starts from zero (an iterative pressure solver
-        would otherwise start from an unrelated solution); callers keep the stepper's own
-        vector around their probes (:meth:`_keep_phi2`).
-        """
+    def apply_N(self, w, fluid):
+        """N w = J P J^T w: spread, project (a probe: the flow's state is untouched),
+        interpolate."""
         self._spread_into(w, self._du, self._dv)
-        stepper._phi2.set(0.0)
         with self._ph["ib projection"]:   # (a pressure solve the coupling adds, as in correct)
-            stepper.project_increment(self._du, self._dv, add_pressure=False)
+            fluid.project_probe(self._du, self._dv)
         return self.interpolate(self._du, self._dv)
 
-    @contextmanager
-    def _keep_phi2(self, stepper):
-        """Leave the stepper's correction pressure as it was: the probes of N are not part
-        of the flow's state, so a restart (which redoes them) continues bit for bit even
-        with an iterative pressure solver that starts from that vector."""
-        saved = stepper._phi2.copy()
-        try:
-            yield
-        finally:
-            saved.copy(stepper._phi2)
-            saved.destroy()
-
     # ---------------------------------------------------------------- Krylov mode
-    def _build_preconditioner(self, K, Ju, Jv, stepper):
+    def _build_preconditioner(self, K, Ju, Jv, fluid):
         """Factorise I + alpha J J^T C (module docstring), alpha fitted per component."""
-        from ..clot.stiffness import SparseFactor
+        from ..markerspace import SparseFactor
         n2 = 2 * self.n
         Gu, Gv = (Ju @ Ju.T).tocoo(), (Jv @ Jv.T).tocoo()
         # seeded probes: the same alpha on every rank and after a restart
@@ -333,7 +311,7 @@ class ImplicitForce:
             r = np.zeros(n2)
             r[comp::2] = rng.standard_normal(self.n)
             rGr = float(r[comp::2] @ (Gc @ r[comp::2]))
-            alpha.append(float(r @ self.apply_N(r, stepper)) / rGr if rGr > 0 else 1.0)
+            alpha.append(float(r @ self.apply_N(r, fluid)) / rGr if rGr > 0 else 1.0)
         self.alpha = tuple(alpha)
         G = sp.csr_matrix((np.concatenate([alpha[0] * Gu.data, alpha[1] * Gv.data]),
                            (np.concatenate([2 * Gu.row, 2 * Gv.row + 1]),
@@ -368,7 +346,7 @@ class ImplicitForce:
             flags = self._mpi.bcast(flags, root=0)
         return flags
 
-    def _gmres(self, z, stepper):
+    def _gmres(self, z, fluid):
         """(U, C U) with (I + N C) U = z: right-preconditioned restarted GMRES.
 
         The preconditioned directions p_k and their C p_k are kept, so U and C U come out
@@ -395,7 +373,7 @@ class ImplicitForce:
             k = 0
             while True:
                 Z[k], CZ[k] = self._precondition(V[k])
-                w = Z[k] + self.apply_N(CZ[k], stepper)
+                w = Z[k] + self.apply_N(CZ[k], fluid)
                 for _ in range(2):          # classical Gram-Schmidt, twice (CGS2)
                     h = V[:k + 1] @ w
                     w -= h @ V[:k + 1]
@@ -421,15 +399,14 @@ class ImplicitForce:
             if stop[0]:
                 res = abs(float(g[k]))
                 break
-            r = z - U - self.apply_N(CU, stepper)     # restart from the true residual
+            r = z - U - self.apply_N(CU, fluid)     # restart from the true residual
             res = float(np.linalg.norm(r))
             if its >= MAX_ITERATIONS or res <= target:
                 break
         self.iterations, self.residual = its, res / bnorm
-        self.total_iterations += its
         if res > target:
             raise SimulationError(
-                f"step {stepper.step_count}: implicit marker solve (GMRES) stopped after "
+                f"step {fluid.step_count}: implicit marker solve (GMRES) stopped after "
                 f"{its} iterations at relative residual {res / bnorm:.2e} > "
                 f"clot.implicit_rtol = {self.rtol:g}; try clot.implicit_solver = 'dense'")
         return U, CU
@@ -460,7 +437,7 @@ class ImplicitForce:
             self._mpi.Bcast(z, root=root)
         return z
 
-    def correct(self, stepper):
+    def correct(self, fluid):
         """u^{n+1} = u_p - P J^T C U with (I + N C) U = J u_p, in place.
 
         Dense mode: N and K are lagged (the markers have moved less than ``refresh``
@@ -476,7 +453,7 @@ class ImplicitForce:
         """
         if self.n == 0:
             return np.zeros((0, 2))
-        u, v = stepper.u, stepper.v
+        u, v = fluid.u, fluid.v
         if self._work is None or len(self._work[0]) != 2 * self.n:
             self._work = tuple(np.empty(2 * self.n) for _ in range(3))
         zbuf, cubuf, ubuf = self._work   # (this step's: read until the step's end)
@@ -488,11 +465,10 @@ class ImplicitForce:
         elif self.mode == "dense":
             self.CU = self._apply_CA(z)
         else:
-            with self._keep_phi2(stepper):
-                self.U, self.CU = self._gmres(z, stepper)
+            self.U, self.CU = self._gmres(z, fluid)
         self._spread_into(self.CU, self._du, self._dv, scale=-1.0)
         with self._ph["ib projection"]:   # (the projected increment, onto the flow)
-            stepper.project_increment(self._du, self._dv)
+            fluid.project_increment(self._du, self._dv)
             u.axpy(1.0, self._du)
             v.axpy(1.0, self._dv)
         # J u^{n+1}: the C interpolation reads only the markers' faces (z - N C U would

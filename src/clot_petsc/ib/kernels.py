@@ -4,7 +4,7 @@ The discrete delta on the (possibly non-square) MAC cells is the tensor product
 
     delta_h(x, y) = phi(x / hx) phi(y / hy) / (hx hy)
 
-(MODEL.md section 4).  The functions here are vectorised numpy versions written for
+(docs/model.md, 'Immersed boundary').  The functions here are vectorised numpy versions written for
 clarity; the spreading and interpolation loops use the C versions in
 ``csrc/ib_transfer.pyx``, which the tests check against these.  Each kernel carries an
 integer ``kid`` that selects its C twin; ``clot_petsc._ib_transfer.KERNEL_IDS`` must agree.
@@ -102,7 +102,7 @@ def phi_roma3(r):
 
 
 def phi_peskin4(r):
-    """Peskin's (2002) 4-point kernel, support 2 (MODEL.md section 4, the thesis's)."""
+    """Peskin's (2002) 4-point kernel, support 2 (the thesis's, section 3.2.1)."""
     a = np.abs(np.asarray(r, dtype=float))
     inner = (3.0 - 2.0 * a + np.sqrt(np.maximum(1.0 + 4.0 * a - 4.0 * a * a, 0.0))) / 8.0
     outer = (5.0 - 2.0 * a - np.sqrt(np.maximum(-7.0 + 12.0 * a - 4.0 * a * a, 0.0))) / 8.0

@@ -1,0 +1,134 @@
+"""One time step of the flow and its immersed bodies, in the order of the algorithm.
+
+:meth:`CoupledIntegrator.advance` is the whole coupled step (docs/model.md, the
+coupling).  For every body, with its coupling scheme (:mod:`.schemes`):
+
+1. **explicit forces** -- the markers' positions X^n; where the implicit coupling's
+   lagged maps are stale (markers moved, or the body's stiffness changed) the body
+   rebuilds its stiffness K and the scheme its marker-space maps; the body's explicit
+   force F (the known part F0 of the end-of-step force, or the thesis's full force);
+2. **spread** F into the velocity right-hand side (inside the fluid's predictor);
+3. **fluid predictor** (advection, body force, implicit viscosity) and **projection**;
+4. **implicit correction** -- the stiffness part of the force on the projected
+   velocity (implicit coupling), so that the markers' velocity U is the velocity the
+   force assumed;
+5. **boundary move** X^{n+1} = X^n + dt U; **interior equilibrium**; **topology**
+   (bonds snap, pieces break off); **diagnostics**.
+
+The integrator owns the step's record of each body (:class:`clot_petsc.body.StepRecord`)
+and nothing else: the fluid, the schemes and the bodies keep their own state, and talk
+only through their public operations.  Every phase is a PETSc log stage named
+'<body> <phase>' (e.g. 'clot forces'), so ``-log_view`` shows where the time goes.
+"""
+from __future__ import annotations
+
+from ..timing import phases
+
+#: the phases of each body, in the order of the step
+PHASES = ("forces", "spread", "implicit", "equilibrium", "topology", "diagnostics")
+
+
+class CoupledIntegrator:
+    """Advances a fluid and its immersed bodies by one coupled time step.
+
+    Parameters
+    ----------
+    fluid : clot_petsc.fluid.stepper.Stepper
+        Offers ``predict(force)``, ``project()``, ``end_step()`` and the projections
+        the schemes use.
+    bodies : list of clot_petsc.body.Body
+    schemes : list
+        One coupling scheme per body (:func:`.schemes.make_coupling`).
+    """
+
+    def __init__(self, fluid, bodies=(), schemes=()):
+        if len(bodies) != len(schemes):
+            raise ValueError("one coupling scheme per body")
+        self.fluid = fluid
+        self.pairs = list(zip(bodies, schemes))
+        self.records = [None] * len(self.pairs)
+        #: wall seconds per phase (the same names as the PETSc log stages)
+        self.timers = {}
+        self._ph = [{p: ph for p, ph in zip(PHASES, phases(
+            self.timers, *(f"{b.name} {p}" for p in PHASES)).values())}
+            for b, _ in self.pairs]
+
+    def coupling(self, name):
+        """The coupling scheme of the body called ``name``."""
+        for body, scheme in self.pairs:
+            if body.name == name:
+                return scheme
+        raise KeyError(name)
+
+
+    def record(self, name):
+        """The last step's :class:`~clot_petsc.body.StepRecord` of the body ``name``."""
+        for k, (body, _) in enumerate(self.pairs):
+            if body.name == name:
+                return self.records[k]
+        raise KeyError(name)
+
+    def advance(self):
+        """One coupled step (module docstring)."""
+        fluid = self.fluid
+        if not self.pairs:
+            fluid.step()
+            return
+        step = fluid.step_count
+        self.records = [self._explicit_forces(k) for k in range(len(self.pairs))]
+        fluid.predict(force=self._spread)
+        fluid.project()
+        for k, (_, scheme) in enumerate(self.pairs):
+            with self._ph[k]["implicit"]:
+                scheme.correct(fluid)
+        fluid.end_step()
+        step, t = step + 1, fluid.t
+        for k, (body, scheme) in enumerate(self.pairs):
+            rec, ph = self.records[k], self._ph[k]
+            with ph["equilibrium"]:
+                rec.U = scheme.velocity(rec.X, fluid)
+                rec.F_applied = scheme.applied_force(rec.F)
+                body.move(rec, step)
+                body.relax(rec, step, t)
+            with ph["topology"]:
+                body.update_topology(step, t)
+            with ph["diagnostics"]:
+                body.record(rec, step, t)
+
+    def _explicit_forces(self, k):
+        """Body k's markers, its (re)built stiffness and maps where stale, its force."""
+        body, scheme = self.pairs[k]
+        with self._ph[k]["forces"]:
+            X = body.markers()
+            if scheme.kind == "implicit" and (body.stiffness_changed() or scheme.stale(X)):
+                scheme.prepare(X, body.stiffness(), self.fluid)
+            scheme.begin(X, self.fluid)
+            return body.begin_step(X)
+
+    def _spread(self, t, ru, rv, scale):
+        """The fluid's body-force slot: every body's explicit force, in turn."""
+        step = self.fluid.step_count
+        for k, (_, scheme) in enumerate(self.pairs):
+            rec = self.records[k]
+            with self._ph[k]["spread"]:
+                scheme.spread(rec.X, rec.F, ru, rv, scale, step)
+
+    # ------------------------------------------------------------ checkpoints
+    def state(self):
+        """{body name: its scheme's state} (where the lagged maps were built)."""
+        return {body.name: scheme.state() for body, scheme in self.pairs}
+
+    def set_state(self, states):
+        """Rebuild each scheme's maps from :meth:`state`'s dict, with the stiffness each
+        body restored (call after the bodies' and the fluid's ``set_state``)."""
+        for body, scheme in self.pairs:
+            st = states.get(body.name, {})
+            if st and scheme.kind == "implicit":
+                scheme.set_state(st, body.stiffness(rebuild=False), self.fluid)
+
+    def phase_timers(self):
+        """Wall seconds per phase of the bodies and of their schemes' grid work."""
+        out = dict(self.timers)
+        for _, scheme in self.pairs:
+            out.update(scheme.timers)
+        return out

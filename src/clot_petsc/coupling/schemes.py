@@ -1,0 +1,193 @@
+"""How one body's markers are coupled to the fluid: the two coupling schemes.
+
+Both offer the coupled integrator the same operations, in the order it calls them:
+``stale`` / ``prepare`` (the lagged marker-space maps), ``begin`` (what the scheme needs
+of the flow at the start), ``spread`` (the explicit force into the velocity right-hand
+side), ``correct`` (after the projection), ``velocity`` (the markers' velocity over the
+step) and ``applied_force`` (the force the markers put into the fluid, for the
+diagnostics).
+
+``implicit`` (the default; docs/model.md, the stability of the coupling)
+    The linearised end-of-step force F0 - dt K U is applied with U = J u^{n+1}, by the
+    marker-space solve of :class:`clot_petsc.ib.implicit.ImplicitForce` after the
+    projection; the markers move with that U (backward Euler).  Stable for any stiffness
+    and dashpot.
+``explicit`` (the thesis)
+    The full force at the start of the step is spread; the markers move by modified
+    Euler, X~ = X + dt u^n(X), U = (u^n(X) + u^{n+1}(X~)) / 2.  Unstable for the
+    thesis's dashpots; kept to reproduce the thesis and show the difference.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import SimulationError
+from ..ib.implicit import ImplicitForce
+from ..ib.transfer import Transfer
+
+COUPLINGS = ("implicit", "explicit")
+
+
+class _Scheme:
+    """What both schemes share: the spreading of the explicit force."""
+
+    kind = None
+
+    def __init__(self, grid, name, kernel="peskin4", interpolation="delta"):
+        self.grid, self.name = grid, name
+        self.transfer = Transfer(grid, kernel=kernel, interpolation=interpolation)
+        #: wall seconds per phase of the scheme's own grid work (none by default)
+        self.timers = {}
+
+    def hint(self):
+        return ""
+
+    def blown_up(self, step, exc):
+        """The error of a marker that left the grid or a force that is not finite."""
+        return SimulationError(f"step {step}: {exc}; the {self.name} has blown up"
+                               + self.hint())
+
+    def spread(self, X, F, ru, rv, scale, step):
+        """Add ``scale`` times the spread force density of F at X to ru, rv."""
+        try:
+            self.transfer.spread(X, F, ru, rv, add=True, scale=scale)
+        except ValueError as exc:
+            raise self.blown_up(step, exc) from None
+
+    def stale(self, X):
+        return False
+
+    def prepare(self, X, K, fluid):
+        pass
+
+    def begin(self, X, fluid):
+        pass
+
+    def correct(self, fluid):
+        pass
+
+    def applied_force(self, F):
+        return F
+
+    def state(self):
+        return {}
+
+    def set_state(self, st, K, fluid):
+        pass
+
+
+class ExplicitCoupling(_Scheme):
+    """The thesis's explicit coupling (module docstring).
+
+    Parameters
+    ----------
+    grid : MACGrid
+    name : str
+        The body's name, for error messages.
+    dt : float
+    kernel : str
+    interpolation : {'delta', 'bilinear'}
+        How the flow's velocity is interpolated at the markers (with the boundary
+        conditions' ghost values).
+    """
+
+    kind = "explicit"
+
+    def __init__(self, grid, name, dt, kernel="peskin4", interpolation="delta"):
+        super().__init__(grid, name, kernel, interpolation)
+        self.dt = float(dt)
+        self._U0 = None
+
+    def hint(self):
+        return (" (the explicit coupling is unstable for this eta*, dt and grid: use "
+                "clot.coupling = 'implicit')")
+
+    def _interpolate(self, fluid, X):
+        UL, VL = fluid.local_velocity()
+        try:
+            return self.transfer.interpolate(UL, VL, X)
+        except ValueError as exc:   # a marker beyond the grid: the body has blown up
+            raise self.blown_up(fluid.step_count, exc) from None
+
+    def begin(self, X, fluid):
+        self._U0 = self._interpolate(fluid, X)
+
+    def velocity(self, X, fluid):
+        """Modified Euler with u^n (from :meth:`begin`) and u^{n+1}."""
+        return 0.5 * (self._U0 + self._interpolate(fluid, X + self.dt * self._U0))
+
+
+class ImplicitCoupling(_Scheme):
+    """The implicit coupling (module docstring).
+
+    Parameters
+    ----------
+    grid : MACGrid
+    name : str
+    dt : float
+    kernel : str
+    solver, rtol, refresh
+        The marker-space solve's settings (:class:`clot_petsc.ib.implicit.ImplicitForce`).
+    """
+
+    kind = "implicit"
+
+    def __init__(self, grid, name, dt, kernel="peskin4", solver="auto", rtol=1e-8,
+                 refresh=0.05):
+        super().__init__(grid, name, kernel)
+        self.dt = float(dt)
+        self.marker_solve = ImplicitForce(grid, kernel, refresh=refresh, solver=solver,
+                                          rtol=rtol)
+        self.timers = self.marker_solve.timers
+        self._U = None
+
+    def stale(self, X):
+        """Whether the marker-space maps must be rebuilt (markers moved too far, or a new
+        marker set)."""
+        return self.marker_solve.stale(X)
+
+    def prepare(self, X, K, fluid):
+        """Rebuild the marker-space maps for markers X and stiffness K."""
+        self.marker_solve.prepare(X, K, self.dt, fluid)
+
+    def correct(self, fluid):
+        """The implicit force on the projected velocity; the markers' end-of-step
+        velocity J u^{n+1} it assumed."""
+        self._U = self.marker_solve.correct(fluid)
+
+    def velocity(self, X, fluid):
+        return self._U
+
+    def applied_force(self, F):
+        """F0 - dt K U: with C = dt^2 K / (hx hy), dt K U = C U hx hy / dt."""
+        if not len(F):
+            return F
+        g = self.grid
+        return F - (g.hx * g.hy / self.dt) * self.marker_solve.CU.reshape(-1, 2)
+
+    def state(self):
+        at = self.marker_solve.built_at
+        return {} if at is None else {"N_at": at}
+
+    def set_state(self, st, K, fluid):
+        """Rebuild the maps where they were built (a restart continues bit for bit)."""
+        if "N_at" in st:
+            self.prepare(np.array(st["N_at"]), K, fluid)
+
+
+def make_coupling(kind, grid, name, dt, kernel="peskin4", interpolation="delta",
+                  solver="auto", rtol=1e-8, refresh=0.05):
+    """The coupling scheme ``kind`` ('implicit' or 'explicit') of one body.
+
+    ``interpolation`` applies to the explicit coupling only (the implicit one needs the
+    adjoint of spreading); ``solver``, ``rtol``, ``refresh`` to the implicit one only.
+    """
+    if kind == "explicit":
+        return ExplicitCoupling(grid, name, dt, kernel=kernel, interpolation=interpolation)
+    if kind == "implicit":
+        if interpolation != "delta":
+            raise ValueError("the implicit coupling interpolates with the adjoint of "
+                             "spreading: interpolation must be 'delta'")
+        return ImplicitCoupling(grid, name, dt, kernel=kernel, solver=solver, rtol=rtol,
+                                refresh=refresh)
+    raise ValueError(f"unknown coupling {kind!r}; allowed: {', '.join(COUPLINGS)}")
