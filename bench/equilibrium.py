@@ -26,15 +26,15 @@ WARM, STEPS = 5, 60
 #: (label, PETSc options, jacobian lag)
 _MUMPS = {"clot_pc_factor_mat_solver_type": "mumps"}
 CONFIGS_LARGE = [
-    ("MUMPS LU, lag 10 (session 2 default)", {"clot_pc_type": "lu", **_MUMPS}, 10),
+    ("MUMPS LU, lag 10", {"clot_pc_type": "lu", **_MUMPS}, 10),
     ("MUMPS LDL^T, lag 10", _MUMPS, 10),
-    ("MUMPS LDL^T, lag 30 (session 3 default)", _MUMPS, 30),
+    ("MUMPS LDL^T, lag 30", _MUMPS, 30),
     ("CHOLMOD Cholesky, lag 30 (default)", {}, 30),
     ("CHOLMOD Cholesky, lag 1 (full Newton)", {}, 1),
 ]
 CONFIGS_SMALL = [
     ("PETSc LU, lag 1 (full Newton)", {}, 1),
-    ("PETSc LU, lag 10 (session 2 default)", {}, 10),
+    ("PETSc LU, lag 10", {}, 10),
     ("PETSc LU, lag 30 (default)", {}, 30),
 ]
 
@@ -123,8 +123,8 @@ def main():
             print(L[-1], flush=True)
     L += ["", "Reading: the Jacobian of the residual -F is symmetric, and positive definite "
           "at a stable equilibrium, so large interiors are factorised by CHOLMOD's "
-          "supernodal Cholesky (the default; MUMPS's symmetric-indefinite LDL^T, which "
-          "replaced its LU in session 3, takes over for good once a Jacobian is not "
+          "supernodal Cholesky (the default; MUMPS's symmetric-indefinite LDL^T, not its LU, "
+          "takes over for good once a Jacobian is not "
           "positive definite).  Reusing a factorisation for 30 Newton iterations instead of "
           "10 costs about one more chord iteration every few steps and saves two thirds of "
           "the factorisations.  The thesis clot is too small for any of this to matter "

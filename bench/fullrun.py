@@ -49,7 +49,8 @@ def run_once(steps, out, logview=None, ranks=2):
     if logview:
         env["PETSC_OPTIONS"] = (env.get("PETSC_OPTIONS", "") + f" -log_view :{logview}")
     cmd = [str(ROOT / "run" / "mpiexec"), "-n", str(ranks), sys.executable, "-m", "clot_petsc",
-           "run", f"time.steps={steps}", "output.plots=false", "output.progress=0",
+           "run", "thesis_re346_f1e5", f"time.steps={steps}", "output.plots=false",
+           "output.progress=0",
            "--out", str(out), "--quiet"]
     t0 = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=env)

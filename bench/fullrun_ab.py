@@ -34,8 +34,8 @@ def run_once(src, steps, out, ranks):
     wall) in seconds."""
     env = dict(os.environ, PYTHONPATH=str(src))
     cmd = [str(ROOT / "run" / "mpiexec"), "-n", str(ranks), sys.executable, "-m",
-           "clot_petsc", "run", f"time.steps={steps}", "output.plots=false",
-           "output.progress=0", "--out", str(out), "--quiet"]
+           "clot_petsc", "run", "thesis_re346_f1e5", f"time.steps={steps}",
+           "output.plots=false", "output.progress=0", "--out", str(out), "--quiet"]
     t0 = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True, cwd=out.parent, env=env)
     wall = time.perf_counter() - t0
@@ -76,7 +76,8 @@ def main():
     L = [f"# The thesis case, {a.steps:,} steps on {a.ranks} ranks: two trees interleaved",
          "", f"Made by `bench/fullrun_ab.py` on {datetime.now(timezone.utc):%Y-%m-%d %H:%M} "
          f"UTC, 2 cores.  Old: {a.label_old}; new: {a.label_new}.  Command: `run/mpiexec -n "
-         f"{a.ranks} python -m clot_petsc run time.steps={a.steps} output.plots=false "
+         f"{a.ranks} python -m clot_petsc run thesis_re346_f1e5 time.steps={a.steps} "
+         "output.plots=false "
          "output.progress=0`, the two trees alternately.", "",
          "| pair | old process (s) | old loop (s) | new process (s) | new loop (s) |",
          "|---|---|---|---|---|"]

@@ -1,5 +1,5 @@
 # cython: language_level=3
-"""Kelvin-Voigt bond forces, their Jacobian blocks and stretches (MODEL.md section 3);
+"""Kelvin-Voigt bond forces, their Jacobian blocks and stretches (docs/model.md, 'Clot');
 the per-step network passes built on them (equilibrium residual, snapping, clot area).
 
 For a bond (i, j) with r = X[j] - X[i], l = |r|, rest length L0 and previous length lprev,
@@ -31,6 +31,15 @@ from petsc_capi cimport (PetscErrorCode, PetscInt, PETSC_ERR_ARG_SIZ, PETSC_ERR_
                          SNESSetFunction, SNESSetInitialFunction, VecGetArray, VecGetArrayRead,
                          VecGetLocalSize, VecNorm, VecRestoreArray, VecRestoreArrayRead,
                          NORM_2, check)
+
+cdef extern from "petscsnes.h" nogil:
+    # (the Jacobian lag of InteriorResidual's SNES: not in petsc4py 3.18)
+    ctypedef enum PetscBool:
+        PETSC_FALSE
+        PETSC_TRUE
+    PetscErrorCode SNESSetLagJacobian(PetscSNES, PetscInt)
+    PetscErrorCode SNESGetLagJacobian(PetscSNES, PetscInt*)
+    PetscErrorCode SNESSetLagJacobianPersists(PetscSNES, PetscBool)
 
 
 cdef Py_ssize_t _check(const double[:, ::1] X, const int64_t[:, ::1] bonds,
@@ -448,9 +457,9 @@ cdef class InteriorResidual:
     beads (and add the snap-through drag of clot_petsc.clot.equilibrium), in one C pass
     and without a Python frame: the residual is evaluated twice a time step, and a
     Python callback's own overhead (attribute lookups, three array views, the argument
-    parsing, a numpy negation) cost twice the bond loop on the thesis clot; petsc4py's
-    dispatch of a Cython callable still cost ~14 us a call inside a time step (ad hoc,
-    session 5).  The index arrays are validated once, here; the object owns copies
+    parsing, a numpy negation) cost twice the bond loop on the thesis clot, and
+    petsc4py's dispatch of even a Cython callable costs more than this C function
+    pointer.  The index arrays are validated once, here; the object owns copies
     (bonds as 32-bit indices).  PETSc's C API is called on the petsc4py handles
     (csrc/petsc_capi.pxd).
 
@@ -480,10 +489,6 @@ cdef class InteriorResidual:
     cdef double kappa, eta_dt, drag
     #: the bond whose zero length made the last SNES evaluation fail, or -1
     cdef readonly Py_ssize_t failed_bond
-    #: whether the last :meth:`predict` (with ``skip``) found its start passing SNES's
-    #: test, and SNES's 2-norm of the residual there (-1 when it did not)
-    cdef readonly bint start_passed
-    cdef readonly double start_norm
 
     def __init__(self, double[:, ::1] Xw, free, bonds, L0, double kappa, double eta,
                  double dt, bint tension_only):
@@ -517,28 +522,14 @@ cdef class InteriorResidual:
         bonds to the network's (m bonds in all)."""
         self._load(lprev, active, scale)
 
-    def begin(self, const double[:, ::1] X, const double[::1] lprev,
-              const int64_t[::1] active, scale, past, double[::1] cur,
-              double[::1] start, r=None):
-        """A solve's data and first guess in one call (the equilibrium's every step).
-
-        :meth:`load` (lprev, active, scale); the work positions Xw = X; cur = X[free]
-        (flat); start extrapolated in time from ``past``, the last solutions (oldest
-        first, each (2 nf,)): with three, x0, x1, x2, the quadratic
-        start = cur + 2 (x2 - x1) - (x1 - x0); with two the linear cur + (x2 - x1); with
-        fewer (or None) start = cur; and, if ``r`` is given, r = R(start).  Raises
-        ValueError on a zero-length bond, as :meth:`evaluate`.
-
-        Returns
-        -------
-        float
-            ||R(start)||_2 if ``r`` is given, else -1.
-        """
-        return self._begin(X, lprev, active, scale, past, cur, start, r)
-
-    cdef double _begin(self, const double[:, ::1] X, const double[::1] lprev,
-                       const int64_t[::1] active, scale, past, double[::1] cur,
+    cdef double _start(self, const double[:, ::1] X, past, double[::1] cur,
                        double[::1] start, r) except? -2.0:
+        """cur = X[free] (flat); ``start`` extrapolated in time from ``past``, the last
+        solutions (oldest first, each (2 nf,)): with three, x0, x1, x2, the quadratic
+        start = cur + 2 (x2 - x1) - (x1 - x0); with two the linear cur + (x2 - x1); with
+        fewer (or None) start = cur; the work positions Xw = X; and, if ``r`` is given,
+        r = R(start) and its 2-norm is returned (else -1).  Raises ValueError on a
+        zero-length bond, as :meth:`evaluate`."""
         cdef Py_ssize_t nf = self.free.shape[0], q, n = X.shape[0]
         cdef const double[::1] a
         cdef const double[::1] b
@@ -548,16 +539,15 @@ cdef class InteriorResidual:
         cdef int order = 0 if past is None else min(len(past), 3) - 1   # (0: none)
         if (n != self.Xw.shape[0] or X.shape[1] != 2 or cur.shape[0] != 2 * nf
                 or start.shape[0] != 2 * nf):
-            raise ValueError("InteriorResidual.begin: inconsistent shapes")
+            raise ValueError("InteriorResidual.predict: inconsistent shapes")
         if order >= 1:
             k = len(past)        # (no negative indices: wraparound is off)
             b = past[k - 2]
             c = past[k - 1]
             a = past[k - 3] if order == 2 else past[k - 1]
             if a.shape[0] != 2 * nf or b.shape[0] != 2 * nf or c.shape[0] != 2 * nf:
-                raise ValueError("InteriorResidual.begin: the past solutions must have 2 "
+                raise ValueError("InteriorResidual.predict: the past solutions must have 2 "
                                  "entries per free bead")
-        self._load(lprev, active, scale)
         with nogil:
             self.Xw[:, :] = X
             for q in range(nf):
@@ -582,25 +572,21 @@ cdef class InteriorResidual:
 
     def predict(self, const double[:, ::1] X, const double[::1] lprev,
                 const int64_t[::1] active, scale, past, double[::1] cur,
-                double[::1] start, chord, SNES snes, Vec x, Vec f, double atol=-1.0,
-                bint skip=False):
-        """Everything the equilibrium does before SNES, in one call.
+                double[::1] start, chord, SNES snes, Vec x, Vec f, double atol=-1.0):
+        """This step's data and the start of SNES (clot_petsc.clot.equilibrium's
+        Predictor), in one call.
 
-        :meth:`begin` (data, cur, the extrapolated start); then, with a ``chord``
-        factorisation (clot_petsc._condense.CondensedForce of the material stiffness
-        S), unless ||R(start)||_2 < ``atol`` already (SNES's own test at its start: it
-        would accept that start), the chord step xc = start - S^{-1} R(start), taken if
-        it does not raise the residual's 2-norm; ``start`` receives the start chosen,
-        SNES's vector ``x`` too, and its residual there goes to ``snes`` as the function
-        value at its next solve's start (``f``, SNESSetInitialFunction: SNES skips that
-        evaluation).  Without ``chord``: start into x, and SNES evaluates as usual.
-
-        ``skip`` (with a ``chord``): SNES's own test at its start -- the 2-norm of f by
-        ``VecNorm``, as SNES computes it, below ``atol`` (SNESConvergedDefault's
-        CONVERGED_FNORM_ABS at iteration 0) -- is made here; where it passes,
-        ``start_passed`` is set, ``start_norm`` holds that norm and SNES is left
-        untouched (no initial function set), so that the caller need not call
-        SNESSolve, which would stop at once.
+        :meth:`load` (lprev, active, scale), cur = X[free] (flat) and the
+        extrapolation in time of ``past`` into ``start``; then, with
+        a ``chord`` factorisation (clot_petsc._condense.CondensedForce of the material
+        stiffness S) and unless ||R(start)||_2 < ``atol`` (a start that needs no
+        improving), the chord step xc = start - S^{-1} R(start), taken if it does not
+        raise the residual's 2-norm.  ``start`` and SNES's ``x`` receive the start
+        chosen.  With a ``chord`` the residual there is evaluated anyway, so it goes to
+        ``f`` and to ``snes`` as the function value at its next solve's start
+        (SNESSetInitialFunction: SNES does not evaluate it again); without one SNES
+        evaluates it.  In C because it runs every time step, where a few numpy calls
+        would cost more than the arithmetic.
 
         Returns
         -------
@@ -615,27 +601,25 @@ cdef class InteriorResidual:
         cdef bint taken = False
         cdef Py_ssize_t bad = -1
         cdef double[::1] rw, xc
-        self.start_passed, self.start_norm = False, -1.0
         check(VecGetLocalSize(x.vec, &m))
         if m != n2:
             raise ValueError("InteriorResidual.predict: x must have 2 entries per free bead")
+        self._load(lprev, active, scale)
         if chord is None:
-            self._begin(X, lprev, active, scale, past, cur, start, None)
+            self._start(X, past, cur, start, None)
         else:
             if self._rw_arr is None or len(self._rw_arr) != n2:
                 # (numpy arrays: the chord's solve is a Python call, which would wrap
                 # memoryviews in new objects)
                 self._rw_arr, self._xc_arr = np.empty(n2), np.empty(n2)
             rw, xc = self._rw_arr, self._xc_arr
-            r_norm = self._begin(X, lprev, active, scale, past, cur, start, self._rw_arr)
+            r_norm = self._start(X, past, cur, start, self._rw_arr)
             check(VecGetLocalSize(f.vec, &m))
             if m != n2:
                 raise ValueError("InteriorResidual.predict: f must have 2 entries per free "
                                  "bead")
             check(VecGetArray(f.vec, &pf))
-            if r_norm < atol:          # (converged already: no chord step)
-                c_norm = r_norm
-            else:
+            if not r_norm < atol:
                 for q in range(n2):
                     xc[q] = start[q]
                 chord.subtract_solve(self._rw_arr, self._xc_arr)
@@ -647,20 +631,31 @@ cdef class InteriorResidual:
                 for q in range(n2):
                     start[q] = xc[q]
             else:
-                for q in range(n2):     # (R(start), from begin)
+                for q in range(n2):     # (R(start), evaluated above)
                     pf[q] = rw[q]
             check(VecRestoreArray(f.vec, &pf))
-            if skip:
-                check(VecNorm(f.vec, NORM_2, &c_norm))
-                self.start_passed = c_norm < atol    # (False for a NaN norm)
-                self.start_norm = c_norm if self.start_passed else -1.0
-            if not self.start_passed:
-                check(SNESSetInitialFunction(snes.snes, f.vec))
+            check(SNESSetInitialFunction(snes.snes, f.vec))
         check(VecGetArray(x.vec, &px))
         for q in range(n2):
             px[q] = start[q]
         check(VecRestoreArray(x.vec, &px))
         return taken
+
+    @staticmethod
+    def set_lag_jacobian(SNES snes, PetscInt lag, persists=None):
+        """SNESSetLagJacobian (and, unless None, SNESSetLagJacobianPersists): petsc4py
+        3.18 has neither."""
+        check(SNESSetLagJacobian(snes.snes, lag))
+        if persists is not None:
+            check(SNESSetLagJacobianPersists(snes.snes,
+                                             PETSC_TRUE if persists else PETSC_FALSE))
+
+    @staticmethod
+    def get_lag_jacobian(SNES snes):
+        """SNESGetLagJacobian (petsc4py 3.18 has none)."""
+        cdef PetscInt lag = 0
+        check(SNESGetLagJacobian(snes.snes, &lag))
+        return lag
 
     def scatter_solution(self, Vec x, double[:, ::1] X, double[::1] sol):
         """sol = the SNES solution x (2 nf,) and X[free] = sol, in C."""

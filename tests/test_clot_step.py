@@ -37,9 +37,9 @@ def test_move_boundary_reports_first_bead_outside_and_leaves_X(beads, bad):
     assert np.array_equal(X, before)          # nothing moved
 
 
-def test_residual_begin_and_scatter_equal_numpy(beads):
-    # the equilibrium's per-solve prologue and epilogue (InteriorResidual.begin,
-    # scatter_solution, csrc/bonds.pyx) against numpy: bit for bit
+def test_residual_predict_and_scatter_equal_numpy(beads):
+    # the equilibrium's per-solve prologue without a chord step (InteriorResidual.predict)
+    # and its epilogue (scatter_solution, csrc/bonds.pyx) against numpy: bit for bit
     from petsc4py import PETSc
     from clot_petsc import _bonds
     X, free, _, _ = beads
@@ -50,36 +50,42 @@ def test_residual_begin_and_scatter_equal_numpy(beads):
     res = _bonds.InteriorResidual(Xw, free, bonds, L0, 1.3, 0.2, 1e-2, False)
     x0, x1, x2 = (rng.standard_normal(10) for _ in range(3))
     cur, start, r = np.empty(10), np.empty(10), np.empty(10)
+    x = PETSc.Vec().createSeq(10, comm=PETSc.COMM_SELF)
+    snes = PETSc.SNES().create(comm=PETSc.COMM_SELF)
     lprev = np.concatenate([[9.0], L0 * 1.05])     # the network's 6 bonds; bond 0 not here
+
+    def predict(past, cur=cur, lprev=lprev):
+        return res.predict(X, lprev, np.arange(1, 6), None, past, cur, start, None, snes,
+                           x, None)
     # two past solutions: linear extrapolation; three: quadratic; one or none: cur
-    res.begin(X, lprev, np.arange(1, 6), None, (x1, x2), cur, start)
+    assert not predict((x1, x2))
     assert np.array_equal(start, X[free].ravel() + (x2 - x1))
+    assert np.array_equal(x.getArray(), start)
     for past in ((x2,), (), None):
-        res.begin(X, lprev, np.arange(1, 6), None, past, cur, start)
+        predict(past)
         assert np.array_equal(start, X[free].ravel())
-    res.begin(X, lprev, np.arange(1, 6), None, (x0, x1, x2), cur, start, r)
+    predict((x0, x1, x2))
     assert np.array_equal(cur, X[free].ravel())
     assert np.array_equal(start, X[free].ravel() + (2.0 * (x2 - x1) - (x1 - x0)))
-    held = np.setdiff1d(np.arange(len(X)), free)
-    # Xw: X, with the unknowns at start (where R was evaluated)
-    assert np.array_equal(Xw[held], X[held]) and np.array_equal(Xw[free].ravel(), start)
+    # Xw: X (the residual's positions, the unknowns' entries set when it is evaluated)
+    assert np.array_equal(Xw, X)
     assert np.array_equal(res.lprev_array, L0 * 1.05)
-    ref = np.empty(10)
-    res.evaluate(start, ref)
-    assert np.array_equal(r, ref) and np.abs(r).max() > 0
-    res.begin(X, lprev, np.arange(1, 6), None, None, cur, start)
-    assert np.array_equal(start, X[free].ravel()) and np.array_equal(Xw, X)
+    res.evaluate(start, r)
+    held = np.setdiff1d(np.arange(len(X)), free)
+    assert np.array_equal(Xw[held], X[held]) and np.array_equal(Xw[free].ravel(), start)
+    assert np.abs(r).max() > 0
     Y = X.copy()
     res.scatter_solution(PETSc.Vec().createWithArray(x1.copy(), comm=PETSc.COMM_SELF), Y, r)
     want = X.copy()
     want[free] = x1.reshape(-1, 2)
     assert np.array_equal(Y, want) and np.array_equal(r, x1)
     with pytest.raises(ValueError, match="shapes"):
-        res.begin(X, lprev, np.arange(1, 6), None, (x1, x2), cur[:-1], start)
+        predict((x1, x2), cur=cur[:-1])
     with pytest.raises(ValueError, match="2 entries per free bead"):
-        res.begin(X, lprev, np.arange(1, 6), None, (x0[:-1], x1, x2), cur, start)
+        predict((x0[:-1], x1, x2))
     with pytest.raises(ValueError, match="out of range"):
-        res.begin(X, lprev[:-1], np.arange(1, 6), None, (x1, x2), cur, start)
+        predict((x1, x2), lprev=lprev[:-1])
+    snes.destroy()
 
 
 def test_residual_predict_takes_the_chord_step_only_if_it_helps():
@@ -102,11 +108,11 @@ def test_residual_predict_takes_the_chord_step_only_if_it_helps():
     rng = np.random.default_rng(5)
     net.X[free] += 1e-3 * rng.standard_normal((len(free), 2))   # out of balance
     lprev = net.lengths()
-    res = eq._res
+    res = eq.residual
     cur, start = np.empty(N), np.empty(N)
-    for chord, taken in ((eq._chord, True), (None, False)):
+    for chord, taken in ((eq.predictor.chord, True), (None, False)):
         got = res.predict(net.X, lprev, eq.active, None, None, cur, start, chord,
-                          eq.snes, eq.x, eq._r0)
+                          eq.snes, eq.x, eq.r0)
         assert got == taken
         r0, r1 = np.empty(N), np.empty(N)
         res.evaluate(cur, r0)
@@ -115,17 +121,17 @@ def test_residual_predict_takes_the_chord_step_only_if_it_helps():
             res.evaluate(xc, r1)
             assert np.linalg.norm(r1) < 0.1 * np.linalg.norm(r0)   # the step helps here
             assert np.allclose(start, xc, rtol=0, atol=1e-14)
-            assert np.allclose(eq._r0.getArray(), r1, rtol=0, atol=1e-12 * np.abs(r0).max())
+            assert np.allclose(eq.r0.getArray(), r1, rtol=0, atol=1e-12 * np.abs(r0).max())
         else:
             assert np.array_equal(start, cur)
         assert np.array_equal(eq.x.getArray(), start)
     # a start that passes SNES's test already (||R|| < atol): no chord step, and SNES
     # gets R there
     r0 = np.empty(N)
-    assert not res.predict(net.X, lprev, eq.active, None, None, cur, start, eq._chord,
-                           eq.snes, eq.x, eq._r0, 1e300)
+    assert not res.predict(net.X, lprev, eq.active, None, None, cur, start, eq.predictor.chord,
+                           eq.snes, eq.x, eq.r0, 1e300)
     res.evaluate(cur, r0)
-    assert np.array_equal(start, cur) and np.array_equal(eq._r0.getArray(), r0)
+    assert np.array_equal(start, cur) and np.array_equal(eq.r0.getArray(), r0)
     with pytest.raises(ValueError, match="x must have"):
         res.predict(net.X, lprev, eq.active, None, None, cur, start, None, eq.snes,
-                    PETSc.Vec().createSeq(N + 2, comm=PETSc.COMM_SELF), eq._r0)
+                    PETSc.Vec().createSeq(N + 2, comm=PETSc.COMM_SELF), eq.r0)

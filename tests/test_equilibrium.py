@@ -53,9 +53,9 @@ def test_chord_step_that_raises_the_residual_is_not_taken():
         net = chain(np.full(5, 0.8))
         law = BondLaw(net, kappa=2.0, eta=0.0, dt=1e-3)
         eq = Equilibrium(law)
-        eq.predictor = predictor
+        eq.predictor.use_chord = predictor
         eq.solve(law.lengths())
-        assert (eq._chord is not None) == predictor
+        assert (eq.predictor.chord is not None) == predictor
         sols.append((net.X.copy(), eq.iterations, eq.residual_norm))
     assert np.array_equal(sols[0][0], sols[1][0]) and sols[0][1:] == sols[1][1:]
 
@@ -133,7 +133,7 @@ def test_sheared_semi_ellipse():
         net.X[moving, 0] += 0.01 * net.X[moving, 1]
         eq.solve(lprev, step=step)
         assert eq.iterations <= 6 and eq.residual_norm <= eq.tolerance
-    eq.extrapolate = False    # (extrapolation would guess that the shear goes on)
+    eq.predictor.extrapolate = False    # (extrapolation would guess that the shear goes on)
     eq.solve(lprev, step=5)                              # warm start at the solution
     assert eq.iterations <= 1 and eq.residual_norm <= eq.tolerance
     F = law.forces(None, lprev)
@@ -169,7 +169,7 @@ def test_coincident_beads_fail(predictor):
     net = chain(np.full(5, 0.8), wobble=0.0)
     net.X[1] = net.X[0]                                  # an interior bead on the anchor
     eq = Equilibrium(BondLaw(net, kappa=2.0, eta=0.0, dt=1e-3))
-    eq.predictor = predictor
+    eq.predictor.use_chord = predictor
     with pytest.raises(SimulationError, match=r"step 4.*bond 0 has zero length"):
         eq.solve(np.full(5, 1.0), step=4)
 
@@ -190,7 +190,7 @@ def test_extrapolated_first_guess_saves_newton_iterations():
         net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
         law = BondLaw(net, kappa=3.4, eta=96.0, dt=1e-3)
         eq = Equilibrium(law, lag=1)
-        eq.extrapolate = extrapolate
+        eq.predictor.extrapolate = extrapolate
         moving = net.kind == BOUNDARY
         its[extrapolate] = 0
         for step in range(8):
@@ -301,7 +301,7 @@ def test_snap_through_takes_one_overdamped_step(options):
     net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
     law = BondLaw(net, kappa=3.4, eta=96.0, dt=1e-3)
     eq = Equilibrium(law, lag=1)
-    eq.predictor = False   # (its chord step makes this shear solvable in 8 iterations)
+    eq.predictor.use_chord = False   # (its chord step makes this shear solvable in 8 iterations)
     lprev = law.lengths()
     net.X[net.kind == BOUNDARY, 0] += 0.4 * net.X[net.kind == BOUNDARY, 1]
     free = net.kind == INTERIOR
@@ -396,7 +396,7 @@ def _pulled_clot(predictor):
     net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
     law = BondLaw(net, kappa=3.4, eta=96.0, dt=1e-3)
     eq = Equilibrium(law, lag=30)
-    eq.predictor = predictor
+    eq.predictor.use_chord = predictor
     return net, law, eq
 
 
@@ -404,7 +404,7 @@ def _sheared(predictor, extrapolate=True, steps=12):
     """Newton iterations and positions of the pulled clot's interior over a slow, steady
     shear of its boundary; the last tolerance over the stiffness."""
     net, law, eq = _pulled_clot(predictor)
-    eq.extrapolate = extrapolate
+    eq.predictor.extrapolate = extrapolate
     its, X = [], []
     bnd = net.kind == BOUNDARY
     for k in range(steps):
@@ -446,15 +446,15 @@ def test_stale_chord_is_refactorised_after_a_newton_iteration(monkeypatch):
     net, law, eq = _pulled_clot(True)
     bnd = net.kind == BOUNDARY
     eq.solve(law.lengths())
-    made = eq._chord_X.copy()
+    made = eq.predictor.chord_at[0].copy()
     lprev = law.lengths()
     net.X[bnd, 0] += 0.05 * net.X[bnd, 1]                  # a big jump: Newton needed
     assert eq.solve(lprev) >= 1
-    assert eq._chord is None                               # dropped as too stale ...
+    assert eq.predictor.chord is None                      # dropped as too stale ...
     lprev = law.lengths()
     eq.solve(lprev)
-    assert not np.array_equal(eq._chord_X, made)           # ... and made again, here
-    assert np.array_equal(eq._chord_X[bnd], net.X[bnd])
+    assert not np.array_equal(eq.predictor.chord_at[0], made)   # ... and made again, here
+    assert np.array_equal(eq.predictor.chord_at[0][bnd], net.X[bnd])
 
 
 def test_chord_that_never_helps_is_switched_off_until_the_topology_changes(monkeypatch):
@@ -466,48 +466,11 @@ def test_chord_that_never_helps_is_switched_off_until_the_topology_changes(monke
         lprev = law.lengths()
         net.X[bnd, 0] += 0.02 * net.X[bnd, 1]
         assert eq.solve(lprev) >= 1
-    assert eq._chord is None and eq._chord_failed
+    assert eq.predictor.chord is None and eq.predictor.off
     assert eq.state()["chord_off"] == 1      # (a restart keeps it off)
     net.alive[np.flatnonzero(net.alive)[0]] = False      # a bond snaps: a new topology
     eq.solve(law.lengths())
-    assert not eq._chord_failed and eq._chord is not None
-
-
-def _shear_with(options_set, steps=12):
-    """_sheared(True) with SNES options set (or none): the equilibrium's record of each
-    solve, whether SNES was called, and the positions."""
-    net, law, eq = _pulled_clot(True)
-    calls = []
-    run = eq._run_snes
-    eq._run_snes = lambda *a, **k: (calls.append(1), run(*a, **k))[1]
-    bnd = net.kind == BOUNDARY
-    rec = []
-    for k in range(steps):
-        lprev = law.lengths()
-        net.X[bnd, 0] += 2e-6 * net.X[bnd, 1]
-        n_calls = len(calls)
-        its = eq.solve(lprev, step=k)
-        rec.append((its, eq.reason, eq.residual_norm, len(calls) > n_calls))
-    return rec, net.X.copy(), eq
-
-
-def test_start_that_passes_snes_test_skips_snes_with_the_same_outcome(options):
-    # where the predicted start passes SNES's own test (||R|| < atol), SNES would stop
-    # at once: the equilibrium makes that test itself and does not call SNES; the
-    # record (iterations, reason, the residual's norm) and the positions are those of
-    # the run where SNES is called every step (a user SNES option -- here a tolerance
-    # equal to the default -- sends every solve through SNES)
-    fast, X_fast, eq = _shear_with(None)
-    assert eq._may_skip
-    skipped = [r for r in fast if not r[3]]
-    assert len(skipped) >= 6
-    assert all(r[0] == 0 and r[1] == "CONVERGED_FNORM_ABS" and r[2] < eq.atol
-               for r in skipped)
-    options("clot_snes_max_it", 50)          # the default: only its presence matters
-    slow, X_slow, eq2 = _shear_with(True)
-    assert not eq2._may_skip and all(r[3] for r in slow)
-    assert [r[:3] for r in fast] == [r[:3] for r in slow]
-    assert np.array_equal(X_fast, X_slow)
+    assert not eq.predictor.off and eq.predictor.chord is not None
 
 
 def test_caller_topology_key_skips_the_flags_comparison():
@@ -525,3 +488,86 @@ def test_caller_topology_key_skips_the_flags_comparison():
     eq.solve(law.lengths(), topology=1)
     assert len(compared) == 2 and len(eq.active) == bonds_before - 1
     assert eq.residual_norm <= eq.tolerance
+
+
+def _jumps(eq, net, law, steps, first=0, size=2e-3):
+    """Shear the boundary by steps that need Newton iterations; (its, X) after each."""
+    bnd = net.kind == BOUNDARY
+    out = []
+    for k in range(first, first + steps):
+        lprev = law.lengths()
+        net.X[bnd, 0] += size * (1.0 + 0.3 * np.sin(k)) * net.X[bnd, 1]
+        its = eq.solve(lprev, step=k)
+        out.append((its, net.X.copy()))
+    return out
+
+
+def test_snes_is_called_on_every_solve():
+    # SNES decides convergence on every solve, also where the predicted start passes its
+    # test: SNESSolve then returns after that test with 0 iterations (its monitor sees
+    # iteration 0 of every solve)
+    net, law, eq = _pulled_clot(True)
+    eq.solve(law.lengths())                       # builds the SNES
+    starts = []
+    eq.snes.setMonitor(lambda snes, it, fnorm: starts.append(it) if it == 0 else None)
+    its, X, _ = _sheared_more(eq, net, law, steps=10)
+    assert len(starts) == 10 and its.count(0) >= 6
+    assert eq.reason == "CONVERGED_FNORM_ABS" and eq.snes.getIterationNumber() == its[-1]
+
+
+def _sheared_more(eq, net, law, steps):
+    bnd = net.kind == BOUNDARY
+    its, X = [], []
+    for k in range(steps):
+        lprev = law.lengths()
+        net.X[bnd, 0] += 2e-6 * net.X[bnd, 1]
+        its.append(eq.solve(lprev, step=k))
+        assert eq.residual_norm <= eq.tolerance
+        X.append(net.X.copy())
+    return its, X, eq
+
+
+@pytest.mark.parametrize("lag", [None, 3])
+def test_lag_jacobian_from_the_options_database(options, lag):
+    # -clot_snes_lag_jacobian overrides the constructor's lag (1 here): one Jacobian
+    # assembly per `lag` Newton iterations, counted across the solves
+    if lag is not None:
+        options("clot_snes_lag_jacobian", lag)
+    net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
+    law = BondLaw(net, kappa=3.4, eta=96.0, dt=1e-3)
+    eq = Equilibrium(law, lag=1)
+    assembled = []
+    assemble = eq._assemble
+    eq._assemble = lambda *a, **k: (assembled.append(1), assemble(*a, **k))[1]
+    its = sum(r[0] for r in _jumps(eq, net, law, steps=6))
+    assert its >= 6
+    if lag is None:
+        assert len(assembled) == its
+    else:
+        assert eq._lag == 3 and len(assembled) < its
+        assert len(assembled) >= -(-its // 3)
+
+
+def test_restart_bit_for_bit_with_a_lagged_jacobian(options):
+    # checkpointed mid-way through the Jacobian's lag (it has served some but not all
+    # of its iterations) and continued by a new solver: the same Newton iterations and
+    # the same positions, bit for bit, as the uninterrupted solver's
+    def pulled():
+        net = semi_ellipse(1.0, 0.3, 0.2, n_boundary=40, seed=2)
+        law = BondLaw(net, kappa=3.4, eta=96.0, dt=1e-3)
+        return net, law, Equilibrium(law, lag=4)
+
+    net, law, eq = pulled()
+    _jumps(eq, net, law, steps=4)
+    st, X = {k: np.copy(v) for k, v in eq.state().items()}, net.X.copy()
+    assert 0 < st["jac_age"] < 4 and "chord_X" in st and len(st["xprev_past"]) == 3
+    tail = _jumps(eq, net, law, steps=4, first=4)
+    assert min(r[0] for r in tail) >= 2
+
+    net2, law2, eq2 = pulled()
+    net2.X[...] = X
+    eq2.set_state(st)
+    again = _jumps(eq2, net2, law2, steps=4, first=4)
+    assert [r[0] for r in again] == [r[0] for r in tail]
+    for a, b in zip(again, tail):
+        assert np.array_equal(a[1], b[1])

@@ -55,63 +55,84 @@ class CoupledIntegrator:
 
     def coupling(self, name):
         """The coupling scheme of the body called ``name``."""
-        for body, scheme in self.pairs:
-            if body.name == name:
-                return scheme
-        raise KeyError(name)
-
+        return self.pairs[self._index(name)][1]
 
     def record(self, name):
         """The last step's :class:`~clot_petsc.body.StepRecord` of the body ``name``."""
+        return self.records[self._index(name)]
+
+    def _index(self, name):
         for k, (body, _) in enumerate(self.pairs):
             if body.name == name:
-                return self.records[k]
+                return k
         raise KeyError(name)
 
     def advance(self):
         """One coupled step (module docstring)."""
-        fluid = self.fluid
         if not self.pairs:
-            fluid.step()
+            self.fluid.step()
             return
-        step = fluid.step_count
-        self.records = [self._explicit_forces(k) for k in range(len(self.pairs))]
-        fluid.predict(force=self._spread)
-        fluid.project()
-        for k, (_, scheme) in enumerate(self.pairs):
-            with self._ph[k]["implicit"]:
-                scheme.correct(fluid)
-        fluid.end_step()
-        step, t = step + 1, fluid.t
+        self.explicit_forces()
+        self.fluid.predict(force=self.spread)   # advection, the spread forces, viscosity
+        self.fluid.project()
+        self.implicit_correction()
+        self.fluid.end_step()
+        self.move_and_relax()
+        self.update_topology()
+        self.record_diagnostics()
+
+    # ------------------------------------------------------------ the phases
+    def _each(self, phase):
+        """(body, scheme, record, phase timer) of every body, in order."""
         for k, (body, scheme) in enumerate(self.pairs):
-            rec, ph = self.records[k], self._ph[k]
-            with ph["equilibrium"]:
+            yield body, scheme, self.records[k], self._ph[k][phase]
+
+    def explicit_forces(self):
+        """Every body's markers, its stiffness and maps rebuilt where stale, its force."""
+        fluid = self.fluid
+        for k, (body, scheme) in enumerate(self.pairs):
+            with self._ph[k]["forces"]:
+                X = body.markers()
+                if scheme.kind == "implicit" and (body.stiffness_changed()
+                                                  or scheme.stale(X)):
+                    scheme.prepare(X, body.stiffness(), fluid)
+                scheme.begin(X, fluid)
+                self.records[k] = body.begin_step(X)
+
+    def spread(self, t, ru, rv, scale):
+        """The fluid's body-force slot: every body's explicit force into the velocity
+        right-hand sides ru, rv (times ``scale`` = dt)."""
+        step = self.fluid.step_count
+        for _, scheme, rec, ph in self._each("spread"):
+            with ph:
+                scheme.spread(rec.X, rec.F, ru, rv, scale, step)
+
+    def implicit_correction(self):
+        """The implicit part of every body's force, on the projected velocity."""
+        for _, scheme, _, ph in self._each("implicit"):
+            with ph:
+                scheme.correct(self.fluid)
+
+    def move_and_relax(self):
+        """Markers to the end of the step with the scheme's velocity; the rest of each
+        body to its equilibrium there."""
+        fluid = self.fluid
+        for body, scheme, rec, ph in self._each("equilibrium"):
+            with ph:
                 rec.U = scheme.velocity(rec.X, fluid)
                 rec.F_applied = scheme.applied_force(rec.F)
-                body.move(rec, step)
-                body.relax(rec, step, t)
-            with ph["topology"]:
-                body.update_topology(step, t)
-            with ph["diagnostics"]:
-                body.record(rec, step, t)
+                body.move(rec, fluid.step_count)
+                body.relax(rec, fluid.step_count, fluid.t)
 
-    def _explicit_forces(self, k):
-        """Body k's markers, its (re)built stiffness and maps where stale, its force."""
-        body, scheme = self.pairs[k]
-        with self._ph[k]["forces"]:
-            X = body.markers()
-            if scheme.kind == "implicit" and (body.stiffness_changed() or scheme.stale(X)):
-                scheme.prepare(X, body.stiffness(), self.fluid)
-            scheme.begin(X, self.fluid)
-            return body.begin_step(X)
+    def update_topology(self):
+        for body, _, _, ph in self._each("topology"):
+            with ph:
+                body.update_topology(self.fluid.step_count, self.fluid.t)
 
-    def _spread(self, t, ru, rv, scale):
-        """The fluid's body-force slot: every body's explicit force, in turn."""
-        step = self.fluid.step_count
-        for k, (_, scheme) in enumerate(self.pairs):
-            rec = self.records[k]
-            with self._ph[k]["spread"]:
-                scheme.spread(rec.X, rec.F, ru, rv, scale, step)
+    def record_diagnostics(self):
+        for body, _, rec, ph in self._each("diagnostics"):
+            with ph:
+                body.record(rec, self.fluid.step_count, self.fluid.t)
 
     # ------------------------------------------------------------ checkpoints
     def state(self):
