@@ -6,7 +6,8 @@ per-phase profile of the thesis clot step (marker work against the fluid step).
     .venv/bin/python bench/markers.py --report           # the JSONs -> markers.md
 
 Spreading and interpolation: N random markers in the 250 x 50 channel (away from the
-walls), Peskin 4-point, one rank; median of repeated calls.  Clot step: the default
+walls), Peskin 4-point, one rank; median of repeated calls, each of which builds J at the
+markers and applies it (J^T F, or J u from the owned block of the ghosted arrays).  Clot step: the default
 scene (thesis Re 346, factor 1e5, implicit coupling) for 300 steps after 20 warm-up
 steps; the fluid phases are the stepper's timers, the marker phases the clot model's.
 """

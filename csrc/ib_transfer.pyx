@@ -1,18 +1,20 @@
 # cython: language_level=3
-"""Immersed-boundary force spreading and velocity interpolation on the MAC grid.
+"""Immersed-boundary delta kernels and the marker-grid transfer J on the MAC grid.
 
-Why Cython: every step visits each marker's 2 x npts^2 face neighbours twice; numpy
-fancy indexing would build (n, npts, npts) temporaries and an ``np.add.at`` scatter.
+Why Cython: every step visits each marker's 2 x npts^2 face neighbours; numpy fancy
+indexing would build (n, npts, npts) temporaries and an ``np.add.at`` scatter.
 
-Layout (clot_petsc.grid.mac): arrays are the GHOSTED local arrays of the DMDA, indexed
-``[jl, il]``, where local (il, jl) is global (gxs + il, gys + jl).  The u face of global
-cell (i, j) sits at ((i + 1) hx, (j + 1/2) hy), the v face at ((i + 1/2) hx, (j + 1) hy).
-So, for a marker at (x, y), the u-face weight of global point (i, j) is
-phi(x/hx - 1 - i) phi(y/hy - 1/2 - j), and the v-face weight phi(x/hx - 1/2 - i)
-phi(y/hy - 1 - j).
+One operator: the delta weights J (rows: markers, columns: u or v faces) are built by
+:class:`MarkerMap` as CSR rows and applied in both directions, interpolation J u and
+spreading J^T F / (hx hy), so the two are adjoint by construction.  The u face of global
+cell (i, j) sits at ((i + 1) hx, (j + 1/2) hy), the v face at ((i + 1/2) hx, (j + 1) hy);
+for a marker at (x, y) the u-face weight of face (i, j) is
+phi(x/hx - 1 - i) phi(y/hy - 1/2 - j), the v-face weight phi(x/hx - 1/2 - i)
+phi(y/hy - 1 - j).  Every weight comes from :func:`_weights`.
 
-Subsets of markers (those one MPI rank owns) are handled by the caller passing the subset
-arrays (``X[mask]``); the kernels themselves know nothing about ranks.
+The thesis's bilinear interpolation (:func:`interpolate_bilinear`) is a different
+operator: it reads the GHOSTED local arrays of the DMDA, indexed ``[jl, il]`` (local
+(il, jl) is global (gxs + il, gys + jl)), boundary ghost values included.
 
 The kernel ids below must equal ``Kernel.kid`` in clot_petsc.ib.kernels (a test checks).
 ``noexcept`` needs Cython >= 0.29.31 (accepted and ignored there, required for speed in 3).
@@ -58,15 +60,6 @@ cdef inline double phi_roma3(double r) noexcept nogil:
     return 0.0
 
 
-cdef inline double phi_peskin4(double r) noexcept nogil:
-    r = fabs(r)
-    if r <= 1.0:
-        return (3.0 - 2.0 * r + sqrt(1.0 + 4.0 * r - 4.0 * r * r)) * 0.125
-    if r < 2.0:
-        return (5.0 - 2.0 * r - sqrt(-7.0 + 12.0 * r - 4.0 * r * r)) * 0.125
-    return 0.0
-
-
 cdef inline double phi_cosine4(double r) noexcept nogil:
     r = fabs(r)
     if r < 2.0:
@@ -75,7 +68,12 @@ cdef inline double phi_cosine4(double r) noexcept nogil:
 
 
 cdef double phi_peskin6(double r) noexcept nogil:
-    # see clot_petsc.ib.kernels.phi_peskin6 / _peskin6_left for the derivation
+    # Bao, Kaye & Peskin (2016): for r in (m, m + 1], t = r - m, phi(r) = w_{-m}(t), the
+    # six weights w_m(t) = phi(t - m) that satisfy the zeroth, even-odd, first, second
+    # (= K6) and third moment conditions (linear: one free weight a = w_3 left) and the
+    # sum-of-squares condition, 28 a^2 + beta a + gamma = 0; the root with a(0) = 0 is
+    # taken in the form that does not cancel: -2 gamma / (beta + sqrt(D)) where
+    # beta > 0, (sqrt(D) - beta) / 56 elsewhere
     cdef double m, t, t2, t3, beta, gamma, d, sq, a, K = K6
     cdef int mi
     if r <= -3.0 or r >= 3.0:
@@ -108,8 +106,7 @@ cdef double phi_peskin6(double r) noexcept nogil:
 
 
 cdef inline double phi_of(int kid, double r) noexcept nogil:
-    if kid == PESKIN4:
-        return phi_peskin4(r)
+    # (Peskin's 4-point kernel is evaluated by _weights alone)
     if kid == COSINE4:
         return phi_cosine4(r)
     if kid == ROMA3:
@@ -136,14 +133,18 @@ cdef int kernel_size(int kid, double* half, Py_ssize_t* npts) except -1:
 
 cdef inline void _weights(int kid, double s, Py_ssize_t i0, Py_ssize_t m0,
                           Py_ssize_t m1, double* w) noexcept nogil:
-    """w[m] = phi(s - (i0 + m)) for m0 <= m < m1.
+    """w[m] = phi(s - (i0 + m)) for m0 <= m < m1, with i0 = floor(s - half) + 1 (the
+    stencil's first point); every weight of every kernel comes from here.
 
-    Peskin's 4-point kernel from one square root: with r = s - i0 = 1 + f (the first
-    point's distance; f in [0, 1) up to round-off) the four distances are 1 + f, f,
-    1 - f, 2 - f, and both branches of phi reduce to q = sqrt(1 + 4 f - 4 f^2):
-    phi = (3 - 2f -+ q) / 8 at 1 + f and f, (1 + 2f +- q) / 8 at 1 - f and 2 - f
-    (the same values to round-off; four square roots and eight branches fewer per
-    marker and direction, the kernel's hot loop in spreading and interpolation).
+    Peskin's (2002) 4-point kernel, phi(r) = (3 - 2|r| + sqrt(1 + 4|r| - 4r^2)) / 8 for
+    |r| <= 1 and (5 - 2|r| - sqrt(-7 + 12|r| - 4r^2)) / 8 for 1 < |r| < 2, from one
+    square root: with s - i0 = 1 + f (f in [0, 1) up to round-off) the four distances
+    are 1 + f, f, 1 - f, 2 - f, and both branches reduce to q = sqrt(1 + 4 f - 4 f^2):
+    phi = (3 - 2f -+ q) / 8 at 1 + f and f, (1 + 2f +- q) / 8 at 1 - f and 2 - f (four
+    square roots and eight branches fewer per marker and direction: this is the hot
+    loop of building J).  The two outer weights are written without the cancellation
+    of 3 - 2f - q and 1 + 2f - q at the support's edge, (1 - f)^2 / (3 - 2f + q) and
+    f^2 / (1 + 2f + q), so that they stay >= 0.
     """
     cdef Py_ssize_t m
     cdef double f, q
@@ -151,13 +152,13 @@ cdef inline void _weights(int kid, double s, Py_ssize_t i0, Py_ssize_t m0,
         f = (s - <double>i0) - 1.0
         q = sqrt(1.0 + 4.0 * f - 4.0 * f * f)
         if m0 <= 0 < m1:
-            w[0] = (3.0 - 2.0 * f - q) * 0.125
+            w[0] = (1.0 - f) * (1.0 - f) / (3.0 - 2.0 * f + q)
         if m0 <= 1 < m1:
             w[1] = (3.0 - 2.0 * f + q) * 0.125
         if m0 <= 2 < m1:
             w[2] = (1.0 + 2.0 * f + q) * 0.125
         if m0 <= 3 < m1:
-            w[3] = (1.0 + 2.0 * f - q) * 0.125
+            w[3] = f * f / (1.0 + 2.0 * f + q)
         return
     for m in range(m0, m1):
         w[m] = phi_of(kid, s - <double>(i0 + m))
@@ -170,7 +171,7 @@ cdef inline int stencil(int kid, double half, Py_ssize_t npts, double s, Py_ssiz
     s is the marker's continuous index on the face lattice; i0 = floor(s - half) + 1 is
     the first point with |s - i| < half, so npts points cover the support.
     """
-    cdef Py_ssize_t i0, m
+    cdef Py_ssize_t i0
     if not (fabs(s) < SMAX):
         return 1
     i0 = <Py_ssize_t>floor(s - half) + 1
@@ -199,96 +200,69 @@ cdef outside_error(name, const double[:, ::1] X, Py_ssize_t k, Py_ssize_t gxs,
 
 # ---------------------------------------------------------------------------- public
 def phi(const double[::1] r, int kernel_id):
-    """Evaluate kernel ``kernel_id`` at every r (the C code, for tests); returns ndarray."""
+    """Evaluate kernel ``kernel_id`` at every r; returns ndarray (``Kernel.phi``).
+
+    Through :func:`_weights`, as the point m = -i0 of the stencil of s = r: the values
+    J is built from.
+    """
     cdef double half = 0.0
-    cdef Py_ssize_t npts = 0, k, n = r.shape[0]
+    cdef Py_ssize_t npts = 0, k, i0, n = r.shape[0]
+    cdef double w[MAXPTS]
     kernel_size(kernel_id, &half, &npts)
     out = np.empty(n, dtype=np.float64)
     cdef double[::1] o = out
     with nogil:
         for k in range(n):
-            o[k] = phi_of(kernel_id, r[k])
+            if not (fabs(r[k]) < half):
+                o[k] = 0.0
+                continue
+            i0 = <Py_ssize_t>floor(r[k] - half) + 1
+            _weights(kernel_id, r[k], i0, -i0, 1 - i0, w)
+            o[k] = w[-i0]
     return out
 
 
-def spread(const double[:, ::1] X, const double[:, ::1] F, double[:, ::1] FU,
-           double[:, ::1] FV, Py_ssize_t gxs, Py_ssize_t gys, double hx, double hy,
-           int kernel_id):
-    """Add the markers' forces, times the discrete delta, to the face force densities.
 
-    ``FU[j, i] += sum_k F[k, 0] phi(.) phi(.) / (hx hy)`` over the u faces around each
-    marker, and likewise F[k, 1] into FV on the v faces.
+def interpolate_bilinear(const double[:, ::1] UL, const double[:, ::1] VL,
+                         const double[:, ::1] X, double[:, ::1] out, Py_ssize_t gxs,
+                         Py_ssize_t gys, double hx, double hy):
+    """The thesis's interpolation: bilinear from the 4 surrounding u (v) faces.
+
+    The tensor product of hat functions (1 - |r|) is exactly the bilinear interpolant of
+    the four faces around the marker, whatever kernel spreads the force.  It reads the
+    ghosted arrays, wall and inflow ghost values included, so it is not the adjoint of
+    spreading (which gives faces beyond the channel no weight).
 
     Parameters
     ----------
-    X, F : (n, 2) float64
-        Marker positions and forces (only the markers to spread: the caller's subset).
-    FU, FV : (gy, gx) float64
-        Ghosted local u- and v-face arrays, added to (not zeroed here).
+    UL, VL : (gy, gx) float64
+        Ghosted local u and v, ghost values (MPI and boundary) already filled.
+    X : (n, 2) float64
+        Marker positions (the caller's subset).
+    out : (n, 2) float64
+        Overwritten with the marker velocities.
     gxs, gys : int
         Global indices of local point [0, 0] (the ghosted extent's start).
     hx, hy : float
         Cell sizes.
-    kernel_id : int
-        ``Kernel.kid`` of clot_petsc.ib.kernels.
 
     Raises
     ------
     ValueError
-        Bad shapes, unknown kernel, or a marker whose support leaves the local arrays
-        (markers before it have already been spread).
+        Bad shapes, or a marker whose stencil leaves the local arrays.
     """
-    cdef double half = 0.0, sx, sy, fk, fj, inv = 1.0 / (hx * hy)
-    cdef Py_ssize_t npts = 0, n = X.shape[0], gy = FU.shape[0], gx = FU.shape[1]
+    cdef double half = 1.0, sx, sy, acc, row
+    cdef Py_ssize_t npts = 2, n = X.shape[0], gy = UL.shape[0], gx = UL.shape[1]
     cdef Py_ssize_t k, a, b, il = 0, jl = 0, bad = -1
     cdef double wx[MAXPTS]
     cdef double wy[MAXPTS]
-    check_shapes(X, F, FU, FV, "spread")
-    kernel_size(kernel_id, &half, &npts)
+    check_shapes(X, out, UL, VL, "interpolate_bilinear")
     with nogil:
         for k in range(n):
             sx = X[k, 0] / hx
             sy = X[k, 1] / hy
-            # u faces: x = (i + 1) hx, y = (j + 1/2) hy
-            if (stencil(kernel_id, half, npts, sx - 1.0, gxs, gx, wx, &il)
-                    or stencil(kernel_id, half, npts, sy - 0.5, gys, gy, wy, &jl)):
-                bad = k
-                break
-            fk = F[k, 0] * inv
-            for b in range(npts):
-                fj = fk * wy[b]
-                for a in range(npts):
-                    FU[jl + b, il + a] += fj * wx[a]
-            # v faces: x = (i + 1/2) hx, y = (j + 1) hy
-            if (stencil(kernel_id, half, npts, sx - 0.5, gxs, gx, wx, &il)
-                    or stencil(kernel_id, half, npts, sy - 1.0, gys, gy, wy, &jl)):
-                bad = k
-                break
-            fk = F[k, 1] * inv
-            for b in range(npts):
-                fj = fk * wy[b]
-                for a in range(npts):
-                    FV[jl + b, il + a] += fj * wx[a]
-    if bad >= 0:
-        outside_error("spread", X, bad, gxs, gys, FU)
-
-
-cdef interp(const double[:, ::1] UL, const double[:, ::1] VL, const double[:, ::1] X,
-            double[:, ::1] out, Py_ssize_t gxs, Py_ssize_t gys, double hx, double hy,
-            int kernel_id, name):
-    cdef double half = 0.0, sx, sy, acc, row
-    cdef Py_ssize_t npts = 0, n = X.shape[0], gy = UL.shape[0], gx = UL.shape[1]
-    cdef Py_ssize_t k, a, b, il = 0, jl = 0, bad = -1
-    cdef double wx[MAXPTS]
-    cdef double wy[MAXPTS]
-    check_shapes(X, out, UL, VL, name)
-    kernel_size(kernel_id, &half, &npts)
-    with nogil:
-        for k in range(n):
-            sx = X[k, 0] / hx
-            sy = X[k, 1] / hy
-            if (stencil(kernel_id, half, npts, sx - 1.0, gxs, gx, wx, &il)
-                    or stencil(kernel_id, half, npts, sy - 0.5, gys, gy, wy, &jl)):
+            if (stencil(HAT2, half, npts, sx - 1.0, gxs, gx, wx, &il)
+                    or stencil(HAT2, half, npts, sy - 0.5, gys, gy, wy, &jl)):
                 bad = k
                 break
             acc = 0.0
@@ -298,8 +272,8 @@ cdef interp(const double[:, ::1] UL, const double[:, ::1] VL, const double[:, ::
                     row = row + UL[jl + b, il + a] * wx[a]
                 acc = acc + row * wy[b]
             out[k, 0] = acc
-            if (stencil(kernel_id, half, npts, sx - 0.5, gxs, gx, wx, &il)
-                    or stencil(kernel_id, half, npts, sy - 1.0, gys, gy, wy, &jl)):
+            if (stencil(HAT2, half, npts, sx - 0.5, gxs, gx, wx, &il)
+                    or stencil(HAT2, half, npts, sy - 1.0, gys, gy, wy, &jl)):
                 bad = k
                 break
             acc = 0.0
@@ -310,66 +284,27 @@ cdef interp(const double[:, ::1] UL, const double[:, ::1] VL, const double[:, ::
                 acc = acc + row * wy[b]
             out[k, 1] = acc
     if bad >= 0:
-        outside_error(name, X, bad, gxs, gys, UL)
+        outside_error("interpolate_bilinear", X, bad, gxs, gys, UL)
 
 
-def interpolate(const double[:, ::1] UL, const double[:, ::1] VL, const double[:, ::1] X,
-                double[:, ::1] out, Py_ssize_t gxs, Py_ssize_t gys, double hx, double hy,
-                int kernel_id):
-    """Interpolate face velocities to markers with the delta kernel (adjoint of spread).
+# ------------------------------------------------------------------------- checks
+cdef inline int _support_fails(double sx, double sy, Py_ssize_t nx, Py_ssize_t ny,
+                               Py_ssize_t width, double half, Py_ssize_t npts) noexcept nogil:
+    """-1 if a marker at (sx hx, sy hy) has its support within ``width`` ghost points of
+    the grid for the u and v faces; else 0 (fails in x), 1 (in y) or 2 (not finite).
 
-    ``out[k, 0] = sum UL[j, i] phi(.) phi(.)`` over the u faces around marker k (no
-    1/(hx hy): the weights sum to one), ``out[k, 1]`` likewise from VL on the v faces.
-    With the same kernel, sum(FU * UL + FV * VL) hx hy == sum_k F_k . out_k.
-
-    Parameters
-    ----------
-    UL, VL : (gy, gx) float64
-        Ghosted local u and v, ghost values (MPI and boundary) already filled.
-    X : (n, 2) float64
-        Marker positions (the caller's subset).
-    out : (n, 2) float64
-        Overwritten with the marker velocities.
-    gxs, gys, hx, hy, kernel_id
-        As for :func:`spread`.
-
-    Raises
-    ------
-    ValueError
-        Bad shapes, unknown kernel, or a marker whose support leaves the local arrays.
-    """
-    interp(UL, VL, X, out, gxs, gys, hx, hy, kernel_id, "interpolate")
-
-
-def interpolate_bilinear(const double[:, ::1] UL, const double[:, ::1] VL,
-                         const double[:, ::1] X, double[:, ::1] out, Py_ssize_t gxs,
-                         Py_ssize_t gys, double hx, double hy):
-    """The thesis's interpolation: bilinear from the 4 surrounding u (v) faces.
-
-    The tensor product of hat functions (1 - |r|) is exactly the bilinear interpolant of
-    the four faces around the marker, so this is :func:`interpolate` with the hat kernel
-    (whatever kernel spreads the force).  Arguments as for :func:`interpolate`.
-    """
-    interp(UL, VL, X, out, gxs, gys, hx, hy, HAT2, "interpolate_bilinear")
-
-
-cdef inline int _support_fails(double x, double y, double hx, double hy, Py_ssize_t nx,
-                               Py_ssize_t ny, Py_ssize_t width, double half,
-                               Py_ssize_t npts) noexcept nogil:
-    """-1 if a marker at (x, y) has its support within ``width`` ghost points of the
-    grid for the u and v faces; else 0 (fails in x), 1 (in y) or 2 (not finite)."""
+    The first stencil index is floor(s - half) + 1 with s = sx - 1 or sx - 1/2 (u and v
+    faces), as in :func:`block_stencil`."""
     cdef int c, m, dim = -1
     cdef Py_ssize_t nn
-    cdef double h, lo, shift, xc
-    if not (fabs(x) < SMAX * hx and fabs(y) < SMAX * hy):
+    cdef double lo, sc
+    if not (fabs(sx) < SMAX and fabs(sy) < SMAX):
         return 2
     for c in range(2):
-        h = hx if c == 0 else hy
         nn = nx if c == 0 else ny
-        xc = x if c == 0 else y
+        sc = sx if c == 0 else sy
         for m in range(2):  # u and v faces: shifted by 1 and 1/2 cells
-            shift = 1.0 if m == 0 else 0.5
-            lo = floor(xc / h - shift - half) + 1.0
+            lo = floor((sc - (1.0 if m == 0 else 0.5)) - half) + 1.0
             if lo < -width or lo + (npts - 1) > nn - 1 + width:
                 dim = c
     return dim
@@ -378,14 +313,11 @@ cdef inline int _support_fails(double x, double y, double hx, double hy, Py_ssiz
 def locate(const double[:, ::1] X, double hx, double hy, Py_ssize_t nx, Py_ssize_t ny,
            Py_ssize_t width, double half, Py_ssize_t npts, Py_ssize_t xs, Py_ssize_t xe,
            Py_ssize_t ys, Py_ssize_t ye, unsigned char[::1] owned):
-    """Check every marker's support and mark the markers this rank owns, in one pass.
+    """Check every marker's support (as :meth:`MarkerMap.update`) and mark the markers
+    this rank owns, in one pass.
 
-    The support test is the one of ``Transfer._check_inside``: for the u and v faces
-    (shifted by 1 and 1/2 cells) the first stencil index ``floor(s - half) + 1`` and the
-    last must lie within ``width`` ghost points of the global index range.  The owner
-    is the rank whose owned cells contain ``clip(floor(x / h), 0, n - 1)``.  Why here:
-    the numpy version is a dozen array expressions per call, each with its own
-    temporaries, which cost more than the spreading itself for a few hundred markers.
+    The owner is the rank whose owned cells contain ``clip(floor(x / h), 0, n - 1)``:
+    exactly one rank, also for markers outside the channel.
 
     Parameters
     ----------
@@ -394,9 +326,9 @@ def locate(const double[:, ::1] X, double hx, double hy, Py_ssize_t nx, Py_ssize
     nx, ny : int
         Global cells.
     width : int
-        Ghost width of the local arrays.
+        Faces beyond the grid a support may reach.
     half : float
-        Half-width of the kernel support in cells.
+        Half-width of the stencil in cells.
     npts : int
         Stencil points per direction.
     xs, xe, ys, ye : int
@@ -407,9 +339,8 @@ def locate(const double[:, ::1] X, double hx, double hy, Py_ssize_t nx, Py_ssize
     Returns
     -------
     (int, int, int)
-        (number of markers whose support leaves the grid or whose position is not
-        finite, the first such marker or -1, 0 for x / 1 for y: the direction of the
-        first failure, or 2 when a position is not finite).
+        (markers that fail, the first of them or -1, what failed: 0 / 1 the support in
+        x / y, 2 a position not finite).
     """
     cdef Py_ssize_t k, n = X.shape[0], bad = 0, first = -1
     cdef int which = -1, dim
@@ -417,7 +348,7 @@ def locate(const double[:, ::1] X, double hx, double hy, Py_ssize_t nx, Py_ssize
     if X.shape[1] != 2 or owned.shape[0] != n:
         raise ValueError("locate: X must be (n, 2) and owned (n,)")
     for k in range(n):
-        dim = _support_fails(X[k, 0], X[k, 1], hx, hy, nx, ny, width, half, npts)
+        dim = _support_fails(X[k, 0] / hx, X[k, 1] / hy, nx, ny, width, half, npts)
         if dim >= 0:
             bad += 1
             if first < 0:
@@ -433,45 +364,205 @@ def locate(const double[:, ::1] X, double hx, double hy, Py_ssize_t nx, Py_ssize
     return bad, first, which
 
 
-# ------------------------------------------------------------ sparse J of the implicit force
-cdef class MarkerMap:
-    """The implicit force's sparse J = (Ju, Jv) (markers x this rank's owned faces) and
-    its two products, on PETSc vectors:  z = J (u, v)  and  (du, dv) = s J^T G.
+# ------------------------------------------------------------------ J, as CSR rows
+cdef inline int block_stencil(int kid, double half, Py_ssize_t npts, double s,
+                              Py_ssize_t o0, Py_ssize_t o1, double* w, Py_ssize_t* i0,
+                              Py_ssize_t* a0, Py_ssize_t* a1) noexcept nogil:
+    """Weights w[m] = phi(s - (i0 + m)) of the stencil's points inside the index range
+    [o0, o1), m in [a0, a1); i0 = floor(s - half) + 1, the first point with
+    |s - i| < half.  0 if no point is inside (or s is not finite: J then has no entry)."""
+    cdef Py_ssize_t i
+    if not (fabs(s) < SMAX):
+        return 0
+    i = <Py_ssize_t>floor(s - half) + 1
+    i0[0] = i
+    a0[0] = 0 if i >= o0 else o0 - i
+    a1[0] = npts if i + npts <= o1 else o1 - i
+    if a0[0] >= a1[0]:
+        return 0
+    _weights(kid, s, i, a0[0], a1[0], w)
+    return 1
 
-    Why here and not scipy: the implicit force applies J and J^T every step to vectors of
-    a few hundred markers; scipy's per-product dispatch, the strided copies of the
-    bead-major vector and petsc4py's array views cost more than the products themselves
-    (clot_petsc.ib.implicit).  The CSR arrays are copied in once per rebuild (32-bit
-    column indices: fewer bytes read a step); the products read the vectors' arrays
+
+cdef inline Py_ssize_t _row(int kid, double half, Py_ssize_t npts, double s, double t,
+                            Py_ssize_t xs, Py_ssize_t xe, Py_ssize_t ys, Py_ssize_t ye,
+                            Py_ssize_t ld, Py_ssize_t p, int32_t* col, double* val,
+                            double* wx, double* wy) noexcept nogil:
+    """One marker's CSR row on one face family from entry p on: the weights
+    phi(s - i) phi(t - j) of the faces (i, j) in [xs, xe) x [ys, ye), in column
+    (j - ys) ld + (i - xs), j-major, i increasing.  Returns the next free entry."""
+    cdef Py_ssize_t a, b, base, m, i0 = 0, j0 = 0, a0 = 0, a1 = 0, b0 = 0, b1 = 0
+    cdef double w
+    if (block_stencil(kid, half, npts, s, xs, xe, wx, &i0, &a0, &a1)
+            and block_stencil(kid, half, npts, t, ys, ye, wy, &j0, &b0, &b1)):
+        m = a1 - a0
+        for b in range(b0, b1):
+            base = (j0 + b - ys) * ld + i0 - xs
+            w = wy[b]
+            if m == 4:      # the whole 4-point stencil (the default kernel): unrolled
+                col[p] = <int32_t>(base + a0)
+                col[p + 1] = <int32_t>(base + a0 + 1)
+                col[p + 2] = <int32_t>(base + a0 + 2)
+                col[p + 3] = <int32_t>(base + a0 + 3)
+                val[p] = w * wx[a0]
+                val[p + 1] = w * wx[a0 + 1]
+                val[p + 2] = w * wx[a0 + 2]
+                val[p + 3] = w * wx[a0 + 3]
+            else:
+                for a in range(a0, a1):
+                    col[p + a - a0] = <int32_t>(base + a)
+                    val[p + a - a0] = w * wx[a]
+            p += m
+    return p
+
+
+cdef class MarkerMap:
+    """J = (Ju, Jv), the delta weights from a block of faces to the markers, and its two
+    products on PETSc vectors: z = J (u, v) and (du, dv) = s J^T G.
+
+    Row k of Ju holds marker k's weights phi(.) phi(.) of the u faces (i, j) of the
+    block [xs, xe) x [ys, ye) of global cells, in column (j - ys) (xe - xs) + (i - xs):
+    the local numbering of a rank's owned block (or, for the whole grid, the natural
+    one, j nx + i).  Jv likewise on the v faces, the upper-wall dummy row j = ny - 1
+    left out.  Faces outside the channel (beyond walls, inflow and outflow) are not
+    faces of the grid, so J gives them no weight: interpolation J u does not see wall
+    ghost values, and the force a marker near a wall would spread beyond it is dropped
+    (the wall takes it).  Interpolation is J (no 1/(hx hy): the rows sum to one away
+    from walls), spreading J^T / (hx hy): the pair is adjoint to round-off by
+    construction, sum(fu u + fv v) hx hy == sum_k F_k . U_k.
+
+    Why here and not scipy: J is rebuilt whenever the markers move (every step for the
+    explicit force) and applied a few times a step to vectors of a few hundred markers;
+    scipy's per-product dispatch and petsc4py's array views cost more than the products
+    themselves.  The rows are built in C into buffers kept between updates (32-bit
+    column indices: fewer bytes read a product); the products read the vectors' arrays
     through PETSc's C API.
 
     Parameters
     ----------
-    Ju, Jv : scipy.sparse matrices (n, nlocal)
-        Interpolation weights to the n markers from the owned u and v faces (local
-        numbering of the owned block), as ``delta_matrix`` restricted to owned columns.
-    nlocal : int
-        Owned entries of each velocity vector.
+    kernel_id : int
+        ``Kernel.kid`` of clot_petsc.ib.kernels.
+    hx, hy : float
+        Cell sizes.
+    nx, ny : int
+        Global cells.
+    xs, xe, ys, ye : int
+        The block of faces that get columns (a rank's owned range, or 0, nx, 0, ny).
     """
+    cdef int kid
+    cdef double half, hx, hy
+    cdef Py_ssize_t npts, nx, ny, xs, xe, ys, ye, yev
+    cdef object bufs      # the numpy arrays behind the views below
     cdef int64_t[::1] up, vp
     cdef int32_t[::1] ui, vi
     cdef double[::1] ud, vd
     cdef readonly Py_ssize_t n, nlocal
 
-    def __init__(self, Ju, Jv, Py_ssize_t nlocal):
-        import scipy.sparse as sp
-        Ju, Jv = sp.csr_matrix(Ju), sp.csr_matrix(Jv)
-        if Ju.shape != Jv.shape or Ju.shape[1] != nlocal:
-            raise ValueError(f"MarkerMap: Ju {Ju.shape} and Jv {Jv.shape} must both be "
-                             f"(n, {nlocal})")
-        self.n, self.nlocal = Ju.shape[0], nlocal
-        for M in (Ju, Jv):
-            if M.nnz and (M.indices.min() < 0 or M.indices.max() >= nlocal):
-                raise ValueError("MarkerMap: column index out of range")
-        self.up, self.ui = Ju.indptr.astype(np.int64), Ju.indices.astype(np.int32)
-        self.vp, self.vi = Jv.indptr.astype(np.int64), Jv.indices.astype(np.int32)
-        self.ud = np.array(Ju.data, dtype=np.float64)
-        self.vd = np.array(Jv.data, dtype=np.float64)
+    def __init__(self, int kernel_id, double hx, double hy, Py_ssize_t nx, Py_ssize_t ny,
+                 Py_ssize_t xs, Py_ssize_t xe, Py_ssize_t ys, Py_ssize_t ye):
+        kernel_size(kernel_id, &self.half, &self.npts)
+        if not (0 <= xs <= xe <= nx and 0 <= ys <= ye <= ny):
+            raise ValueError(f"MarkerMap: block [{xs}, {xe}) x [{ys}, {ye}) is not within "
+                             f"the {nx} x {ny} grid")
+        if (xe - xs) * (ye - ys) >= 2 ** 31:
+            raise ValueError("MarkerMap: the block has too many faces for 32-bit columns")
+        self.kid, self.hx, self.hy, self.nx, self.ny = kernel_id, hx, hy, nx, ny
+        self.xs, self.xe, self.ys, self.ye = xs, xe, ys, ye
+        self.yev = ye if ye < ny else ny - 1       # the dummy v row gets no column
+        self.nlocal = (xe - xs) * (ye - ys)
+        self._reserve(0)
+        self.n = 0
+
+    cdef int _reserve(self, Py_ssize_t n) except -1:
+        """Buffers for n markers (grown, with room to spare, never shrunk)."""
+        cdef Py_ssize_t cap = n * self.npts * self.npts
+        if self.bufs is not None and self.up.shape[0] > n and self.ud.shape[0] >= cap:
+            return 0
+        n, cap = 2 * n + 1, 2 * cap + 1
+        self.bufs = (np.zeros(n + 1, np.int64), np.zeros(n + 1, np.int64),
+                     np.empty(cap, np.int32), np.empty(cap, np.int32),
+                     np.empty(cap, np.float64), np.empty(cap, np.float64))
+        self.up, self.vp, self.ui, self.vi, self.ud, self.vd = self.bufs
+        return 0
+
+    cdef void _build(self, const double[:, ::1] X, const double[:, ::1] F, bint forces,
+                     Py_ssize_t width, Py_ssize_t* bad, Py_ssize_t* first,
+                     int* which) noexcept nogil:
+        # (locals: the stores through the row pointers could alias the fields)
+        cdef Py_ssize_t k, pu = 0, pv = 0, ld = self.xe - self.xs, npts = self.npts
+        cdef Py_ssize_t xs = self.xs, xe = self.xe, ys = self.ys, ye = self.ye
+        cdef Py_ssize_t yev = self.yev, nx = self.nx, ny = self.ny
+        cdef int dim, kid = self.kid
+        cdef double sx, sy, hx = self.hx, hy = self.hy, half = self.half
+        cdef double wx[MAXPTS]
+        cdef double wy[MAXPTS]
+        cdef int64_t* up = &self.up[0]
+        cdef int64_t* vp = &self.vp[0]
+        cdef int32_t* ui = &self.ui[0]
+        cdef int32_t* vi = &self.vi[0]
+        cdef double* ud = &self.ud[0]
+        cdef double* vd = &self.vd[0]
+        up[0] = vp[0] = 0
+        for k in range(X.shape[0]):
+            sx = X[k, 0] / hx
+            sy = X[k, 1] / hy
+            if width >= 0:
+                dim = _support_fails(sx, sy, nx, ny, width, half, npts)
+                if dim < 0 and forces and not (isfinite(F[k, 0]) and isfinite(F[k, 1])):
+                    dim = 3
+                if dim >= 0:
+                    bad[0] += 1
+                    if first[0] < 0:
+                        first[0], which[0] = k, dim
+            # u faces: x = (i + 1) hx, y = (j + 1/2) hy
+            pu = _row(kid, half, npts, sx - 1.0, sy - 0.5, xs, xe, ys, ye, ld, pu, ui, ud,
+                      wx, wy)
+            # v faces: x = (i + 1/2) hx, y = (j + 1) hy
+            pv = _row(kid, half, npts, sx - 0.5, sy - 1.0, xs, xe, ys, yev, ld, pv, vi, vd,
+                      wx, wy)
+            up[k + 1] = pu
+            vp[k + 1] = pv
+
+    def update(self, const double[:, ::1] X, const double[:, ::1] F=None,
+               Py_ssize_t width=-1):
+        """Rebuild J's rows for markers X (n, 2); non-finite positions get empty rows.
+
+        With ``width`` >= 0, also check every marker (and its force F, if given), in the
+        same pass: a marker whose support reaches more than ``width`` faces beyond the
+        grid (the first stencil index floor(s - half) + 1 or the last, for the u or the
+        v faces) has left the channel -- the body has blown up.  The test reads only
+        the (replicated) X and F, so every rank fails alike.
+
+        Returns
+        -------
+        (int, int, int)
+            (markers that fail, the first of them or -1, what failed: 0 / 1 the support
+            in x / y, 2 a position, 3 a force not finite); (0, -1, -1) unchecked.
+        """
+        cdef Py_ssize_t n = X.shape[0], bad = 0, first = -1
+        cdef int which = -1
+        cdef bint forces = F is not None
+        if X.shape[1] != 2 or (forces and (F.shape[0] != n or F.shape[1] != 2)):
+            raise ValueError("MarkerMap.update: X and F must be (n, 2)")
+        self._reserve(n)
+        with nogil:
+            self._build(X, F if forces else X, forces, width, &bad, &first, &which)
+        self.n = n
+        return bad, first, which
+
+    @property
+    def nnz(self):
+        """Entries of Ju and Jv together."""
+        return self.up[self.n] + self.vp[self.n]
+
+    def csr(self, field):
+        """Copies (data, indices, indptr) of Ju (``field`` 'u') or Jv ('v'): a scipy
+        ``csr_matrix((data, indices, indptr), shape=(n, nlocal))``."""
+        if field not in ("u", "v"):
+            raise ValueError(f"MarkerMap.csr: field must be 'u' or 'v', not {field!r}")
+        p, i, d = (self.up, self.ui, self.ud) if field == "u" else (self.vp, self.vi, self.vd)
+        m = p[self.n]
+        return (np.array(d[:m]), np.array(i[:m]), np.array(p[:self.n + 1]))
 
     cdef int _check_vec(self, Vec w, name) except -1:
         cdef PetscInt m = 0
@@ -483,7 +574,7 @@ cdef class MarkerMap:
 
     def interpolate(self, Vec u, Vec v, double[::1] z):
         """z[2k] = (Ju u)[k], z[2k + 1] = (Jv v)[k]: both components, bead-major (this
-        rank's part of the sum over ranks)."""
+        block's part of the sum over ranks)."""
         cdef Py_ssize_t k, p
         cdef double s
         cdef const double* pu = NULL
@@ -507,12 +598,13 @@ cdef class MarkerMap:
         check(VecRestoreArrayRead(v.vec, &pv))
         check(VecRestoreArrayRead(u.vec, &pu))
 
-    def spread(self, const double[::1] G, double scale, Vec du, Vec dv):
-        """du = scale Ju^T G[0::2], dv = scale Jv^T G[1::2] (zeroed first).
+    def spread(self, const double[::1] G, double scale, Vec du, Vec dv, bint add=False):
+        """du = scale Ju^T G[0::2], dv = scale Jv^T G[1::2]: the vectors zeroed first, or,
+        with ``add``, added to (a right-hand side: only the markers' faces are touched).
 
-        A scatter over the markers' few nonzeros, not a pass over every owned face (on a
-        2000 x 400 grid the transposes' rows, one per face, cost a millisecond a
-        product); each face sums its markers in increasing order, as ``Ju.T @ G[0::2]``.
+        A scatter over the markers' nonzeros, not a pass over every face; each face sums
+        its markers in increasing order, whatever the block, so a rank's owned faces get
+        the same sums as on one rank, to the bit.
         """
         cdef Py_ssize_t k, p
         cdef double gu, gv
@@ -522,8 +614,9 @@ cdef class MarkerMap:
             raise ValueError(f"MarkerMap.spread: G must have {2 * self.n} entries")
         self._check_vec(du, "du")
         self._check_vec(dv, "dv")
-        check(VecSet(du.vec, 0.0))
-        check(VecSet(dv.vec, 0.0))
+        if not add:
+            check(VecSet(du.vec, 0.0))
+            check(VecSet(dv.vec, 0.0))
         check(VecGetArray(du.vec, &pu))
         check(VecGetArray(dv.vec, &pv))
         with nogil:
@@ -537,157 +630,3 @@ cdef class MarkerMap:
         # (VecRestoreArray marks the vectors modified)
         check(VecRestoreArray(dv.vec, &pv))
         check(VecRestoreArray(du.vec, &pu))
-
-
-# ------------------------------------------------------------ spreading into owned faces
-cdef inline int owned_stencil(int kid, double half, Py_ssize_t npts, double s,
-                              Py_ssize_t o0, Py_ssize_t o1, double* w, Py_ssize_t* lo,
-                              Py_ssize_t* a0, Py_ssize_t* a1) noexcept nogil:
-    """Weights of the npts points from i0 = floor(s - half) + 1, and the range [a0, a1)
-    of them inside the owned index range [o0, o1); lo = i0 - o0.  0 if none is inside
-    (or s is not finite: the callers check markers first, this keeps the cast defined)."""
-    cdef Py_ssize_t i0, m
-    if not (fabs(s) < SMAX):
-        return 0
-    i0 = <Py_ssize_t>floor(s - half) + 1
-    lo[0] = i0 - o0
-    a0[0] = 0 if i0 >= o0 else o0 - i0
-    a1[0] = npts if i0 + npts <= o1 else o1 - i0
-    if a0[0] >= a1[0]:
-        return 0
-    _weights(kid, s, i0, a0[0], a1[0], w)
-    return 1
-
-
-def spread_owned(const double[:, ::1] X, const double[:, ::1] F, double[:, ::1] FU,
-                 double[:, ::1] FV, Py_ssize_t xs, Py_ssize_t ys, Py_ssize_t nyv,
-                 double hx, double hy, int kernel_id):
-    """Add every marker's force, times the discrete delta, to this rank's OWNED faces.
-
-    The markers are replicated, so each rank can add every marker's contribution to the
-    faces it owns itself: no ghosted arrays, no ``localToGlobal`` (two full-grid passes
-    and a neighbour exchange a step) and no ownership of markers.  Each face sums its
-    markers in marker order on every rank count, so the result does not depend on the
-    decomposition at all.  Faces outside the channel belong to no rank and are skipped
-    (the force a marker near a wall spreads beyond it is dropped, as before).
-
-    Parameters
-    ----------
-    X, F : (n, 2) float64
-        All markers' positions and forces; their supports must lie within the ghosted
-        grid (the caller checks that, with ``locate``, before calling).
-    FU, FV : (ym, xm) float64
-        The owned ``[j, i]`` blocks of the global u- and v-face arrays (global (i, j) at
-        [j - ys, i - xs]), added to (not zeroed here).
-    xs, ys : int
-        Global indices of the owned block's first point.
-    nyv : int
-        v rows below this global index take force: ``ny - 1`` (the last v row is the
-        dummy upper-wall row, which stays untouched).
-    hx, hy, kernel_id
-        As for :func:`spread`.
-    """
-    check_shapes(X, F, FU, FV, "spread_owned")
-    if FU.shape[0] and FU.shape[1]:
-        _spread_owned(X, F, &FU[0, 0], &FV[0, 0], FU.shape[1], FU.shape[0], xs, ys, nyv,
-                      hx, hy, kernel_id, 1.0)
-
-
-cdef int _spread_owned(const double[:, ::1] X, const double[:, ::1] F, double* FU,
-                       double* FV, Py_ssize_t xm, Py_ssize_t ym, Py_ssize_t xs,
-                       Py_ssize_t ys, Py_ssize_t nyv, double hx, double hy,
-                       int kernel_id, double scale) except -1:
-    """:func:`spread_owned` on the raw (ym, xm) C-ordered blocks FU, FV, the forces times
-    ``scale``."""
-    cdef double half = 0.0, sx, sy, inv = scale / (hx * hy)
-    cdef Py_ssize_t npts = 0, n = X.shape[0], k
-    cdef Py_ssize_t vye = ys + ym if ys + ym < nyv else nyv
-    cdef double wx[MAXPTS]
-    cdef double wy[MAXPTS]
-    kernel_size(kernel_id, &half, &npts)
-    with nogil:
-        for k in range(n):
-            sx = X[k, 0] / hx
-            sy = X[k, 1] / hy
-            # u faces: x = (i + 1) hx, y = (j + 1/2) hy
-            _add_owned(kernel_id, half, npts, sx - 1.0, sy - 0.5, F[k, 0] * inv, xs, xm,
-                       ys, ys + ym, FU, wx, wy)
-            # v faces: x = (i + 1/2) hx, y = (j + 1) hy
-            _add_owned(kernel_id, half, npts, sx - 0.5, sy - 1.0, F[k, 1] * inv, xs, xm,
-                       ys, vye, FV, wx, wy)
-    return 0
-
-
-cdef inline void _add_owned(int kid, double half, Py_ssize_t npts, double s, double t,
-                            double fk, Py_ssize_t xs, Py_ssize_t xm, Py_ssize_t ys,
-                            Py_ssize_t ye, double* FA, double* wx, double* wy) noexcept nogil:
-    """FA[j - ys, i - xs] += fk phi(s - i) phi(t - j) for the owned points (i, j) of one
-    marker's stencil on one face family (rows ys <= j < ye); FA is (ym, xm) C-ordered."""
-    cdef Py_ssize_t a, b, il = 0, jl = 0, ax0 = 0, ax1 = 0, by0 = 0, by1 = 0
-    cdef double fj
-    if (owned_stencil(kid, half, npts, s, xs, xs + xm, wx, &il, &ax0, &ax1)
-            and owned_stencil(kid, half, npts, t, ys, ye, wy, &jl, &by0, &by1)):
-        for b in range(by0, by1):
-            fj = fk * wy[b]
-            for a in range(ax0, ax1):
-                FA[(jl + b) * xm + il + a] += fj * wx[a]
-
-
-def spread_vecs(const double[:, ::1] X, const double[:, ::1] F, Vec fu_vec, Vec fv_vec,
-                Py_ssize_t xs, Py_ssize_t xm, Py_ssize_t ys, Py_ssize_t ym, Py_ssize_t nyv,
-                double hx, double hy, Py_ssize_t nx, Py_ssize_t ny, Py_ssize_t width,
-                int kernel_id, double scale=1.0, bint add=False):
-    """``Transfer.spread`` in one call: check every marker, then :func:`spread_owned`
-    into two PETSc global vectors, zeroed first -- or, with ``add``, ``scale`` times the
-    force density added to what they hold (a right-hand side: no pass over the grid).
-
-    The checks are those of :func:`locate` (every support within ``width`` ghost points
-    of the nx x ny grid, positions finite) and finite forces; the vectors are only
-    touched when all pass.  One call instead of the Python glue around the kernel, which
-    cost more than the kernel for the thesis clot's 100 markers.
-
-    Returns
-    -------
-    (int, int, int)
-        (markers that fail, the first of them or -1, what failed: 0 / 1 the support in
-        x / y, 2 a position, 3 a force not finite); (0, -1, -1): spread.
-    """
-    cdef double half = 0.0
-    cdef Py_ssize_t npts = 0, k, n = X.shape[0], bad = 0, first = -1
-    cdef int which = -1, dim
-    kernel_size(kernel_id, &half, &npts)
-    if F.shape[0] != n or X.shape[1] != 2 or F.shape[1] != 2:
-        raise ValueError("spread_vecs: X and F must both be (n, 2)")
-    for k in range(n):
-        dim = _support_fails(X[k, 0], X[k, 1], hx, hy, nx, ny, width, half, npts)
-        if dim < 0 and not (isfinite(F[k, 0]) and isfinite(F[k, 1])):
-            dim = 3
-        if dim >= 0:
-            bad += 1
-            if first < 0:
-                first, which = k, dim
-    if bad:
-        return bad, first, which
-    cdef PetscInt nu = 0, nv = 0
-    check(VecGetLocalSize(fu_vec.vec, &nu))
-    check(VecGetLocalSize(fv_vec.vec, &nv))
-    if nu != xm * ym or nv != xm * ym:
-        raise ValueError(f"spread_vecs: the vectors hold {nu} and {nv} owned entries, "
-                         f"the owned block is {ym} x {xm}")
-    cdef double* pu = NULL
-    cdef double* pv = NULL
-    # (PETSc's C API on the petsc4py handles, csrc/petsc_capi.pxd; VecRestoreArray
-    # marks the vectors modified)
-    if not add:
-        check(VecSet(fu_vec.vec, 0.0))
-        check(VecSet(fv_vec.vec, 0.0))
-    check(VecGetArray(fu_vec.vec, &pu))
-    try:
-        check(VecGetArray(fv_vec.vec, &pv))
-        try:
-            _spread_owned(X, F, pu, pv, xm, ym, xs, ys, nyv, hx, hy, kernel_id, scale)
-        finally:
-            check(VecRestoreArray(fv_vec.vec, &pv))
-    finally:
-        check(VecRestoreArray(fu_vec.vec, &pu))
-    return 0, -1, -1

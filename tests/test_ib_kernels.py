@@ -1,17 +1,22 @@
 """Delta kernels, spreading and interpolation on one rank (fast unit tests).
 
-Properties asserted both ways: what a kernel's registry entry claims must hold to
-round-off, and what it does not claim must really fail (so the documentation stays true).
+The C kernels and the C-built J (clot_petsc._ib_transfer) against the numpy reference
+(tests/reference_kernels.py).  Properties asserted both ways: what a kernel's registry
+entry claims must hold to round-off, and what it does not claim must really fail (so the
+documentation stays true).
 """
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from petsc4py import PETSc
 
+import reference_kernels as ref
 from clot_petsc import _ib_transfer
 from clot_petsc.errors import SceneError
 from clot_petsc.grid import MACGrid
+from clot_petsc.grid.mac import STENCIL_WIDTH
 from clot_petsc.ib import KERNELS, Transfer, get_kernel
-from clot_petsc.ib.kernels import K6, delta_2d
+from clot_petsc.ib.kernels import K6
 
 NAMES = sorted(KERNELS)
 EXACT = 1e-13
@@ -34,6 +39,18 @@ def _markers(rng, n, grid, margin=0.0):
     lo = np.array([margin * grid.hx, margin * grid.hy])
     hi = np.array([grid.lx - margin * grid.hx, grid.ly - margin * grid.hy])
     return lo + (hi - lo) * rng.random((n, 2))
+
+
+def _inner(grid):
+    """The owned block of a ghosted array."""
+    gh, o = grid.ghosted, grid.owned
+    return (slice(o.ys - gh.ys, o.ye - gh.ys), slice(o.xs - gh.xs, o.xe - gh.xs))
+
+
+def _spread(tr, X, F):
+    grid = tr.grid
+    fu, fv = tr.spread(X, F, grid.create_vec(), grid.create_vec())
+    return grid.gather(fu), grid.gather(fv)
 
 
 # ---------------------------------------------------------------------------- kernels
@@ -103,7 +120,7 @@ def test_support_symmetry_positivity(name):
     assert np.all(p[np.abs(r) < k.support - 1e-3] > 0.0)
     assert np.all(p >= 0.0)
     assert np.abs(p - k.phi(-r)).max() < 1e-15
-    assert k.npoints == int(2 * k.support)
+    assert k.npoints == int(2 * k.support) and ref.SUPPORT[name] == k.support
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -116,11 +133,23 @@ def test_continuity(name):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_cython_phi_matches_python(name):
+def test_c_phi_matches_the_reference(name):
     k = KERNELS[name]
     assert _ib_transfer.KERNEL_IDS[name] == k.kid
     r = np.concatenate([np.linspace(-3.5, 3.5, 7001), np.arange(-4.0, 4.5, 0.5)])
-    np.testing.assert_allclose(_ib_transfer.phi(r, k.kid), k.phi(r), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(k.phi(r), ref.PHI[name](r), rtol=0, atol=1e-15)
+    # any shape: Kernel.phi evaluates the C kernel elementwise
+    assert k.phi(r.reshape(-1, 2)).shape == (r.size // 2, 2)
+    assert np.array_equal(k.phi(r.reshape(-1, 2)).ravel(), k.phi(r))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_reference_moments(name):
+    # the reference kernels are what they claim, too (partition of unity, first moment)
+    d = R[None, :] - I
+    p = ref.PHI[name](d)
+    assert np.abs(p.sum(axis=0) - 1.0).max() < EXACT
+    assert (np.abs((d * p).sum(axis=0)).max() < EXACT) == KERNELS[name].first_moment
 
 
 def test_unknown_names():
@@ -130,46 +159,123 @@ def test_unknown_names():
         Transfer(MACGrid(1.0, 1.0, 6, 6, comm=PETSc.COMM_SELF), interpolation="linear")
     with pytest.raises(ValueError, match="unknown kernel id"):
         _ib_transfer.phi(np.zeros(3), 99)
+    with pytest.raises(ValueError, match="unknown kernel id"):
+        _ib_transfer.MarkerMap(99, 0.1, 0.1, 6, 6, 0, 6, 0, 6)
 
 
 def test_delta_2d_non_square():
-    d = delta_2d("peskin4", 0.3 * 0.1, -0.7 * 0.2, 0.1, 0.2)
+    d = ref.delta_2d("peskin4", 0.3 * 0.1, -0.7 * 0.2, 0.1, 0.2)
     assert d == pytest.approx(KERNELS["peskin4"].phi(0.3) * KERNELS["peskin4"].phi(-0.7)
                               / 0.02)
+
+
+# ---------------------------------------------------------------------------- J
+@pytest.mark.parametrize("name", NAMES)
+def test_marker_map_rows_match_the_reference_matrix(grid, name):
+    # the C-built J (all columns, and a block of them) against the numpy delta_matrix:
+    # the same columns (faces outside the channel and the dummy v row left out) and
+    # the same weights to round-off, for markers anywhere, near walls and beyond them
+    rng = np.random.default_rng(5)
+    X = np.vstack([_markers(rng, 50, grid), [[0.0, 0.0], [grid.lx, grid.ly],
+                                             [-0.1, 0.5], [1.0, 1.1], [1.0, 0.5]]])
+    k = KERNELS[name]
+    full = _ib_transfer.MarkerMap(k.kid, grid.hx, grid.hy, grid.nx, grid.ny,
+                                  0, grid.nx, 0, grid.ny)
+    assert full.update(X) == (0, -1, -1)           # unchecked
+    block = (5, 17, 3, 12)
+    part = _ib_transfer.MarkerMap(k.kid, grid.hx, grid.hy, grid.nx, grid.ny, *block)
+    part.update(X)
+    jj, ii = np.meshgrid(np.arange(block[2], block[3]), np.arange(block[0], block[1]),
+                         indexing="ij")
+    cols = (jj * grid.nx + ii).ravel()
+    nnz = 0
+    for f in "uv":
+        R_ = ref.delta_matrix(X, grid, f, name)
+        J = sp.csr_matrix(full.csr(f), shape=R_.shape)
+        assert J.has_sorted_indices
+        err = abs(J - R_).max()
+        assert err <= 1e-15
+        # no column outside the channel, nor on the dummy v row
+        assert np.all((J.indices // grid.nx) < (grid.ny if f == "u" else grid.ny - 1))
+        Jb = sp.csr_matrix(part.csr(f), shape=(len(X), len(cols)))
+        assert abs(Jb - R_[:, cols]).max() <= 1e-15
+        nnz += Jb.nnz
+    assert part.nnz == nnz and part.n == len(X) and part.nlocal == len(cols)
+
+
+def test_marker_map_products_match_scipy(grid):
+    """J u and s J^T G on PETSc vectors against scipy's products of the same J, both
+    components interleaved bead-major; <J u, G> = <u, J^T G> (adjoint to round-off);
+    spreading overwrites, or adds to, the vectors; wrong sizes are refused."""
+    rng = np.random.default_rng(3)
+    n, faces = 37, grid.nx * grid.ny
+    X = _markers(rng, n, grid)
+    jmap = _ib_transfer.MarkerMap(3, grid.hx, grid.hy, grid.nx, grid.ny, 0, grid.nx,
+                                  0, grid.ny)
+    jmap.update(X)
+    Ju, Jv = (sp.csr_matrix(jmap.csr(f), shape=(n, faces)) for f in "uv")
+    u, v = rng.standard_normal(faces), rng.standard_normal(faces)
+    uv, vv = (PETSc.Vec().createWithArray(a.copy(), comm=PETSc.COMM_SELF) for a in (u, v))
+    z = np.empty(2 * n)
+    jmap.interpolate(uv, vv, z)
+    np.testing.assert_allclose(z[0::2], Ju @ u, rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(z[1::2], Jv @ v, rtol=1e-14, atol=1e-14)
+    G = rng.standard_normal(2 * n)
+    du, dv = uv.duplicate(), vv.duplicate()
+    du.set(7.0)                                    # overwritten, not added to
+    dv.set(0.0)
+    jmap.spread(G, -2.0, du, dv)
+    fu, fv = du.getArray().copy(), dv.getArray().copy()
+    np.testing.assert_allclose(fu, -2.0 * (Ju.T @ G[0::2]), rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(fv, -2.0 * (Jv.T @ G[1::2]), rtol=1e-14, atol=1e-14)
+    assert abs(-2.0 * (z @ G) - (u @ fu + v @ fv)) <= 1e-12 * np.abs(z).sum() * np.abs(G).max()
+    jmap.spread(G, 0.5, du, dv, True)              # add: 0.5 J^T G on top
+    np.testing.assert_allclose(du.getArray(), fu - 0.25 * fu, rtol=1e-14, atol=1e-14)
+    with pytest.raises(ValueError, match="z must have"):
+        jmap.interpolate(uv, vv, np.empty(2 * n + 1))
+    with pytest.raises(ValueError, match="G must have"):
+        jmap.spread(G[:-1], 1.0, du, dv)
+    short = PETSc.Vec().createSeq(faces - 1, comm=PETSc.COMM_SELF)
+    with pytest.raises(ValueError, match="owned entries"):
+        jmap.spread(G, 1.0, du, short)
+    with pytest.raises(ValueError, match="not within"):
+        _ib_transfer.MarkerMap(3, grid.hx, grid.hy, grid.nx, grid.ny, 0, grid.nx + 1,
+                               0, grid.ny)
+    with pytest.raises(ValueError, match="must be"):
+        jmap.update(X, X[:-1], 3)
+    # fewer markers after more: the rows shrink with them
+    jmap.update(X[:3])
+    assert jmap.n == 3 and len(jmap.csr("u")[2]) == 4
 
 
 # ---------------------------------------------------------------------------- transfer
 @pytest.mark.parametrize("name", NAMES)
 def test_spread_interpolate_adjoint(grid, name):
+    # J^T / (hx hy) and J: sum(fu u + fv v) hx hy == sum F . U, near walls too
     rng = np.random.default_rng(1)
     gh = grid.ghosted
-    X = _markers(rng, 40, grid)          # near-wall markers too: local arrays keep all
+    X = _markers(rng, 40, grid)
     F = rng.standard_normal(X.shape)
     UL = rng.standard_normal(gh.shape)
     VL = rng.standard_normal(gh.shape)
-    FU = np.zeros(gh.shape)
-    FV = np.zeros(gh.shape)
-    kid = KERNELS[name].kid
-    _ib_transfer.spread(X, F, FU, FV, gh.xs, gh.ys, grid.hx, grid.hy, kid)
-    out = np.empty_like(X)
-    _ib_transfer.interpolate(UL, VL, X, out, gh.xs, gh.ys, grid.hx, grid.hy, kid)
-    lhs = (FU * UL + FV * VL).sum() * grid.hx * grid.hy
+    tr = Transfer(grid, kernel=name)
+    FU, FV = _spread(tr, X, F)
+    out = tr.interpolate(UL, VL, X)
+    inner = _inner(grid)
+    lhs = (FU * UL[inner] + FV * VL[inner]).sum() * grid.hx * grid.hy
     rhs = (F * out).sum()
     assert lhs == pytest.approx(rhs, rel=1e-12)
 
 
 def test_spread_matches_direct_sum(grid):
     # one marker, against the reference delta evaluated at every face
-    gh = grid.ghosted
     X = np.array([[0.73, 0.41]])
     F = np.array([[1.5, -0.25]])
-    FU = np.zeros(gh.shape)
-    FV = np.zeros(gh.shape)
-    _ib_transfer.spread(X, F, FU, FV, gh.xs, gh.ys, grid.hx, grid.hy, 3)
+    FU, FV = _spread(Transfer(grid), X, F)
     for field, A, f in (("u", FU, F[0, 0]), ("v", FV, F[0, 1])):
-        Xf, Yf = grid.coords(field, gh)
-        ref = f * delta_2d("peskin4", Xf - X[0, 0], Yf - X[0, 1], grid.hx, grid.hy)
-        np.testing.assert_allclose(A, ref, rtol=0, atol=1e-12)
+        Xf, Yf = grid.coords(field)
+        want = f * ref.delta_2d("peskin4", Xf - X[0, 0], Yf - X[0, 1], grid.hx, grid.hy)
+        np.testing.assert_allclose(A, want, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -178,26 +284,63 @@ def test_spread_and_interpolation_weights_match_the_reference_kernels(grid, name
     # against the numpy kernels, for random markers and markers on, and within round-off
     # of, the face lattice (the stencil's first point and fractional offset at its edges)
     rng = np.random.default_rng(11)
-    gh = grid.ghosted
     X = _markers(rng, 60, grid, margin=3.5)
     on = np.array([[0.5, 0.5], [1.0, 0.25], [1.25, 0.5]])
     X = np.vstack([X, on, np.nextafter(on, 0.0), np.nextafter(on, 9.0)])
-    kid = KERNELS[name].kid
+    tr = Transfer(grid, kernel=name)
+    inner = _inner(grid)
     for k in range(len(X)):
         F = np.array([[1.0, -2.0]])
-        FU, FV = np.zeros(gh.shape), np.zeros(gh.shape)
-        _ib_transfer.spread(X[k:k + 1], F, FU, FV, gh.xs, gh.ys, grid.hx, grid.hy, kid)
-        UL, VL = rng.standard_normal(gh.shape), rng.standard_normal(gh.shape)
-        out = np.empty((1, 2))
-        _ib_transfer.interpolate(UL, VL, X[k:k + 1], out, gh.xs, gh.ys, grid.hx, grid.hy,
-                                 kid)
-        for c, (field, A, L) in enumerate((("u", FU, UL), ("v", FV, VL))):
-            Xf, Yf = grid.coords(field, gh)
-            ref = delta_2d(name, Xf - X[k, 0], Yf - X[k, 1], grid.hx, grid.hy)
-            np.testing.assert_allclose(A, F[0, c] * ref, rtol=0,
+        A = _spread(tr, X[k:k + 1], F)
+        UL, VL = rng.standard_normal(grid.ghosted.shape), rng.standard_normal(grid.ghosted.shape)
+        out = tr.interpolate(UL, VL, X[k:k + 1])
+        for c, (field, L) in enumerate((("u", UL), ("v", VL))):
+            Xf, Yf = grid.coords(field)
+            d = ref.delta_2d(name, Xf - X[k, 0], Yf - X[k, 1], grid.hx, grid.hy)
+            if field == "v":
+                d[-1, :] = 0.0          # the dummy upper-wall row
+            np.testing.assert_allclose(A[c], F[0, c] * d, rtol=0,
                                        atol=1e-13 / (grid.hx * grid.hy))
-            assert out[0, c] == pytest.approx((L * ref).sum() * grid.hx * grid.hy,
+            assert out[0, c] == pytest.approx((L[inner] * d).sum() * grid.hx * grid.hy,
                                               rel=1e-12, abs=1e-13)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_spread_and_interpolation_match_the_reference_transfer(grid, name):
+    # many markers, near and beyond walls, inflow and outflow: J^T F / (hx hy) and J u
+    # against the numpy reference built from the numpy kernels
+    rng = np.random.default_rng(8)
+    k = KERNELS[name]
+    X = _markers(rng, 80, grid)
+    X = np.vstack([X, [[0.0, 0.5], [grid.lx, 0.5], [1.0, 0.0], [1.0, grid.ly],
+                       [-0.5 * grid.hx, 0.3], [1.2, grid.ly + 0.4 * grid.hy]]])
+    if k.support > 2:   # peskin6 must not reach beyond the 3 ghost faces
+        X = X[(X[:, 0] >= 0) & (X[:, 1] >= 0) & (X[:, 1] <= grid.ly)]
+    F = rng.standard_normal(X.shape)
+    tr = Transfer(grid, kernel=name)
+    got, want = _spread(tr, X, F), ref.spread(X, F, grid, name)
+    for a, b in zip(got, want):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * np.abs(b).max())
+    UL, VL = rng.standard_normal(grid.ghosted.shape), rng.standard_normal(grid.ghosted.shape)
+    inner = _inner(grid)
+    np.testing.assert_allclose(tr.interpolate(UL, VL, X),
+                               ref.interpolate(UL[inner], VL[inner], X, grid, name),
+                               rtol=0, atol=1e-13)
+
+
+def test_delta_interpolation_reads_no_ghost_values(grid):
+    # J u: faces beyond walls, inflow and outflow have no column, so the ghost values of
+    # the local arrays (boundary conditions) do not matter; bilinear reads them
+    rng = np.random.default_rng(9)
+    X = np.vstack([_markers(rng, 20, grid), [[0.01, 0.01], [grid.lx, grid.ly * 0.99]]])
+    UL, VL = rng.standard_normal(grid.ghosted.shape), rng.standard_normal(grid.ghosted.shape)
+    U2, V2 = UL + 1.0, VL - 2.0
+    inner = _inner(grid)
+    U2[inner], V2[inner] = UL[inner], VL[inner]
+    tr = Transfer(grid)
+    assert np.array_equal(tr.interpolate(UL, VL, X), tr.interpolate(U2, V2, X))
+    bl = Transfer(grid, interpolation="bilinear")
+    assert not np.array_equal(bl.interpolate(UL, VL, X), bl.interpolate(U2, V2, X))
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -244,22 +387,9 @@ def test_force_beyond_wall_is_dropped(grid):
     sx = grid.gather(fu).sum() * grid.hx * grid.hy
     sy = grid.gather(fv).sum() * grid.hx * grid.hy
     assert 0.5 < sx < 1.0 and 0.3 < sy < 1.0
-
-
-def test_transfer_spread_equals_local_kernel(grid):
-    # Transfer = kernel on local arrays + the interior points of the global vector
-    rng = np.random.default_rng(3)
-    X = _markers(rng, 25, grid)
-    F = rng.standard_normal(X.shape)
-    gh, o = grid.ghosted, grid.owned
-    FU = np.zeros(gh.shape)
-    FV = np.zeros(gh.shape)
-    _ib_transfer.spread(X, F, FU, FV, gh.xs, gh.ys, grid.hx, grid.hy, 3)
-    fu, fv = Transfer(grid).spread(X, F, grid.create_vec(), grid.create_vec())
-    inner = (slice(o.ys - gh.ys, o.ye - gh.ys), slice(o.xs - gh.xs, o.xe - gh.xs))
-    FV[inner][-1, :] = 0.0  # the dummy upper-wall row
-    np.testing.assert_array_equal(grid.gather(fu), FU[inner])
-    np.testing.assert_array_equal(grid.gather(fv), FV[inner])
+    # ... and its interpolation weights sum to as much (the adjoint)
+    ones = np.ones(grid.ghosted.shape)
+    assert tr.interpolate(ones, ones, X)[0] == pytest.approx([sx, sy], rel=1e-14)
 
 
 def _linear_fields(grid):
@@ -273,8 +403,9 @@ def _linear_fields(grid):
 
 @pytest.mark.parametrize("name", [n for n in NAMES if KERNELS[n].first_moment])
 def test_delta_interpolation_exact_for_linear(grid, name):
+    # away from walls, inflow and outflow (J has no faces beyond them)
     rng = np.random.default_rng(4)
-    X = _markers(rng, 50, grid)  # ghost values are the linear field too: walls included
+    X = _markers(rng, 50, grid, margin=KERNELS[name].support + 1.0)
     fu, fv, UL, VL = _linear_fields(grid)
     out = Transfer(grid, kernel=name).interpolate(UL, VL, X)
     np.testing.assert_allclose(out[:, 0], fu(X[:, 0], X[:, 1]), rtol=0, atol=1e-12)
@@ -283,7 +414,7 @@ def test_delta_interpolation_exact_for_linear(grid, name):
 
 def test_cosine4_interpolation_not_exact_for_linear(grid):
     rng = np.random.default_rng(4)
-    X = _markers(rng, 50, grid)
+    X = _markers(rng, 50, grid, margin=3.0)
     fu, _, UL, VL = _linear_fields(grid)
     out = Transfer(grid, kernel="cosine4").interpolate(UL, VL, X)
     err = np.abs(out[:, 0] - fu(X[:, 0], X[:, 1])).max()
@@ -297,7 +428,7 @@ def test_bilinear_exact_for_linear_and_matches_formula(grid):
     gh = grid.ghosted
     fu, fv, UL, VL = _linear_fields(grid)
     tr = Transfer(grid, kernel="peskin6", interpolation="bilinear")
-    out = tr.interpolate(UL, VL, X)
+    out = tr.interpolate(UL, VL, X)   # ghost values are the linear field too: walls included
     np.testing.assert_allclose(out[:, 0], fu(X[:, 0], X[:, 1]), rtol=0, atol=1e-12)
     np.testing.assert_allclose(out[:, 1], fv(X[:, 0], X[:, 1]), rtol=0, atol=1e-12)
     # on a random field: the textbook 4-face bilinear formula, written out in numpy
@@ -310,40 +441,46 @@ def test_bilinear_exact_for_linear_and_matches_formula(grid):
         i, j = np.floor(s).astype(int), np.floor(t).astype(int)
         a, b = s - i, t - j
         il, jl = i - gh.xs, j - gh.ys
-        ref = ((1 - a) * (1 - b) * A[jl, il] + a * (1 - b) * A[jl, il + 1]
-               + (1 - a) * b * A[jl + 1, il] + a * b * A[jl + 1, il + 1])
-        np.testing.assert_allclose(out[:, c], ref, rtol=0, atol=1e-13)
+        want = ((1 - a) * (1 - b) * A[jl, il] + a * (1 - b) * A[jl, il + 1]
+                + (1 - a) * b * A[jl + 1, il] + a * b * A[jl + 1, il + 1])
+        np.testing.assert_allclose(out[:, c], want, rtol=0, atol=1e-13)
 
 
 def test_owned_mask_single_rank(grid):
     X = np.array([[-0.1, 0.5], [0.0, 0.0], [grid.lx, grid.ly], [1.0, 1.2], [1.0, 0.5]])
-    assert Transfer(grid).owned_mask(X).all()
+    assert ref.owned_mask(X, grid).all()
+    inside = X[[0, 1, 2, 4]]            # (y = 1.2 is beyond the ghosts of the check)
+    assert Transfer(grid, interpolation="bilinear")._locate(inside).all()
 
 
 def test_support_outside_raises(grid):
     gh = grid.ghosted
     X = np.array([[0.5, 0.5], [grid.lx + 2.0, 0.5]])
     F = np.ones_like(X)
+    for interp in ("delta", "bilinear"):
+        tr = Transfer(grid, interpolation=interp)
+        with pytest.raises(ValueError, match="marker 1"):
+            tr.spread(X, F, grid.create_vec(), grid.create_vec())
+        with pytest.raises(ValueError, match="marker 1"):
+            tr.interpolate(np.zeros(gh.shape), np.zeros(gh.shape), X)
+        with pytest.raises(ValueError, match="non-finite"):
+            tr.interpolate(np.zeros(gh.shape), np.zeros(gh.shape), [[np.nan, 0.5]])
     with pytest.raises(ValueError, match="marker 1"):
-        _ib_transfer.spread(X, F, np.zeros(gh.shape), np.zeros(gh.shape), gh.xs, gh.ys,
-                            grid.hx, grid.hy, 3)
-    with pytest.raises(ValueError, match="marker 1"):
-        _ib_transfer.interpolate(np.zeros(gh.shape), np.zeros(gh.shape), X,
-                                 np.empty_like(X), gh.xs, gh.ys, grid.hx, grid.hy, 3)
-    tr = Transfer(grid)
-    with pytest.raises(ValueError, match="marker 1"):
-        tr.spread(X, F, grid.create_vec(), grid.create_vec())
-    with pytest.raises(ValueError, match="non-finite"):
-        tr.interpolate(np.zeros(gh.shape), np.zeros(gh.shape), [[np.nan, 0.5]])
-    # a non-finite force, or a marker outside, is reported before anything is spread:
-    # the vectors keep what they had
+        _ib_transfer.interpolate_bilinear(np.zeros(gh.shape), np.zeros(gh.shape), X,
+                                          np.empty_like(X), gh.xs, gh.ys, grid.hx, grid.hy)
+    # a non-finite force or position, or a marker outside, is reported before anything
+    # is spread: the vectors keep what they had
     fu, fv = grid.create_vec(), grid.create_vec()
     fu.set(7.0)
     with pytest.raises(ValueError, match="F has non-finite"):
         tr.spread([[0.5, 0.5]], [[np.inf, 0.0]], fu, fv)
+    with pytest.raises(ValueError, match="X has non-finite"):
+        tr.spread([[0.5, np.nan]], [[1.0, 0.0]], fu, fv)
     with pytest.raises(ValueError, match="marker 1"):
         tr.spread(X, F, fu, fv)
     assert fu.min()[1] == fu.max()[1] == 7.0
+    with pytest.raises(ValueError, match="shape"):
+        tr.spread(X, F[:1], fu, fv)
     # peskin6 needs 3 ghost u faces left of the first: x < 0 is too far for it
     with pytest.raises(ValueError, match="too close"):
         Transfer(grid, kernel="peskin6").spread([[-0.01, 0.5]], [[1.0, 0.0]],
@@ -351,79 +488,47 @@ def test_support_outside_raises(grid):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_python_check_agrees_with_kernel_bounds(grid, name):
-    # markers accepted by Transfer's replicated check never trip the C bounds check
-    k = KERNELS[name]
-    gh = grid.ghosted
-    x = np.linspace(-4 * grid.hx, grid.lx + 4 * grid.hx, 801)
-    y = np.linspace(-4 * grid.hy, grid.ly + 4 * grid.hy, 401)
-    X = np.column_stack([x, np.resize(y, x.size)])
-    tr = Transfer(grid, kernel=name)
-    for row in X:
-        try:
-            tr._check_inside(row[None, :], k.support, k.npoints)
-        except ValueError:
-            continue
-        _ib_transfer.spread(row[None, :], np.ones((1, 2)), np.zeros(gh.shape),
-                            np.zeros(gh.shape), gh.xs, gh.ys, grid.hx, grid.hy, k.kid)
-
-
-@pytest.mark.parametrize("name", NAMES)
-def test_fast_locate_matches_reference_checks(grid, name):
-    # the one-pass C check (_locate) accepts exactly the markers the numpy reference
-    # (_check_inside) accepts, and gives the same owner mask (owned_mask)
+def test_marker_check_matches_the_reference(grid, name):
+    # spread and delta interpolation refuse exactly the markers whose support the numpy
+    # reference finds beyond the ghost width, naming the same direction
     k = KERNELS[name]
     rng = np.random.default_rng(3)
     X = np.column_stack([rng.uniform(-5 * grid.hx, grid.lx + 5 * grid.hx, 400),
                          rng.uniform(-5 * grid.hy, grid.ly + 5 * grid.hy, 400)])
+    fails = ref.support_fails(X, grid, k.support, STENCIL_WIDTH)
     tr = Transfer(grid, kernel=name)
-    for row in X:
+    ones = np.ones(grid.ghosted.shape)
+    for row, fail in zip(X, fails):
         row = row[None, :]
-        try:
-            tr._check_inside(row, k.support, k.npoints)
-            ok = True
-        except ValueError:
-            ok = False
-        if ok:
-            assert np.array_equal(tr._locate(row, k.support, k.npoints), tr.owned_mask(row))
-        else:
-            with pytest.raises(ValueError, match="too close"):
-                tr._locate(row, k.support, k.npoints)
+        if not fail:
+            tr.spread(row, np.ones((1, 2)), grid.create_vec(), grid.create_vec())
+            tr.interpolate(ones, ones, row)
+            continue
+        with pytest.raises(ValueError, match=f"too close .* in {fail} "):
+            tr.spread(row, np.ones((1, 2)), grid.create_vec(), grid.create_vec())
+        with pytest.raises(ValueError, match=f"too close .* in {fail} "):
+            tr.interpolate(ones, ones, row)
+    # and the count of failing markers
+    with pytest.raises(ValueError, match=f"^{np.count_nonzero(fails)} marker"):
+        tr.spread(X, np.ones_like(X), grid.create_vec(), grid.create_vec())
 
 
-def test_marker_map_products_match_scipy():
-    """The implicit force's C products on PETSc vectors (MarkerMap): J u and s J^T G
-    against scipy's, both components interleaved bead-major; <J u, G> = <u, J^T G>
-    (adjoint to round-off); wrong sizes are refused."""
-    import scipy.sparse as sp
-    from petsc4py import PETSc
-    from clot_petsc import _ib_transfer
+def test_bilinear_locate_matches_the_reference(grid):
+    # the bilinear interpolation's one-pass C check (_locate) accepts exactly the
+    # markers the numpy reference accepts for a 2 x 2 stencil, and gives the same owner
+    # mask
     rng = np.random.default_rng(3)
-    n, faces = 37, 500
-    Ju = sp.random(n, faces, density=0.03, random_state=1, format="csr")
-    Jv = sp.random(n, faces, density=0.03, random_state=2, format="csr")
-    jmap = _ib_transfer.MarkerMap(Ju, Jv, faces)
-    u, v = rng.standard_normal(faces), rng.standard_normal(faces)
-    uv, vv = (PETSc.Vec().createWithArray(a.copy(), comm=PETSc.COMM_SELF) for a in (u, v))
-    z = np.empty(2 * n)
-    jmap.interpolate(uv, vv, z)
-    np.testing.assert_allclose(z[0::2], Ju @ u, rtol=1e-14, atol=1e-14)
-    np.testing.assert_allclose(z[1::2], Jv @ v, rtol=1e-14, atol=1e-14)
-    G = rng.standard_normal(2 * n)
-    du, dv = uv.duplicate(), vv.duplicate()
-    du.set(7.0)                                    # overwritten, not added to
-    jmap.spread(G, -2.0, du, dv)
-    fu, fv = du.getArray().copy(), dv.getArray().copy()
-    np.testing.assert_allclose(fu, -2.0 * (Ju.T @ G[0::2]), rtol=1e-14, atol=1e-14)
-    np.testing.assert_allclose(fv, -2.0 * (Jv.T @ G[1::2]), rtol=1e-14, atol=1e-14)
-    assert abs(-2.0 * (z @ G) - (u @ fu + v @ fv)) <= 1e-12 * np.abs(z).sum() * np.abs(G).max()
-    with pytest.raises(ValueError, match="z must have"):
-        jmap.interpolate(uv, vv, np.empty(2 * n + 1))
-    short = PETSc.Vec().createSeq(faces - 1, comm=PETSc.COMM_SELF)
-    with pytest.raises(ValueError, match="owned entries"):
-        jmap.spread(G, 1.0, du, short)
-    with pytest.raises(ValueError, match="must both be"):
-        _ib_transfer.MarkerMap(Ju, Jv[:, :-1], faces)
+    X = np.column_stack([rng.uniform(-5 * grid.hx, grid.lx + 5 * grid.hx, 400),
+                         rng.uniform(-5 * grid.hy, grid.ly + 5 * grid.hy, 400)])
+    fails = ref.support_fails(X, grid, 1.0, STENCIL_WIDTH)
+    tr = Transfer(grid, interpolation="bilinear")
+    for row, fail in zip(X, fails):
+        row = row[None, :]
+        if fail:
+            with pytest.raises(ValueError, match=f"too close .* in {fail} "):
+                tr._locate(row)
+        else:
+            assert np.array_equal(tr._locate(row), ref.owned_mask(row, grid))
 
 
 @pytest.mark.parametrize("m,n", [(1, 1), (7, 5), (200, 200), (402, 201)])

@@ -3,12 +3,17 @@
 Run as ``run/mpiexec -n 2 python tests/mpi/ib_transfer_check.py`` (tests/test_ib_parallel.py
 does).  For the process layouts (2, 1) and (1, 2), every kernel and both interpolations,
 markers straddling the rank boundary are spread and interpolated on the distributed grid
-and on a one-rank copy (PETSc.COMM_SELF) on every rank; any difference at all in the
-spread forces (every rank sums all markers in marker order), beyond 1e-12 relative in
-the ghosted reference spreading (summation order) or in the interpolation, or any
-difference between the ranks' interpolated velocities makes every rank exit with
-status 1.
+and on a one-rank copy (PETSc.COMM_SELF) on every rank.  Any difference at all in the
+spread forces (every rank sums all markers in marker order), beyond 1e-12 relative
+against the numpy reference spreading (tests/reference_kernels.py), in the
+interpolation (delta: the ranks' partial sums of J u) or in the adjointness of spreading
+and delta interpolation on the distributed grid, any difference between the ranks'
+interpolated velocities, or a marker without exactly one owner (bilinear) makes every
+rank exit with status 1.
 """
+import os
+import sys
+
 import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
@@ -17,6 +22,9 @@ from clot_petsc.grid import MACGrid
 from clot_petsc.ib import KERNELS, Transfer
 
 import two_ranks   # (tests/mpi: the scripts' common frame)
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import reference_kernels as ref  # noqa: E402  (tests/: the numpy reference)
 
 LX, LY, NX, NY = 2.0, 1.0, 32, 24
 RTOL = 1e-12
@@ -61,33 +69,44 @@ def check(layout, comm, log):
     fu = lambda x, y: np.sin(2.0 * x) * np.cos(3.0 * y) + y  # noqa: E731
     fv = lambda x, y: np.cos(1.5 * x) * np.sin(2.5 * y) - x  # noqa: E731
     fails = 0
+    gh, o = par.ghosted, par.owned
+    owned = (slice(o.ys - gh.ys, o.ye - gh.ys), slice(o.xs - gh.xs, o.xe - gh.xs))
+    UP, VP = ghosted_field(par, "u", fu), ghosted_field(par, "v", fv)
+    US, VS = ghosted_field(ser, "u", fu), ghosted_field(ser, "v", fv)
     for name in sorted(KERNELS):
+        want = ref.spread(X, F, ser, name)
         for interp in ("delta", "bilinear"):
             tp = Transfer(par, kernel=name, interpolation=interp)
             ts = Transfer(ser, kernel=name, interpolation=interp)
-            owners = comm.allreduce(tp.owned_mask(X).astype(int), op=MPI.SUM)
-            if not np.all(owners == 1):
-                log(f"{layout} {name}: markers without exactly one owner")
-                fails += 1
+            if interp == "bilinear":
+                mine = tp._locate(X)
+                if not np.array_equal(mine, ref.owned_mask(X, par)):
+                    log(f"{layout}: owner mask differs from the reference")
+                    fails += 1
+                owners = comm.allreduce(mine.astype(int), op=MPI.SUM)
+                if not np.all(owners == 1):
+                    log(f"{layout}: markers without exactly one owner")
+                    fails += 1
             # spreading: every rank sums all markers into its owned faces in marker
-            # order, so the distributed result equals the one-rank result bit for bit;
-            # the ghosted reference path (ADD_VALUES) up to summation order
-            ref = [ser.gather(b) for b in
-                   ts.spread(X, F, ser.create_vec(), ser.create_vec())]
-            for a, b in zip(tp.spread(X, F, par.create_vec(), par.create_vec()), ref):
-                if not np.array_equal(par.gather(a), b):
-                    e = relerr(par.gather(a), b)
-                    log(f"{layout} {name}: spread differs from one rank, relative {e:.3g}")
+            # order, so the distributed result equals the one-rank result bit for bit
+            ref1 = [ser.gather(b) for b in
+                    ts.spread(X, F, ser.create_vec(), ser.create_vec())]
+            dist = tp.spread(X, F, par.create_vec(), par.create_vec())
+            for a, b, c in zip(dist, ref1, want):
+                a = par.gather(a)
+                if not np.array_equal(a, b):
+                    log(f"{layout} {name}: spread differs from one rank, "
+                        f"relative {relerr(a, b):.3g}")
                     fails += 1
-            for a, b in zip(tp.spread_ghosted(X, F, par.create_vec(), par.create_vec()),
-                            ref):
-                e = relerr(par.gather(a), b)
+                e = relerr(a, c)
                 if e > RTOL:
-                    log(f"{layout} {name}: spread_ghosted differs, relative {e:.3g}")
+                    log(f"{layout} {name}: spread differs from the reference, "
+                        f"relative {e:.3g}")
                     fails += 1
-            # interpolation: one owner per marker, so equal to round-off of one sum
-            Up = tp.interpolate(ghosted_field(par, "u", fu), ghosted_field(par, "v", fv), X)
-            Us = ts.interpolate(ghosted_field(ser, "u", fu), ghosted_field(ser, "v", fv), X)
+            # interpolation: delta sums the ranks' terms (round-off of the sum order),
+            # bilinear has one owner per marker
+            Up = tp.interpolate(UP, VP, X)
+            Us = ts.interpolate(US, VS, X)
             e = relerr(Up, Us)
             if e > RTOL:
                 log(f"{layout} {name}/{interp}: interpolation differs, relative {e:.3g}")
@@ -96,6 +115,14 @@ def check(layout, comm, log):
             if not np.array_equal(U0, Up):
                 log(f"{layout} {name}/{interp}: ranks disagree on marker velocities")
                 fails += 1
+            if interp == "delta":   # <J^T F / (hx hy), u> hx hy = <F, J u>
+                power = comm.allreduce(
+                    sum(float((par.owned_array(a) * L[owned]).sum())
+                        for a, L in zip(dist, (UP, VP))), op=MPI.SUM) * par.hx * par.hy
+                e = abs(power - float((F * Up).sum())) / np.abs(F * Up).sum()
+                if e > RTOL:
+                    log(f"{layout} {name}: spread and interpolation not adjoint, {e:.3g}")
+                    fails += 1
     return fails
 
 

@@ -1,4 +1,4 @@
-"""Immersed boundary: delta kernels (Python reference) and marker-grid transfer."""
+"""Immersed boundary: the delta-kernel registry and the marker-grid transfer J."""
 from .kernels import KERNELS, Kernel, get_kernel
 from .transfer import INTERPOLATIONS, Transfer
 

@@ -24,11 +24,13 @@ pressure solve per marker component; it depends only on the marker positions, so
 rebuilt only when markers have moved by more than ``refresh`` grid cells or the marker
 set changed.  Each step costs one extra projection and a small dense solve.
 
-J here is the delta interpolation restricted to faces inside the channel (zero beyond
-walls, inflow and outflow) so that it is exactly the adjoint of spreading.  It is built
-in global (natural) indexing on every rank from the replicated marker positions; each
-rank applies the columns it owns and marker-space vectors are summed over ranks (or
-broadcast from the one rank that owns every column, where one does: the same sums).
+J is the delta interpolation of clot_petsc.ib.transfer, the same operator
+(``_ib_transfer.MarkerMap``, faces outside the channel have no column), so that J^T /
+(hx hy) is exactly the spreading of the explicit force.  Each rank builds the columns
+of its owned faces from the replicated marker positions and applies them; marker-space
+vectors are summed over ranks (or broadcast from the one rank that owns every column,
+where one does: the same sums).  The Krylov preconditioner's J J^T needs all columns:
+every rank builds those too, in the natural numbering, at a rebuild.
 
 Two ways to solve the marker system (``solver``)
 ------------------------------------------------
@@ -83,42 +85,6 @@ SPLIT_FROM = 256
 RESTART, MAX_ITERATIONS = 400, 2000
 
 
-def delta_matrix(X, grid, field, kernel):
-    """Sparse (n, nx*ny) interpolation weights from the field's faces to the markers.
-
-    Parameters
-    ----------
-    X : (n, 2)
-    grid : MACGrid
-    field : {'u', 'v'}
-    kernel : Kernel or str
-
-    Returns
-    -------
-    scipy.sparse.csr_matrix
-        Column ``j * nx + i`` is face (i, j); faces outside the channel are left out.
-    """
-    k = get_kernel(kernel) if isinstance(kernel, str) else kernel
-    ox, oy = {"u": (1.0, 0.5), "v": (0.5, 1.0)}[field]
-    nyf = grid.ny if field == "u" else grid.ny - 1
-    npts = k.npoints
-    offs = np.arange(npts)
-    sx, sy = X[:, 0] / grid.hx - ox, X[:, 1] / grid.hy - oy
-    i0 = np.floor(sx - k.support).astype(np.int64) + 1
-    j0 = np.floor(sy - k.support).astype(np.int64) + 1
-    I = i0[:, None] + offs[None, :]                     # (n, npts)
-    Jj = j0[:, None] + offs[None, :]
-    wx = k.phi(sx[:, None] - I)
-    wy = k.phi(sy[:, None] - Jj)
-    W = wy[:, :, None] * wx[:, None, :]                 # (n, npts_y, npts_x)
-    II = np.broadcast_to(I[:, None, :], W.shape)
-    JJ = np.broadcast_to(Jj[:, :, None], W.shape)
-    rows = np.broadcast_to(np.arange(len(X))[:, None, None], W.shape)
-    inside = (II >= 0) & (II < grid.nx) & (JJ >= 0) & (JJ < nyf) & (W != 0.0)
-    return sp.csr_matrix((W[inside], (rows[inside], (JJ * grid.nx + II)[inside])),
-                         shape=(len(X), grid.nx * grid.ny))
-
-
 class ImplicitForce:
     """The implicit marker-force correction of the projected velocity.
 
@@ -154,8 +120,13 @@ class ImplicitForce:
         self.solver, self.rtol, self.dense_max = solver, float(rtol), int(dense_max)
         self._mpi = grid.comm.tompi4py()
         self._rank, self._nranks = self._mpi.Get_rank(), self._mpi.Get_size()
-        J, I = grid.owned_indices()
-        self._owned_cols = (J * grid.nx + I).ravel()
+        o, kid = grid.owned, self.kernel.kid
+        #: J over the owned faces (the products), and over all faces (J J^T, Krylov mode)
+        self._jmap = _ib_transfer.MarkerMap(kid, grid.hx, grid.hy, grid.nx, grid.ny,
+                                            o.xs, o.xe, o.ys, o.ye)
+        self._jall = (self._jmap if self._nranks == 1 else
+                      _ib_transfer.MarkerMap(kid, grid.hx, grid.hy, grid.nx, grid.ny,
+                                             0, grid.nx, 0, grid.ny))
         self._du, self._dv = grid.create_vec(), grid.create_vec()
         self._N_at = self._K_at = None
         self.n = 0
@@ -173,15 +144,17 @@ class ImplicitForce:
         self._ph = phases(self.timers, "ib projection")
 
     def _build_J(self, X):
+        """J at markers X; the rank (if one) that holds all its terms."""
+        self._jmap.update(X)
+        self._sum_root = self._sole_contributor(self._jmap.nnz > 0)
+
+    def _all_columns(self, X):
+        """(Ju, Jv) over every face of the grid, as scipy CSR (n, nx ny), built at X."""
         g = self.grid
-        Ju = delta_matrix(X, g, "u", self.kernel)
-        Jv = delta_matrix(X, g, "v", self.kernel)
-        self.Ju_loc = Ju[:, self._owned_cols].tocsr()
-        self.Jv_loc = Jv[:, self._owned_cols].tocsr()
-        # the C products in both directions, on the PETSc vectors themselves
-        self._jmap = _ib_transfer.MarkerMap(self.Ju_loc, self.Jv_loc, len(self._owned_cols))
-        self._sum_root = self._sole_contributor(self.Ju_loc.nnz + self.Jv_loc.nnz > 0)
-        return Ju, Jv
+        if self._jall is not self._jmap:   # (one rank: the owned map, built at X already)
+            self._jall.update(X)
+        shape = (len(X), g.nx * g.ny)
+        return tuple(sp.csr_matrix(self._jall.csr(f), shape=shape) for f in ("u", "v"))
 
     def _sole_contributor(self, mine):
         """The one rank whose owned faces the markers' supports touch, or None (none
@@ -268,8 +241,8 @@ class ImplicitForce:
                           if n < SPLIT_FROM else None)
         else:
             self.N = self._CA = self._maps = None
-            Ju, Jv = self._build_J(X)
-            self._build_preconditioner(Ks, Ju, Jv, fluid)
+            self._build_J(X)
+            self._build_preconditioner(Ks, *self._all_columns(X), fluid)
             self._N_at = X.copy()
             self.rebuilds += 1
         self._K_at = K
@@ -413,13 +386,9 @@ class ImplicitForce:
 
     # ---------------------------------------------------------------- transfer
     def _spread_into(self, G, du, dv, scale=1.0):
-        """du, dv = scale J^T G on the owned faces (G bead-major (2n,)); the dummy v row
-        stays zero (delta_matrix gives J no column there).
-
-        (J^T / (hx hy) is the spreading operator.)  The product runs in C on J's CSR
-        arrays (``_ib_transfer.MarkerMap.spread``): the sums of ``Ju_loc.T @ G[0::2]``,
-        in the same order.
-        """
+        """du, dv = scale J^T G on the owned faces (G bead-major (2n,)), zeroed first; the
+        dummy v row stays zero (J has no column there).  (J^T / (hx hy) is the spreading
+        operator.)"""
         self._jmap.spread(np.ascontiguousarray(G, dtype=np.float64), scale, du, dv)
 
     def interpolate(self, u, v, out=None):

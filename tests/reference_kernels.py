@@ -1,0 +1,166 @@
+"""Numpy reference versions of the delta kernels and of the marker-grid transfer.
+
+Written for clarity, vectorised and independent of the C code (csrc/ib_transfer.pyx):
+the tests check the C kernels, the C-built J and the spreading, interpolation and
+marker checks of clot_petsc.ib.transfer against these.
+
+Layout: the u face of global cell (i, j) sits at ((i + 1) hx, (j + 1/2) hy), the v face
+at ((i + 1/2) hx, (j + 1) hy); J's column ``j * nx + i`` is face (i, j), and faces outside
+the channel (i or j beyond the grid, the upper-wall dummy v row j = ny - 1) have none.
+"""
+import numpy as np
+import scipy.sparse as sp
+
+from clot_petsc.ib.kernels import K6
+
+
+def phi_hat2(r):
+    """Linear hat, 1 - |r| for |r| < 1: bilinear interpolation, cheapest, not smooth."""
+    a = np.abs(np.asarray(r, dtype=float))
+    return np.where(a < 1.0, 1.0 - a, 0.0)
+
+
+def phi_roma3(r):
+    """Roma, Peskin & Berger (1999) 3-point kernel, support 1.5."""
+    a = np.abs(np.asarray(r, dtype=float))
+    q = 1.0 - a
+    inner = (1.0 + np.sqrt(np.maximum(1.0 - 3.0 * a * a, 0.0))) / 3.0
+    outer = (5.0 - 3.0 * a - np.sqrt(np.maximum(1.0 - 3.0 * q * q, 0.0))) / 6.0
+    return np.where(a <= 0.5, inner, np.where(a < 1.5, outer, 0.0))
+
+
+def phi_peskin4(r):
+    """Peskin's (2002) 4-point kernel, support 2 (the thesis's, section 3.2.1)."""
+    a = np.abs(np.asarray(r, dtype=float))
+    inner = (3.0 - 2.0 * a + np.sqrt(np.maximum(1.0 + 4.0 * a - 4.0 * a * a, 0.0))) / 8.0
+    outer = (5.0 - 2.0 * a - np.sqrt(np.maximum(-7.0 + 12.0 * a - 4.0 * a * a, 0.0))) / 8.0
+    return np.where(a <= 1.0, inner, np.where(a < 2.0, outer, 0.0))
+
+
+def phi_cosine4(r):
+    """Peskin's cosine kernel (1 + cos(pi r / 2)) / 4 for |r| < 2, support 2."""
+    a = np.abs(np.asarray(r, dtype=float))
+    return np.where(a < 2.0, 0.25 * (1.0 + np.cos(0.5 * np.pi * a)), 0.0)
+
+
+def peskin6_left(t, K=K6):
+    """phi(t - 3) for t in [0, 1]: the root of the sum-of-squares quadratic.
+
+    With w_m = phi(t - m), m = -2..3, the zeroth, even-odd, first, second (= K) and
+    third moment conditions are linear and leave one free weight a = w_3; the
+    sum-of-squares condition is then 28 a^2 + beta a + gamma = 0 (C chosen so that
+    phi(-3) = 0).  The root with a(0) = 0 is taken in the form that does not cancel:
+    -2 gamma / (beta + sqrt(D)) where beta > 0, (sqrt(D) - beta) / 56 elsewhere.
+    """
+    t2 = t * t
+    beta = 9.0 / 4.0 - 1.5 * (K + t2) + (22.0 / 3.0 - 7.0 * K) * t - (7.0 / 3.0) * t2 * t
+    gamma = (t2 * (161.0 / 288.0 - 59.0 / 48.0 * K + 5.0 / 8.0 * K * K)
+             + t2 * t2 * (-109.0 / 288.0 + 5.0 / 12.0 * K) + (5.0 / 72.0) * t2 * t2 * t2)
+    sq = np.sqrt(np.maximum(beta * beta - 112.0 * gamma, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        stable_pos = -2.0 * gamma / (beta + sq)
+    return np.where(beta > 0.0, stable_pos, (sq - beta) / 56.0)
+
+
+def phi_peskin6(r):
+    """Bao, Kaye & Peskin (2016) 6-point kernel, C^3, support 3 (arXiv:1505.07529).
+
+    For r in (m, m + 1], m = -3..2, write t = r - m in (0, 1]; then phi(r) = w_{-m}(t)
+    where w_m(t) = phi(t - m) are the six weights solved from the moment conditions
+    (see :func:`peskin6_left`), with K = K6.
+    """
+    r = np.asarray(r, dtype=float)
+    inside = np.abs(r) < 3.0
+    rr = np.where(inside, r, 0.0)
+    m = np.ceil(rr) - 1.0
+    t = rr - m
+    a = peskin6_left(t)
+    K = K6
+    t2, t3 = t * t, t * t * t
+    w = {  # w[m] = phi(t - m); derived with sympy from the five linear conditions
+        3: a,
+        2: a * -3.0 + K * t / 4.0 + K / 8.0 + t3 / 12.0 + t2 / 8.0 - t / 12.0 - 1.0 / 16.0,
+        1: a * 2.0 - K * t / 2.0 - t3 / 6.0 + 2.0 * t / 3.0 + 0.25,
+        0: a * 2.0 - K / 4.0 - t2 / 4.0 + 5.0 / 8.0,
+        -1: a * -3.0 + K * t / 2.0 + t3 / 6.0 - 2.0 * t / 3.0 + 0.25,
+        -2: a - K * t / 4.0 + K / 8.0 - t3 / 12.0 + t2 / 8.0 + t / 12.0 - 1.0 / 16.0,
+    }
+    phi = np.select([m == -mm for mm in w], list(w.values()), 0.0)
+    return np.where(inside, phi, 0.0)
+
+
+PHI = {"hat2": phi_hat2, "roma3": phi_roma3, "peskin4": phi_peskin4,
+       "cosine4": phi_cosine4, "peskin6": phi_peskin6}
+SUPPORT = {"hat2": 1.0, "roma3": 1.5, "peskin4": 2.0, "cosine4": 2.0, "peskin6": 3.0}
+
+
+def delta_2d(name, dx, dy, hx, hy):
+    """The 2-D discrete delta phi(dx/hx) phi(dy/hy) / (hx hy) of kernel ``name``."""
+    phi = PHI[name]
+    return phi(np.asarray(dx) / hx) * phi(np.asarray(dy) / hy) / (hx * hy)
+
+
+def delta_matrix(X, grid, field, name):
+    """Sparse (n, nx*ny) interpolation weights from the field's faces to the markers.
+
+    Column ``j * nx + i`` is face (i, j); faces outside the channel are left out.
+    """
+    phi, half = PHI[name], SUPPORT[name]
+    X = np.asarray(X, dtype=float)
+    ox, oy = {"u": (1.0, 0.5), "v": (0.5, 1.0)}[field]
+    nyf = grid.ny if field == "u" else grid.ny - 1
+    offs = np.arange(int(round(2 * half)))
+    sx, sy = X[:, 0] / grid.hx - ox, X[:, 1] / grid.hy - oy
+    i0 = np.floor(sx - half).astype(np.int64) + 1
+    j0 = np.floor(sy - half).astype(np.int64) + 1
+    I = i0[:, None] + offs[None, :]                     # (n, npts)
+    Jj = j0[:, None] + offs[None, :]
+    wx = phi(sx[:, None] - I)
+    wy = phi(sy[:, None] - Jj)
+    W = wy[:, :, None] * wx[:, None, :]                 # (n, npts_y, npts_x)
+    II = np.broadcast_to(I[:, None, :], W.shape)
+    JJ = np.broadcast_to(Jj[:, :, None], W.shape)
+    rows = np.broadcast_to(np.arange(len(X))[:, None, None], W.shape)
+    inside = (II >= 0) & (II < grid.nx) & (JJ >= 0) & (JJ < nyf) & (W != 0.0)
+    return sp.csr_matrix((W[inside], (rows[inside], (JJ * grid.nx + II)[inside])),
+                         shape=(len(X), grid.nx * grid.ny))
+
+
+def spread(X, F, grid, name):
+    """Force densities (fu, fv), global ``[j, i]`` arrays: J^T F / (hx hy)."""
+    F = np.asarray(F, dtype=float)
+    shape = (grid.ny, grid.nx)
+    return tuple((delta_matrix(X, grid, f, name).T @ F[:, c]).reshape(shape)
+                 / (grid.hx * grid.hy) for c, f in enumerate("uv"))
+
+
+def interpolate(U, V, X, grid, name):
+    """Marker velocities (n, 2) J (u, v) from global ``[j, i]`` arrays U, V."""
+    return np.column_stack([delta_matrix(X, grid, f, name) @ np.ravel(A)
+                            for f, A in (("u", U), ("v", V))])
+
+
+def support_fails(X, grid, half, width):
+    """Per marker: False, or 'x' / 'y' where its support (the first stencil index
+    floor(s - half) + 1 and the last) reaches more than ``width`` faces beyond the grid
+    for the u or the v faces (shifted by 1 and 1/2 cells); 'y' where both directions
+    fail, as the C check reports."""
+    X = np.asarray(X, dtype=float)
+    npts = int(round(2 * half))
+    out = np.full(len(X), False, dtype=object)
+    for col, h, n, name in ((0, grid.hx, grid.nx, "x"), (1, grid.hy, grid.ny, "y")):
+        for shift in (1.0, 0.5):
+            lo = np.floor(X[:, col] / h - shift - half) + 1
+            bad = (lo < -width) | (lo + (npts - 1) > n - 1 + width)
+            out[bad] = name
+    return out
+
+
+def owned_mask(X, grid):
+    """Boolean mask of the markers this rank owns: its owned cells contain the marker's
+    cell, clipped to the grid (so every marker has exactly one owner)."""
+    X = np.asarray(X, dtype=float)
+    o = grid.owned
+    ix = np.clip(np.floor(X[:, 0] / grid.hx), 0, grid.nx - 1)
+    iy = np.clip(np.floor(X[:, 1] / grid.hy), 0, grid.ny - 1)
+    return (ix >= o.xs) & (ix < o.xe) & (iy >= o.ys) & (iy < o.ye)
