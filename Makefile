@@ -3,6 +3,7 @@
 PY := .venv/bin/python
 NP ?= 2
 STAMP := .venv/.clot_petsc-built
+TEST_STAMP := .venv/.clot_petsc-test-tools
 SOURCES := $(wildcard csrc/*.pyx) setup.py pyproject.toml run/setup.sh
 
 .PHONY: setup run test bench clean
@@ -13,10 +14,14 @@ $(STAMP): $(SOURCES)
 
 setup: $(STAMP)
 
+$(TEST_STAMP): $(STAMP) run/setup.sh
+	bash run/setup.sh --test
+	touch $(TEST_STAMP)
+
 run: $(STAMP)
 	run/mpiexec -n $(NP) $(PY) -m clot_petsc run $(ARGS)
 
-test: $(STAMP)
+test: $(STAMP) $(TEST_STAMP)
 	$(PY) -m pytest -q tests
 
 bench: $(STAMP)

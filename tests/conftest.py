@@ -52,3 +52,14 @@ def same_on_one_and_two_ranks(tmp_path, args):
     for k in ("u", "v", "p"):
         assert np.allclose(a[k], b[k], rtol=0, atol=1e-9 * np.abs(a[k]).max()), k
     return a, b
+
+
+@pytest.fixture(autouse=True)
+def _restore_logging():
+    """Leave the package's logger as each test found it: the command line, called in the
+    test process, routes it to stderr and stops its propagation (caplog needs it)."""
+    import logging
+    log = logging.getLogger("clot_petsc")
+    saved = (list(log.handlers), log.level, log.propagate)
+    yield
+    log.handlers[:], log.level, log.propagate = saved[0], saved[1], saved[2]

@@ -195,7 +195,10 @@ def test_xdmf_points_at_existing_datasets(tmp_path):
         fname, dset = d.text.strip().split(":")
         with h5py.File(out / fname) as f:
             dims = tuple(int(x) for x in d.get("Dimensions").split())
-            assert f[dset].shape == dims, (fname, dset)
+            # (the fluid's attributes are one layer of a 3-D mesh: a leading 1)
+            shape = f[dset].shape
+            assert dims[len(dims) - len(shape):] == shape and np.prod(dims) == f[dset].size, \
+                (fname, dset)
     polylines = [t for t in root.iter("Topology") if t.get("TopologyType") == "Polyline"]
     assert len(polylines) == 3 and int(polylines[0].get("NumberOfElements")) > 100
 

@@ -63,11 +63,8 @@ def clot_size(clot):
     """
     count = max(1, len(clot["centers"]))
     if clot["shape"] == "points":
-        try:
-            with open(clot["points_file"]) as f:
-                n = sum(1 for ln in f if ln.strip())
-        except OSError:
-            n = 0
+        from .clot.network import count_points     # (a .npy is binary: its header counts)
+        n = count_points(clot["points_file"])
         return 1, n, n // 4, n // 2
     ds = boundary_spacing(clot)
     d = clot["interior_spacing"] * ds
@@ -144,10 +141,138 @@ def estimates(scene, ranks=None):
     return e
 
 
+def _finite_estimates(e):
+    """Raise unless every number of the estimates is finite (the last guard of the
+    one-line contract: the scene's ranges are meant to make this never fire)."""
+    for k, v in e.items():
+        if isinstance(v, float) and not math.isfinite(v):
+            raise SceneError(f"scene: its estimate {k} = {v} is not finite; the lengths, "
+                             "speeds and steps of the scene are too far apart in size")
+    return e
+
+
+def available_memory_bytes():
+    """Memory this machine has for a run: MemAvailable of /proc/meminfo, else the
+    physical memory (sysconf), else None (unknown: nothing is refused)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        import os
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _ranks_here():
+    """Ranks of this run on this machine (they share its memory); collective."""
+    try:
+        from mpi4py import MPI
+        comm = MPI.COMM_WORLD
+        if comm.Get_size() == 1:
+            return 1
+        local = comm.Split_type(MPI.COMM_TYPE_SHARED)
+        n = local.Get_size()
+        local.Free()
+        return n
+    except ImportError:  # pragma: no cover - mpi4py is a dependency
+        return 1
+
+
+def memory_problem(e, ranks_here=1, available=None):
+    """The one-line reason a run of estimates ``e`` cannot fit here, or None.
+
+    ``ranks_here`` ranks share this machine's ``available`` bytes (default:
+    :func:`available_memory_bytes`).
+    """
+    available = available_memory_bytes() if available is None else available
+    need = e["memory_per_rank_bytes"] * ranks_here
+    if available is None or need <= available:
+        return None
+    gib = 2 ** 30
+    on = f" x {ranks_here} ranks on this machine" if ranks_here > 1 else ""
+    clot = (f", of which the clot {e['memory_clot_bytes'] / gib:.3g} GiB on every rank "
+            f"({e['beads']} beads, {e['boundary_beads']} boundary)"
+            if "memory_clot_bytes" in e else "")
+    return (f"memory: estimated {e['memory_per_rank_bytes'] / gib:.3g} GiB per rank{on}"
+            f"{clot}; this machine has {available / gib:.3g} GiB available; make the grid "
+            "or the clot smaller (clot.n_boundary, clot.interior_spacing) or, for the "
+            "grid, use more machines")
+
+
+def validate_points(scene):
+    """A points-shape clot: the file must read as beads, and every bead must lie inside
+    the channel with the margins of the other shapes (scene.validate): 4 cells clear of
+    the inflow, the outflow and the upper wall, and not below the lower wall y = 0."""
+    c, d = scene["clot"], scene["domain"]
+    if not (c["enabled"] and c["shape"] == "points"):
+        return
+    from .clot.network import load_points
+    X, _ = load_points(c["points_file"])
+    h = max(d["lx"] / d["nx"], d["ly"] / d["ny"])
+    margin = 4 * h
+    x0, x1 = float(X[:, 0].min()), float(X[:, 0].max())
+    y0, y1 = float(X[:, 1].min()), float(X[:, 1].max())
+    where = f"clot.points_file {c['points_file']!r}"
+    if x0 < margin:
+        raise SceneError(f"{where}: a bead at x = {x0:g} overlaps the inflow region; beads "
+                         f"must lie at x >= {margin:g} (4 cells)")
+    if x1 > d["lx"] - margin:
+        raise SceneError(f"{where}: a bead at x = {x1:g}; beads must lie at x <= "
+                         f"{d['lx'] - margin:g} (4 cells before the outflow)")
+    if y0 < 0:
+        raise SceneError(f"{where}: a bead at y = {y0:g} is below the wall; beads must lie "
+                         "at y >= 0")
+    if y1 > d["ly"] - margin:
+        raise SceneError(f"{where}: a bead at y = {y1:g}; beads must stay below y = "
+                         f"{d['ly'] - margin:g} (4 cells under the upper wall)")
+
+
+#: options prefixes of the solvers a run builds, and the PETSc object behind each
+PETSC_PREFIXES = (("pressure_", "KSP"), ("velocity_", "KSP"), ("clot_", "SNES"))
+
+
+def check_petsc_options(scene):
+    """Refuse PETSc options with invalid values before anything is built or written.
+
+    Each solver's prefix is tried on a bare object of its kind (on this process only):
+    its ``setFromOptions`` reads the options a run's would, and an invalid value (an
+    unknown type, a word where a number belongs) fails there with PETSc's own reason,
+    which becomes the one line.
+    """
+    from petsc4py import PETSc
+    for prefix, kind in PETSC_PREFIXES:
+        if prefix == "clot_" and not scene["clot"]["enabled"]:
+            continue
+        obj = getattr(PETSc, kind)().create(comm=PETSc.COMM_SELF)
+        try:
+            obj.setOptionsPrefix(prefix)
+            obj.setFromOptions()
+        except PETSc.Error as exc:
+            lines = [ln.strip() for ln in str(exc).splitlines()]
+            lines = [ln[3:].strip() if ln.startswith("[0]") else ln for ln in lines]
+            why = next((ln for ln in reversed(lines)
+                        if ln and not ln.startswith("error code")), f"error {exc}")
+            raise SceneError(f"PETSc options -{prefix}...: {why}") from None
+        finally:
+            obj.destroy()
+
+
 def enforce(scene, warn):
-    """Refuse a scene whose step breaks the advective limit; warn on an unstable
-    explicit coupling.  ``warn(msg)`` reports a warning (rank 0 logs it)."""
-    e = estimates(scene)
+    """Refuse a scene that cannot run here: a step beyond the advective limit, more
+    memory than this machine has, a point file whose beads leave the channel, invalid
+    PETSc options; warn on an unstable explicit coupling.  ``warn(msg)`` reports a
+    warning (rank 0 logs it).  Collective: every rank calls it."""
+    e = _finite_estimates(estimates(scene))
+    why = memory_problem(e, _ranks_here())
+    if why:
+        raise SceneError(why)
+    validate_points(scene)
+    check_petsc_options(scene)
     if scene["time"]["check_stability"] and e["advective_cfl"] > 1.0:
         raise SceneError(f"time.dt = {scene['time']['dt']:g}: advective CFL "
                          f"{e['advective_cfl']:.2f} > 1 at the inflow peak; the limit is "
@@ -163,7 +288,16 @@ def enforce(scene, warn):
 
 
 def report(scene, ranks=None):
-    e = estimates(scene, ranks)
+    """The text of ``check``: the resolved scene and its estimates.
+
+    A point file is read and its beads checked (:func:`validate_points`) unless the
+    estimated memory exceeds this machine's; then the report says so, as ``run`` would
+    refuse it here.
+    """
+    e = _finite_estimates(estimates(scene, ranks))
+    too_big = memory_problem(e)
+    if not too_big:
+        validate_points(scene)
     lines = [to_toml(scene).rstrip(), "", "# estimates"]
     lines.append(f"# advective CFL at the inflow peak: {e['advective_cfl']:.3f} "
                  f"(dt limit {e['dt_advective_limit']:.3g}; the viscous terms are implicit)")
@@ -201,4 +335,6 @@ def report(scene, ranks=None):
                  f"{e['memory_bytes'] / mib:.0f} MiB in total")
     if e["advective_cfl"] > 1.0:
         lines.append("# WARNING: dt exceeds the advective limit; `run` refuses it")
+    if too_big:
+        lines.append(f"# WARNING: {too_big}; `run` refuses it on this machine")
     return "\n".join(lines)

@@ -4,9 +4,23 @@ PETSc options (single dash, e.g. ``-pressure_ksp_type cg -log_view``) may appear
 after the verb; they are handed to PETSc before petsc4py.PETSc is imported.  Scene
 overrides are ``section.key=value``.
 
-Errors: a bad scene or command line prints one line and exits with status 2 before any
-output is written; a run that blows up prints where and exits with 1; any other exception
-on any rank aborts the whole MPI job (no hung mpiexec).
+Exit statuses (each rank's; under mpiexec see README, "Exit statuses"):
+
+* 0 -- done (also a restart of a run that had finished already: one line says so);
+* 2 -- bad input, one line ``clot_petsc: error: ...`` and nothing written: a bad scene or
+  command line, an unusable results folder (a file, under a file, not writable, holding
+  an earlier run without ``--overwrite``, in use by another job), a restart from an
+  unreadable, foreign, corrupted or impossible checkpoint, of an edited ``scene.toml``, or
+  to fewer steps than done;
+* 1 -- the run stopped: it blew up (``clot_petsc: run stopped: ...``) or a file could not
+  be written, e.g. a full disk (``clot_petsc: cannot write: ...``; the last checkpoint is
+  intact); or an unexpected error (a traceback; on several ranks the job is aborted,
+  so that no rank is left waiting);
+* 128 + N -- stopped by signal N (143 for SIGTERM, 130 for SIGINT) after writing a
+  checkpoint.
+
+Errors are found alike on every rank (or told to every rank), so under mpiexec every
+rank prints nothing or rank 0 prints the line, and every rank exits with the status.
 """
 from __future__ import annotations
 
@@ -14,6 +28,7 @@ import argparse
 import sys
 
 from .errors import SceneError, SimulationError
+from .io.atomic import OutputError
 
 VERBS = ("run", "check", "sweep", "jobscript", "plot", "bench", "scenes", "info")
 
@@ -56,6 +71,8 @@ def build_parser():
     r.add_argument("--quiet", action="store_true", help="no progress lines")
     r.add_argument("--restart", metavar="RUN_DIR", default=None,
                    help="continue the run in RUN_DIR from its checkpoint")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace an earlier run in the results directory (its files only)")
     r.add_argument("--stop-after", type=int, default=None, help=argparse.SUPPRESS)
     c = sub.add_parser("check", help="validate a scene and print it resolved; runs nothing")
     c.usage = "python -m clot_petsc check [SCENE] [key=value ...]"
@@ -158,6 +175,10 @@ def main(argv=None):
         if rank == 0:
             print(f"clot_petsc: run stopped: {exc}", file=sys.stderr)
         return 1
+    except OutputError as exc:  # raised alike on every rank (see clot_petsc.io.atomic)
+        if rank == 0:
+            print(f"clot_petsc: cannot write: {exc}", file=sys.stderr)
+        return 1
     except Exception:  # an error on one rank must stop them all
         import traceback
         traceback.print_exc()
@@ -165,6 +186,21 @@ def main(argv=None):
         if MPI.COMM_WORLD.Get_size() > 1:
             MPI.COMM_WORLD.Abort(1)
         return 1
+
+
+def _build(scene):
+    """The Simulation of a resolved scene; what PETSc refuses only while building the
+    solvers (an unknown factorisation package, say) is bad input: one line, exit 2."""
+    from petsc4py import PETSc
+    from .simulation import Simulation
+    try:
+        return Simulation(scene)
+    except ValueError as exc:
+        raise SceneError(str(exc)) from None
+    except PETSc.Error as exc:
+        lines = [ln.strip().removeprefix("[0]").strip() for ln in str(exc).splitlines()]
+        reason = next((ln for ln in reversed(lines) if ln), "error")
+        raise SceneError(f"PETSc options: {reason}") from None
 
 
 def _dispatch(args, rank):
@@ -188,8 +224,11 @@ def _dispatch(args, rank):
             raise SceneError(f"plot: {args.run_dir} is not a results directory "
                              "(no scene.toml)")
         if rank == 0:
+            from .io.atomic import remove_quietly
+            from .io.folder import FIGURES_PENDING
             from .io.plots import animation, make_all
             made = make_all(args.run_dir)
+            remove_quietly(Path(args.run_dir) / FIGURES_PENDING)
             if args.gif:
                 made.append(animation(args.run_dir))
             for path in made:
@@ -235,24 +274,31 @@ def _dispatch(args, rank):
             print(f"clot_petsc: sweep of {len(rows)} cases; table and figures in {args.out}/")
         return 0
     if args.verb == "run" and args.restart:
+        if args.overwrite:
+            raise SceneError("run --restart continues a run; --overwrite does not combine "
+                             "with it")
         return _restart(args, rank)
     scene = sc.resolve(args.scene or DEFAULT_SCENE, args.overrides)
     if args.verb == "check":
         from .checks import report
+        from .physical import describe
         text = report(scene)
         if rank == 0:
             print(text)
+            print(describe(scene))   # the other view: physical or dimensionless
         return 0
     console.setup(rank, quiet=args.quiet)
     from .checks import enforce
     enforce(scene, console.log.warning)
-    from .simulation import Simulation
-    try:
-        sim = Simulation(scene)
-    except ValueError as exc:
-        raise SceneError(str(exc)) from None
+    from .io import folder
     out = args.out or scene["output"]["dir"] or f"results/{scene['scene']['name']}"
-    summary = sim.run(out, stop_after=args.stop_after)
+    problem = folder.check(out, overwrite=args.overwrite)  # before the (slow) build
+    if problem:
+        raise folder.FolderError(problem)
+    sim = _build(scene)
+    from mpi4py import MPI
+    with folder.claim(out, MPI.COMM_WORLD, fresh=True, overwrite=args.overwrite):
+        summary = sim.run(out, stop_after=args.stop_after)
     return _report(summary, out, rank, args.quiet)
 
 
@@ -261,17 +307,28 @@ RESTART_MAY_CHANGE = ("time.steps", "output.")
 
 
 def _restart(args, rank):
-    """``run --restart RUN_DIR``: the saved scene, its checkpoint, on to the end."""
+    """``run --restart RUN_DIR``: the saved scene, its checkpoint, on to the end.
+
+    Refused with one line (exit 2, nothing written): a folder that is not a run, a
+    checkpoint that cannot be continued from (:class:`CheckpointError`), a
+    ``scene.toml`` that differs from the checkpoint's scene in anything but what a restart
+    may change, and fewer steps than the checkpoint has done.  A run that finished
+    already is left as it is (one line, exit 0).
+    """
+    import json
     from pathlib import Path
 
+    from mpi4py import MPI
+
     from . import scene as sc
-    from .io import console
-    from .simulation import Simulation
+    from .io import console, folder
     run_dir = Path(args.restart)
+    problem = folder.check(run_dir, what="restart:", fresh=False)
+    if problem:
+        raise folder.FolderError(problem)
     saved, ckpt = run_dir / "scene.toml", run_dir / "checkpoint.h5"
-    if not saved.exists() or not ckpt.exists():
-        missing = "scene.toml" if not saved.exists() else "checkpoint.h5"
-        raise SceneError(f"restart: {run_dir} has no {missing}; it is not a run that can "
+    if not saved.exists():
+        raise SceneError(f"restart: {run_dir} has no scene.toml; it is not a run that can "
                          "be continued")
     for o in args.overrides:
         key = o.split("=", 1)[0]
@@ -287,11 +344,77 @@ def _restart(args, rank):
         if diff:
             raise SceneError(f"restart: {run_dir} is a run of another scene "
                              f"(differs in {', '.join(diff[:4])})")
+    steps = scene["time"]["steps"]
+    done = _finished_steps(run_dir / "summary.json", json)
+    if done is not None and done >= steps:
+        if rank == 0:
+            print(f"clot_petsc: {run_dir} finished at step {done} already; nothing to do "
+                  f"(time.steps={steps}; give more to go on)", file=sys.stderr)
+        return 0
+    if not ckpt.exists():
+        raise SceneError(f"restart: {run_dir} has no checkpoint.h5; it is not a run that "
+                         "can be continued")
+    from .io.checkpoint import CheckpointError, scene_text
+    try:
+        _same_as_checkpoint(scene, scene_text(ckpt, MPI.COMM_WORLD), saved)
+    except CheckpointError as exc:
+        raise SceneError(f"restart: {exc}") from None
     console.setup(rank, quiet=args.quiet)
-    sim = Simulation(scene)
-    sim.restore(ckpt)
-    summary = sim.run(run_dir, stop_after=args.stop_after)
+    sim = _build(scene)
+    try:
+        sim.restore(ckpt)
+    except CheckpointError as exc:
+        raise SceneError(f"restart: {exc}") from None
+    at = sim.stepper.step_count
+    if steps < at:
+        raise SceneError(f"restart: time.steps = {steps} is fewer than the {at} steps "
+                         f"{ckpt} has done; give time.steps >= {at}")
+    if steps == at:
+        console.log.info(f"clot_petsc: restart: the checkpoint is at step {at} = "
+                         "time.steps; nothing left to step, writing the final results")
+    with folder.claim(run_dir, MPI.COMM_WORLD, what="restart:"):
+        summary = sim.run(run_dir, stop_after=args.stop_after)
     return _report(summary, run_dir, rank, args.quiet)
+
+
+def _finished_steps(path, json):
+    """The step count of a run that ended on its own (summary.json without
+    ``interrupted`` or ``stopped``), None otherwise."""
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(d, dict) or d.get("interrupted") or d.get("stopped"):
+        return None
+    n = d.get("steps")
+    return n if isinstance(n, int) else None
+
+
+def _same_as_checkpoint(scene, text, saved):
+    """Refuse a ``scene.toml`` edited since its checkpoint was written (but for
+    time.steps and output.*, which a restart may change).  Keys only one side has
+    (a scene format that gained a key since) are not compared."""
+    import tomllib
+
+    from .scene import to_toml
+    now = tomllib.loads(to_toml(scene))
+    try:
+        then = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return
+    diff = []
+    for s, sect in then.items():
+        if s in ("output", "scene") or not isinstance(sect, dict) or \
+                not isinstance(now.get(s), dict):
+            continue
+        for k, v in sect.items():
+            if (s, k) != ("time", "steps") and k in now[s] and now[s][k] != v:
+                diff.append(f"{s}.{k} = {now[s][k]!r} (checkpoint: {v!r})")
+    if diff:
+        raise SceneError(f"restart: {saved} was changed after its checkpoint was written "
+                         f"({'; '.join(diff[:3])}); a restart continues the checkpoint's "
+                         "run, so only time.steps and output.* may change: undo the edit, "
+                         "or start a new run")
 
 
 def _report(summary, out, rank, quiet):

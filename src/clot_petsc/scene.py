@@ -38,6 +38,28 @@ class Key:
     doc: str = ""
 
 
+#: Every number of a scene, where not zero, lies in [NUMBER_TINY, NUMBER_HUGE] in size:
+#: the models multiply and divide a handful of keys together (scales, CFL, memory), and
+#: inside this window no product or quotient of a few of them leaves the doubles' range,
+#: while subnormal values (5e-324), which turn divisions into inf, are refused.
+NUMBER_TINY = 1e-30
+NUMBER_HUGE = 1e30
+#: Largest integer key: PETSc's 32-bit indices, and seeds numpy takes without complaint.
+INT_MAX = 2 ** 31 - 1
+#: Scene files are a few kilobytes; a polygon of MAX_LIST_ITEMS vertices fits easily.
+MAX_FILE_BYTES = 4 * 2 ** 20
+#: A scene is sections -> keys -> lists -> [x, y] pairs: four levels of nesting.
+MAX_DEPTH = 4
+#: Longest list a key takes (polygon vertices, clot centres, snapshot steps).
+MAX_LIST_ITEMS = 10000
+#: Longest scene name (bytes of UTF-8): one folder name, well under the 255 of most
+#: file systems, with room for the sweep's case suffixes.
+MAX_NAME_BYTES = 200
+#: Longest path (bytes of UTF-8) and path component (NAME_MAX of Linux file systems).
+MAX_PATH_BYTES, MAX_COMPONENT_BYTES = 4096, 255
+MAX_DESCRIPTION = 500
+
+
 def _positive(v):
     return v > 0 and math.isfinite(v)
 
@@ -48,17 +70,51 @@ def _choice(*names, doc=""):
                lambda v: v in names, doc)
 
 
+def _real(x):
+    """Whether ``x`` is a number a scene accepts: not a boolean, finite, and zero or
+    within [NUMBER_TINY, NUMBER_HUGE] in size (an integer too large for a float is not)."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return False
+    if isinstance(x, int):
+        return abs(x) <= NUMBER_HUGE
+    return math.isfinite(x) and (x == 0 or NUMBER_TINY <= abs(x) <= NUMBER_HUGE)
+
+
 def _vertices(doc):
     """A polygon outline: a list of [x, y] number pairs."""
-    return Key(list, [], "a list of [x, y] pairs (polygon shape)",
+    return Key(list, [], "a list of [x, y] pairs of finite numbers (polygon shape)",
                lambda v: all(isinstance(p, list) and len(p) == 2 and
-                             all(isinstance(c, (int, float)) for c in p) for p in v), doc)
+                             all(_real(c) for c in p) for p in v), doc)
+
+
+def _utf8_len(s):
+    return len(s.encode("utf-8", "surrogatepass"))
+
+
+def _name_ok(v):
+    """A scene name: one printable folder name that stays inside the results folder."""
+    return (v.isprintable() and 0 < _utf8_len(v) <= MAX_NAME_BYTES and v.strip() == v
+            and not any(c in v for c in "/\\") and v not in (".", ".."))
+
+
+def _path_ok(v, up=True):
+    """A printable path of sane length; ``up=False`` also refuses '..' components."""
+    if not v:
+        return True
+    parts = v.replace("\\", "/").split("/")
+    return (v.isprintable() and _utf8_len(v) <= MAX_PATH_BYTES
+            and all(_utf8_len(p) <= MAX_COMPONENT_BYTES for p in parts)
+            and (up or ".." not in parts))
 
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "scene": {
-        "name": Key(str, "unnamed", "a string", doc="short name, used for the results folder"),
-        "description": Key(str, "", "a string", doc="one line shown by `scenes`"),
+        "name": Key(str, "unnamed", f"a folder name: printable, 1 to {MAX_NAME_BYTES} bytes, "
+                    "no '/' or '\\', not '.' or '..', no leading or trailing space",
+                    _name_ok, doc="short name, used for the results folder"),
+        "description": Key(str, "", f"one printable line of at most {MAX_DESCRIPTION} "
+                           "characters", lambda v: v.isprintable() and len(v) <= MAX_DESCRIPTION,
+                           doc="one line shown by `scenes`"),
     },
     "domain": {
         "lx": Key(float, 5.0, "a number > 0", _positive, "channel length"),
@@ -69,6 +125,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "flow": {
         "Re": Key(float, 346.0, "a number > 0", _positive, "Reynolds number"),
         "inflow": _choice("startup_poiseuille", "poiseuille", "uniform", "pulsatile",
+                          "waveform",
                           doc="inflow profile by name (see clot_petsc.fluid.inflow)"),
         "mean_speed": Key(float, 1.0, "a number > 0", _positive, "mean inflow speed"),
         "pulse_amplitude": Key(float, 0.0, "a number >= 0", lambda v: v >= 0,
@@ -103,8 +160,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "a": Key(float, 0.25, "a number > 0", _positive, "half-length of the base"),
         "b": Key(float, 0.25, "a number > 0", _positive, "height"),
         "vertices": _vertices("outline of a polygon clot; edges on y = 0 become anchors"),
-        "points_file": Key(str, "", "a path to .npy/.csv/.txt rows x, y, kind",
-                           doc="user bead cloud (points shape)"),
+        "points_file": Key(str, "", "a path to .npy/.csv/.txt rows x, y, kind (printable, "
+                           f"at most {MAX_PATH_BYTES} bytes, {MAX_COMPONENT_BYTES} a component)",
+                           _path_ok, doc="user bead cloud (points shape)"),
         "n_boundary": Key(int, 100, "an integer >= 8", lambda v: v >= 8,
                           "boundary beads along the outline"),
         "interior_spacing": Key(float, 2.0, "a number >= 0.5", lambda v: v >= 0.5,
@@ -125,9 +183,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             "equilibrium is reused for (1: fresh every iteration)"),
         "coupling": _choice("implicit", "explicit",
                             doc="implicit (stable, default) or explicit (the thesis's)"),
-        "centers": Key(list, [], "a list of x positions (numbers) on the lower wall",
-                       lambda v: all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                     and math.isfinite(x) for x in v),
+        "centers": Key(list, [], "a list of x positions (finite numbers) on the lower wall",
+                       lambda v: all(_real(x) for x in v),
                        "several clots of this one shape, their bases centred at these x "
                        "(clot k seeded with seed + k); empty: one clot (semi-ellipse at "
                        "cx, polygon where its vertices are)"),
@@ -189,12 +246,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "eta": Key(float, 4.6e-3, "a number > 0", _positive, "fibrin viscosity, N s/m"),
     },
     "output": {
-        "dir": Key(str, "", "a path (empty: results/<scene name>)"),
+        "dir": Key(str, "", "a path (empty: results/<scene name>): printable, at most "
+                   f"{MAX_PATH_BYTES} bytes, {MAX_COMPONENT_BYTES} a component, no '..'",
+                   lambda v: _path_ok(v, up=False)),
         "interval": Key(int, 0, "an integer >= 0", lambda v: v >= 0,
                         "steps between field outputs (0: final fields only)"),
         "snapshots": Key(list, [2000, 4000, 6000, 7900, 8200, 8800, 9400],
-                         "a list of step numbers",
-                         lambda v: all(isinstance(k, int) and k > 0 for k in v),
+                         f"a list of step numbers (integers in [1, {INT_MAX}])",
+                         lambda v: all(isinstance(k, int) and not isinstance(k, bool)
+                                       and 0 < k <= INT_MAX for k in v),
                          "extra steps with field output (the thesis's snapshot steps)"),
         "plots": Key(bool, True, "true or false", doc="make the figures at the end of a run"),
         "checkpoint": Key(int, 1000, "an integer >= 0", lambda v: v >= 0,
@@ -203,6 +263,67 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         "steps between progress lines (0: none)"),
     },
 }
+
+
+def _nonneg(v):
+    return v >= 0 and math.isfinite(v)
+
+
+# Scenes in physical units (clot_petsc.physical, docs/scenes.md): a scene whose
+# vessel.height_mm is > 0 gives these keys, and the dimensionless keys follow from them.
+# A value of 0 means "not given".
+SCHEMA["vessel"] = {
+    "height_mm": Key(float, 0.0, "a number >= 0 (mm)", _nonneg,
+                     "channel height H, mm; > 0 makes the scene a physical one"),
+    "length_mm": Key(float, 0.0, "a number >= 0 (mm)", _nonneg, "channel length, mm"),
+    "depth_um": Key(float, 0.0, "a number >= 0 (um)", _nonneg,
+                    "out-of-plane depth the 2-D clot stands for, um (0: the boundary "
+                    "bead spacing)"),
+}
+SCHEMA["blood"] = {
+    "density_kg_m3": Key(float, 1060.0, "a number > 0 (kg/m^3)", _positive,
+                         "blood density (whole blood: 1050-1060)"),
+    "viscosity_Pa_s": Key(float, 3.5e-3, "a number > 0 (Pa s)", _positive,
+                          "dynamic viscosity (whole blood at high shear: 3-4e-3)"),
+}
+SCHEMA["flow"].update({
+    "waveform": Key(str, "", "a shipped waveform name or a .csv path", _path_ok,
+                    "flow.inflow = 'waveform': the table of one cardiac cycle"),
+    "harmonics": Key(int, 16, "an integer in [1, 200]", lambda v: 1 <= v <= 200,
+                     "Fourier harmonics of the waveform kept"),
+    "heart_rate_bpm": Key(float, 0.0, "a number >= 0 (1/min)", _nonneg,
+                          "physical scene: heart rate (0: the waveform table's)"),
+    "mean_velocity_m_s": Key(float, 0.0, "a number >= 0 (m/s)", _nonneg,
+                             "physical scene: mean velocity U"),
+    "flow_rate_mm2_s": Key(float, 0.0, "a number >= 0 (mm^2/s)", _nonneg,
+                           "physical scene: flow rate per unit depth, U H"),
+    "wall_shear_rate_1_s": Key(float, 0.0, "a number >= 0 (1/s)", _nonneg,
+                               "physical scene: mean wall shear rate, 6 U / H"),
+})
+SCHEMA["clot"].update({
+    "center_mm": Key(float, 0.0, "a number >= 0 (mm)", _nonneg,
+                     "physical scene: distance of the base centre from the inflow"),
+    "base_mm": Key(float, 0.0, "a number >= 0 (mm)", _nonneg, "physical scene: base length"),
+    "height_mm": Key(float, 0.0, "a number >= 0 (mm)", _nonneg, "physical scene: height"),
+    "modulus_Pa": Key(float, 0.0, "a number >= 0 (Pa)", _nonneg,
+                      "physical scene: Young's modulus E of the clot"),
+    "viscosity_Pa_s": Key(float, 0.0, "a number >= 0 (Pa s)", _nonneg,
+                          "physical scene: uniaxial (Young's) viscosity of the clot"),
+    "bond_stiffness_N_m": Key(float, 0.0, "a number >= 0 (N/m)", _nonneg,
+                              "physical scene: per-bond spring constant (instead of E)"),
+    "bond_viscosity_N_s_m": Key(float, 0.0, "a number >= 0 (N s/m)", _nonneg,
+                                "physical scene: per-bond dashpot (instead of eta_E)"),
+})
+SCHEMA["time"].update({
+    "duration_s": Key(float, 0.0, "a number >= 0 (s)", _nonneg,
+                      "physical scene: simulated time"),
+    "cycles": Key(float, 0.0, "a number >= 0", _nonneg,
+                  "physical scene: simulated cardiac cycles (instead of duration_s)"),
+    "dt_s": Key(float, 0.0, "a number >= 0 (s)", _nonneg,
+                "physical scene: time step (0: from time.cfl)"),
+    "cfl": Key(float, 0.1, "a number in (0, 1]", lambda v: 0 < v <= 1,
+               "physical scene: advective Courant number at the peak inflow speed"),
+})
 
 #: sections that switch a part of the model on by being present in a scene
 OPTIONAL_SECTIONS = ("clot", "obstacle", "lysis", "brownian")
@@ -213,17 +334,85 @@ def _nearest(word, choices):
     return f"; did you mean {near[0]!r}?" if near else f"; valid: {', '.join(choices)}"
 
 
+def _show(value, limit=60):
+    """A short one-line rendering of ``value`` for an error message.
+
+    ``repr`` alone would not do: an integer of more than 4300 digits has none (Python's
+    conversion limit), and a long string or a deep list would make a line of any length.
+    """
+    if isinstance(value, bool):
+        return "true" if value else "false"       # TOML's spelling, as the user wrote it
+    if isinstance(value, int):
+        if value.bit_length() > 100:
+            return f"an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits"
+        return repr(value)
+    if isinstance(value, (list, dict)):
+        text, depth = [], 0
+
+        def walk(v):
+            nonlocal depth
+            if sum(map(len, text)) > limit:
+                return
+            if isinstance(v, list):
+                depth += 1
+                text.append("[")
+                for k, x in enumerate(v):
+                    if k:
+                        text.append(", ")
+                    walk(x)
+                    if sum(map(len, text)) > limit:
+                        return
+                text.append("]")
+            elif isinstance(v, dict):
+                text.append("{...}")
+            else:
+                text.append(_show(v, limit))
+        try:
+            walk(value)
+        except RecursionError:
+            pass
+        out = "".join(text)
+        return out if len(out) <= limit else out[:limit] + "..."
+    r = repr(value)
+    return r if len(r) <= limit else r[:limit] + "..."
+
+
+def _label(name):
+    """A section or key name as it can appear in a one-line message."""
+    return name if name.isprintable() and len(name) <= 40 else _show(name, 40)
+
+
 def _coerce(section, key, value):
     spec = SCHEMA[section][key]
     name = f"{section}.{key}"
-    if spec.type is float and isinstance(value, int) and not isinstance(value, bool):
+    if spec.type is not bool and isinstance(value, bool):
+        raise SceneError(f"{name} = {_show(value)}: expected {spec.allowed}")
+    if spec.type is float and isinstance(value, (int, float)):
+        if not _real(value):
+            raise SceneError(f"{name} = {_show(value)}: must be {spec.allowed}; every number "
+                             f"of a scene is finite and 0 or between {NUMBER_TINY:g} and "
+                             f"{NUMBER_HUGE:g} in size")
         value = float(value)
-    if spec.type is int and isinstance(value, float) and value.is_integer():
+    if spec.type is int and isinstance(value, float) and value.is_integer() \
+            and abs(value) <= INT_MAX:
         value = int(value)
-    if not isinstance(value, spec.type) or (spec.type is not bool and isinstance(value, bool)):
-        raise SceneError(f"{name} = {value!r}: expected {spec.allowed}")
-    if not spec.check(value):
-        raise SceneError(f"{name} = {value!r}: must be {spec.allowed}")
+    if spec.type is int and isinstance(value, int) and abs(value) > INT_MAX:
+        raise SceneError(f"{name} = {_show(value)}: must be {spec.allowed}, at most "
+                         f"{INT_MAX} in size")
+    if not isinstance(value, spec.type):
+        raise SceneError(f"{name} = {_show(value)}: expected {spec.allowed}")
+    if spec.type is list and len(value) > MAX_LIST_ITEMS:
+        raise SceneError(f"{name}: {len(value)} items; at most {MAX_LIST_ITEMS}")
+    try:
+        ok = spec.check(value)
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise SceneError(f"{name} = {_show(value)}: must be {spec.allowed}")
+    if key == "vertices":
+        value = [[float(x), float(y)] for x, y in value]
+    elif key == "centers":
+        value = [float(x) for x in value]
     return value
 
 
@@ -239,12 +428,13 @@ def merge(scene, updates, where="scene"):
         raise SceneError(f"{where}: expected a table of sections")
     for section, table in updates.items():
         if section not in SCHEMA:
-            raise SceneError(f"{where}: unknown section [{section}]{_nearest(section, SCHEMA)}")
+            raise SceneError(f"{where}: unknown section [{_label(section)}]"
+                             f"{_nearest(section, SCHEMA)}")
         if not isinstance(table, dict):
             raise SceneError(f"{where}: [{section}] must be a table of keys")
         for key, value in table.items():
             if key not in SCHEMA[section]:
-                raise SceneError(f"{where}: unknown key {section}.{key}"
+                raise SceneError(f"{where}: unknown key {section}.{_label(key)}"
                                  f"{_nearest(key, SCHEMA[section])}")
             scene[section][key] = _coerce(section, key, value)
         if section in OPTIONAL_SECTIONS and "enabled" not in table:
@@ -254,32 +444,86 @@ def merge(scene, updates, where="scene"):
 
 def find_scene_file(name):
     """Path of a scene given as a file path or the name of a built-in scene."""
+    name = str(name)
+    if "\0" in name or not name:
+        raise SceneError(f"scene {_show(name)}: not a file name (empty or a NUL character)")
     p = Path(name)
-    if p.suffix == ".toml" and p.exists():
-        return p
-    builtin = SCENE_DIR / f"{name}.toml"
-    if builtin.exists():
-        return builtin
+    try:
+        if p.suffix == ".toml" and p.exists():
+            return p
+        builtin = SCENE_DIR / f"{name}.toml"
+        if builtin.exists():
+            return builtin
+    except OSError as exc:          # a name longer than the file system allows
+        raise SceneError(f"scene {_show(name)}: cannot use this name: {exc.strerror}") \
+            from None
     names = sorted(q.stem for q in SCENE_DIR.glob("*.toml"))
-    raise SceneError(f"scene {name!r}: no such file or built-in scene"
-                     f"{_nearest(str(name), names)}")
+    raise SceneError(f"scene {_show(name)}: no such file or built-in scene"
+                     f"{_nearest(name, names)}")
+
+
+def _depth(value):
+    """Nesting depth of lists and tables (a number or a string: 0)."""
+    depth, level = 0, [(value, 1)]
+    while level:
+        v, d = level.pop()
+        if isinstance(v, dict):
+            v = list(v.values())
+        if isinstance(v, list):
+            depth = max(depth, d)
+            level.extend((x, d + 1) for x in v)
+    return depth
+
+
+def _parse(text, where):
+    """tomllib.loads, with every way it can fail as a one-line SceneError."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{where}: malformed TOML: {str(exc).splitlines()[0]}") from None
+    except RecursionError:
+        raise SceneError(f"{where}: lists or tables nested too deep; a scene needs at most "
+                         f"{MAX_DEPTH} levels") from None
+    except ValueError as exc:      # an integer beyond Python's digit limit
+        raise SceneError(f"{where}: a number that cannot be read: "
+                         f"{str(exc).split(';')[0]}") from None
+    depth = _depth(data)
+    if depth > MAX_DEPTH:
+        raise SceneError(f"{where}: lists or tables nested {depth} levels deep; a scene "
+                         f"needs at most {MAX_DEPTH} (sections, keys, lists, [x, y] pairs)")
+    return data
 
 
 def read_file(path):
-    """Parse a TOML scene file; a syntax error becomes a one-line SceneError."""
+    """Parse a TOML scene file; anything wrong with it becomes a one-line SceneError.
+
+    The file is read as bytes and decoded here, so that bytes that are not UTF-8 (even in
+    a comment) are reported with their place rather than as a decoding traceback.
+    """
     try:
         with open(path, "rb") as f:
-            return tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{path}: malformed TOML: {exc}") from None
+            raw = f.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise SceneError(f"{path}: cannot read: {exc.strerror}") from None
+    except ValueError:              # a NUL in the path
+        raise SceneError(f"{_show(str(path))}: cannot read: not a file name") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise SceneError(f"{path}: larger than {MAX_FILE_BYTES // 2 ** 20} MiB; a scene "
+                         "file is a few kilobytes of TOML")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        col = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise SceneError(f"{path}: not UTF-8 text: byte 0x{raw[exc.start]:02x} at line "
+                         f"{line}, column {col}; scene files must be UTF-8") from None
+    return _parse(text, str(path))
 
 
 def parse_override(text):
     """``section.key=value`` -> (section, key, value); bare unique keys allowed."""
     if "=" not in text:
-        raise SceneError(f"override {text!r}: expected key=value")
+        raise SceneError(f"override {_show(text)}: expected key=value")
     lhs, rhs = text.split("=", 1)
     lhs = lhs.strip()
     if "." in lhs:
@@ -289,14 +533,27 @@ def parse_override(text):
         if len(owners) != 1:
             allk = sorted(f"{s}.{k}" for s, ks in SCHEMA.items() for k in ks)
             if not owners:
-                raise SceneError(f"override {text!r}: unknown key {lhs!r}{_nearest(lhs, allk)}")
-            raise SceneError(f"override {text!r}: {lhs!r} is ambiguous; write "
+                raise SceneError(f"override {_show(text)}: unknown key {_show(lhs)}"
+                                 f"{_nearest(lhs, allk)}")
+            raise SceneError(f"override {_show(text)}: {lhs!r} is ambiguous; write "
                              + " or ".join(f"{s}.{lhs}" for s in owners))
         section, key = owners[0], lhs
+    if "\n" in rhs or "\r" in rhs:
+        raise SceneError(f"override {_show(text)}: a value is one line")
     try:
-        value = tomllib.loads(f"v = {rhs}")["v"]
+        parsed = tomllib.loads(f"v = {rhs}")
+        value = parsed["v"] if list(parsed) == ["v"] else rhs
     except tomllib.TOMLDecodeError:
         value = rhs  # a bare word is a string: flow.inflow=poiseuille
+    except RecursionError:
+        raise SceneError(f"override {_show(text)}: lists nested too deep; at most "
+                         f"{MAX_DEPTH - 2} levels") from None
+    except ValueError as exc:      # an integer beyond Python's digit limit
+        raise SceneError(f"override {_show(text)}: a number that cannot be read: "
+                         f"{str(exc).split(';')[0]}") from None
+    if _depth(value) > MAX_DEPTH - 2:
+        raise SceneError(f"override {_show(text)}: lists nested {_depth(value)} levels "
+                         f"deep; at most {MAX_DEPTH - 2} ([x, y] pairs in a list)")
     return section, key, value
 
 
@@ -311,6 +568,8 @@ def resolve(scene_name=None, overrides=()):
     for text in overrides:
         section, key, value = parse_override(text)
         merge(scene, {section: {key: value}}, where="command line")
+    from .physical import apply_physical  # physical units -> the keys below
+    apply_physical(scene, defaults())
     validate(scene)
     return scene
 
@@ -329,7 +588,42 @@ def boundary_spacing(clot):
 
 
 def validate(scene):
-    """Rules that involve several keys: bodies must fit the channel and the grid."""
+    """Rules that involve several keys, and that the scene writes back as it is.
+
+    Bodies must fit the channel and the grid (:func:`_validate_bodies`); the cell size
+    must be a normal number; and :func:`to_toml` of the scene must read back to the same
+    scene, or a run could never be restarted from the scene.toml it writes.
+    """
+    d = scene["domain"]
+    for axis in ("x", "y"):
+        h = d[f"l{axis}"] / d[f"n{axis}"]
+        if not h >= NUMBER_TINY:
+            raise SceneError(f"domain.l{axis} / domain.n{axis} = {h:g}: the cell size must be "
+                             f"at least {NUMBER_TINY:g}; make l{axis} larger or n{axis} "
+                             "smaller")
+    _validate_bodies(scene)
+    _validate_round_trip(scene)
+
+
+def _validate_round_trip(scene):
+    """Raise unless ``to_toml(scene)`` parses back to ``scene`` (key by key)."""
+    try:
+        back = tomllib.loads(to_toml(scene))
+    except (tomllib.TOMLDecodeError, ValueError, RecursionError) as exc:
+        raise SceneError(f"scene: the resolved scene does not write as valid TOML "
+                         f"({str(exc).splitlines()[0]})") from None
+    for section, table in scene.items():
+        for key, value in table.items():
+            if back.get(section, {}).get(key, _MISSING) != value:
+                raise SceneError(f"{section}.{_label(key)} = {_show(value)}: cannot be "
+                                 "written to scene.toml and read back unchanged")
+
+
+_MISSING = object()
+
+
+def _validate_bodies(scene):
+    """Bodies must fit the channel and the grid."""
     _validate_obstacle(scene)
     for part in ("lysis", "brownian"):
         if scene[part]["enabled"] and not scene["clot"]["enabled"]:
@@ -417,13 +711,30 @@ def to_toml(scene):
         if isinstance(v, bool):
             return "true" if v else "false"
         if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-        return repr(v)
+            return _toml_string(v)
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        return repr(v)     # ints and floats: Python's spelling is TOML's
     lines = ["# resolved scene: defaults -> scene file -> command line"]
     for section, table in scene.items():
         lines.append(f"\n[{section}]")
         lines += [f"{k} = {fmt(v)}" for k, v in table.items()]
     return "\n".join(lines) + "\n"
+
+
+def _toml_string(text):
+    """``text`` as a TOML basic string: quotes, backslashes and every control character
+    escaped (TOML forbids them raw), other characters as they are."""
+    out = []
+    for ch in text:
+        o = ord(ch)
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif o < 0x20 or o == 0x7F or 0xD800 <= o <= 0xDFFF:
+            out.append(f"\\u{o:04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
 
 
 def builtin_scenes():

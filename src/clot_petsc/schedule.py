@@ -13,8 +13,9 @@ One class per concern, each built from plain values and a simulation object that
 only the few methods that class calls (so that each is tested alone with a fake):
 
 * :class:`Warnings` -- the simulation's ``pending_warnings()``, logged once each;
-* :class:`Signals` -- SIGTERM/SIGINT on any rank, agreed among the ranks, then a
-  checkpoint and a stop;
+* :class:`Signals` -- SIGTERM/SIGINT on any rank, agreed among the ranks (at least every
+  0.2 s of steps, or after every step where a step is longer), then a checkpoint and a
+  stop;
 * :class:`Checkpoints` -- ``output.checkpoint``;
 * :class:`HealthCheck` -- :meth:`Simulation.check_health` every 10 steps, keeps the CFL;
 * :class:`FieldOutput` -- ``output.interval`` and ``output.snapshots``;
@@ -28,6 +29,7 @@ the factories given to :func:`register`: the public hook for code outside the pa
 from __future__ import annotations
 
 import contextlib
+import math
 import signal
 import time
 from dataclasses import dataclass, field
@@ -35,7 +37,7 @@ from pathlib import Path
 
 from .io.console import log
 
-#: how often (steps) the ranks agree on whether a signal arrived
+#: the most steps between two agreements of the ranks on whether a signal arrived
 SIGNAL_EVERY = 10
 
 #: how often (steps) the flow's health is checked
@@ -137,9 +139,19 @@ class Schedule:
 
 
 # --------------------------------------------------------------------------- signals
+# the lists of the catch_signals blocks now open, outermost first: a signal is recorded
+# in all of them, so a sweep around its cases' runs sees a signal that came while a run
+# was writing its last files
+_catching = []
+_previous = {}
+
+
 @contextlib.contextmanager
 def catch_signals(signals=(signal.SIGTERM, signal.SIGINT)):
     """Record SIGTERM and SIGINT instead of dying of them, for as long as the block runs.
+
+    Blocks may nest; a signal is recorded in the list of every open block, and the
+    handlers from before the outermost block come back when it ends.
 
     Yields
     ------
@@ -147,23 +159,41 @@ def catch_signals(signals=(signal.SIGTERM, signal.SIGINT)):
         The signal numbers caught so far, oldest first (read by :class:`Signals`).
     """
     caught = []
-    old = {sig: signal.signal(sig, lambda signum, frame: caught.append(signum))
-           for sig in signals}
+
+    def record(signum, frame):
+        for lst in _catching:
+            lst.append(signum)
+    if not _catching:
+        _previous.clear()
+        _previous.update({sig: signal.signal(sig, record) for sig in signals})
+    _catching.append(caught)
     try:
         yield caught
     finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
+        del _catching[next(i for i, lst in enumerate(_catching) if lst is caught)]
+        if not _catching:
+            for sig, handler in _previous.items():
+                signal.signal(sig, handler)
+            _previous.clear()
+
+
+#: the longest time (s) between two agreements on signals, where steps allow
+AGREE_SECONDS = 0.2
 
 
 class Signals:
     """Stop every rank alike once a signal reached any of them: write a checkpoint, log
     how to continue, and ask for a stop that carries the signal.
 
-    A signal may reach the ranks at different steps, so they agree (an allreduce, MAX of
-    the latest signal number) before acting on it -- every ``every`` steps and at the last
-    step only, because an allreduce every step would add a synchronisation of the ranks
-    to a step of about 1 ms; a signal therefore ends the run within ``every`` steps.
+    A signal may reach the ranks at different steps, so they agree (one allreduce, MAX)
+    before acting on it.  How often is set by time, because mpiexec kills the ranks
+    about a second after it forwards a SIGTERM (OpenMPI's ``odls_base_sigkill_timeout``):
+    at each agreement the ranks also agree on the wall time per step since the previous
+    one, and the next agreement comes after as many steps as fit in ``window`` seconds
+    -- at least 1, at most ``every``.  Slow steps thus agree after every step; fast steps
+    (about 1 ms) every ``every`` steps, which keeps a synchronisation of the ranks out of
+    most steps.  Every rank computes the same number from the same reduced values, so
+    the ranks always call the allreduce at the same steps.  The last step always agrees.
 
     Parameters
     ----------
@@ -180,22 +210,47 @@ class Signals:
     stop_after : int or None
         Behave as if SIGTERM arrived once this many steps are done (for tests).
     every : int
-        Steps between agreements.
+        The most steps between agreements.
+    start : int or None
+        Steps before the first agreement (default ``every``: fast steps are assumed
+        until measured; a run passes 1 to measure after its first step).
+    window : float
+        Seconds that steps between agreements may take, where a step is shorter.
+    clock : callable
+        Seconds (:func:`time.perf_counter`).
     """
 
     def __init__(self, sim, out, caught, comm, first, steps, stop_after=None,
-                 every=SIGNAL_EVERY):
+                 every=SIGNAL_EVERY, start=None, window=AGREE_SECONDS,
+                 clock=time.perf_counter):
         self.sim, self.out, self.caught, self.comm = sim, Path(out), caught, comm
-        self.first, self.stop_after = first, stop_after
-        self.agree = Cadence(every=every, last=steps)
+        self.first, self.steps, self.stop_after = first, steps, stop_after
+        self.every, self.window, self.clock = max(1, every), window, clock
+        self.next = first + (self.every if start is None else max(1, start))
+        self.since, self.t_since = first, clock()
+
+    def _agree(self, n):
+        """The signal (0 for none) agreed by the ranks after step ``n``; sets the step of
+        the next agreement."""
+        sig = self.caught[-1] if self.caught else 0
+        elapsed = max(0.0, self.clock() - self.t_since)
+        if self.comm.Get_size() > 1:
+            from mpi4py import MPI
+            # one reduction carries both: the integer part is the signal, the fraction
+            # encodes seconds (s / (1 + s) < 1); MAX gives every rank the same pair
+            v = self.comm.allreduce(sig + elapsed / (1.0 + elapsed), op=MPI.MAX)
+            sig = int(math.floor(v))
+            frac = v - sig
+            elapsed = frac / (1.0 - frac) if frac < 1.0 else math.inf
+        per_step = elapsed / max(1, n - self.since)
+        k = self.every if per_step <= 0 else int(min(self.every,
+                                                      max(1, self.window / per_step)))
+        self.next = n + k
+        self.since, self.t_since = n, self.clock()
+        return sig
 
     def __call__(self, n):
-        sig = 0
-        if self.agree.due(n):
-            sig = self.caught[-1] if self.caught else 0
-            if self.comm.Get_size() > 1:
-                from mpi4py import MPI
-                sig = self.comm.allreduce(sig, op=MPI.MAX)
+        sig = self._agree(n) if (n >= self.next or n == self.steps) else 0
         if self.stop_after is not None and n - self.first >= self.stop_after:
             sig = sig or signal.SIGTERM
         if not sig:
@@ -428,7 +483,7 @@ def build(sim, out, first, steps, caught, stop_after=None, signal_every=SIGNAL_E
     sched = Schedule()
     sched.add(Warnings(sim))
     sched.add(Signals(sim, out, caught, sim.grid.comm.tompi4py(), first, steps,
-                      stop_after=stop_after, every=signal_every))
+                      stop_after=stop_after, every=signal_every, start=1))
     if o["checkpoint"]:
         sched.add(Checkpoints(sim, out, o["checkpoint"], steps))
     health = sched.add(HealthCheck(sim, steps))

@@ -55,7 +55,15 @@ class Simulation:
         d, fl, tm = scene["domain"], scene["flow"], scene["time"]
         self.grid = MACGrid(d["lx"], d["ly"], d["nx"], d["ny"], comm=comm)
         self.inflow = make_inflow(fl["inflow"], fl["Re"], d["ly"], fl["mean_speed"],
-                                  fl["pulse_amplitude"], fl["pulse_frequency"])
+                                  fl["pulse_amplitude"], fl["pulse_frequency"],
+                                  waveform=fl["waveform"], harmonics=fl["harmonics"])
+        # a driven channel holds at most about the energy of its steady Poiseuille flow at
+        # the inflow's peak speed, 0.6 lx ly U^2 for mean speed U (peak 1.5 U); far beyond
+        # it is garbage (check_health)
+        peak = (self.inflow.peak_speed() if hasattr(self.inflow, "peak_speed")
+                else 1.5 * fl["mean_speed"] * (1 + fl["pulse_amplitude"]))
+        self.energy_limit = 10.0 * 0.6 * d["lx"] * d["ly"] * (peak / 1.5) ** 2
+        self.kinetic_energy = 0.0   # (at the last health check)
         self.solvers = choose_solvers(scene, self.grid)
         self.stepper = Stepper(self.grid, fl["Re"], tm["dt"], self.inflow, scheme=tm["scheme"],
                                upwind=fl["upwind"], pressure_solver=self.solvers["pressure"],
@@ -120,16 +128,13 @@ class Simulation:
                                       f"y={(j + 0.5) * g.hy:.4g}")
             local[name] = (m, i, j)
         umax, vmax = local["u"][0], local["v"][0]
-        # a driven channel holds at most about the energy of its steady Poiseuille flow,
-        # 0.6 lx ly U^2 (x (1 + A2/A1)^2 when pulsatile); far beyond it is garbage
         ke = 0.5 * (st.u.norm() ** 2 + st.v.norm() ** 2) * g.hx * g.hy
-        fl = self.scene["flow"]
-        ke_ref = 0.6 * g.lx * g.ly * (fl["mean_speed"] * (1 + fl["pulse_amplitude"])) ** 2
         self.kinetic_energy = ke
-        if ke > 10.0 * ke_ref:
+        if ke > self.energy_limit:
             raise SimulationError(f"step {st.step_count}: kinetic energy {ke:.3g} exceeds 10x "
-                                  f"that of the steady driven flow ({ke_ref:.3g}); the run has "
-                                  "blown up; reduce time.dt")
+                                  "that of the steady driven flow at the inflow's peak "
+                                  f"({self.energy_limit / 10:.3g}); the run has blown up; "
+                                  "reduce time.dt")
         cfl = st.dt * (umax / g.hx + vmax / g.hy)
         if cfl > 5.0:
             m, i, j = max(local.values())
@@ -148,63 +153,106 @@ class Simulation:
         return comps
 
     def save_checkpoint(self, out):
+        """Write ``OUT/checkpoint.h5`` (collective; see :mod:`clot_petsc.io.checkpoint`).
+
+        Raises
+        ------
+        OutputError
+            On every rank, if it could not be written; the previous checkpoint is kept.
+        """
         from .io.checkpoint import save
         save(Path(out) / "checkpoint.h5", self.grid, self._components(), to_toml(self.scene))
 
     def restore(self, path):
-        """Continue from a checkpoint written by :meth:`save_checkpoint`."""
-        from .io.checkpoint import load
-        _, comps = load(path, self.grid)
-        self.stepper.set_state(comps["fluid"])
-        for body in self.bodies:
-            body.set_state(comps[body.name])
-        coupling = {}
-        for key, v in comps.get("coupling", {}).items():
-            name, k = key.split(":", 1)
-            coupling.setdefault(name, {})[k] = v
-        for body in self.bodies:   # (checkpoints that kept N_at with the body)
-            if body.name not in coupling and "N_at" in comps[body.name]:
-                coupling[body.name] = {"N_at": comps[body.name]["N_at"]}
-        self.integrator.set_state(coupling)
+        """Continue from a checkpoint written by :meth:`save_checkpoint` (collective).
+
+        Returns
+        -------
+        str
+            The TOML text of the scene the checkpoint was written by.
+
+        Raises
+        ------
+        CheckpointError
+            On every rank alike, for a checkpoint that is unreadable, foreign, corrupted,
+            impossible or incomplete for this scene; the state is then unusable.
+        """
+        from .io.atomic import agree
+        from .io.checkpoint import CheckpointError, load
+        scene_text, comps = load(path, self.grid)
+        error = None
+        try:
+            self.stepper.set_state(comps["fluid"])
+            for body in self.bodies:
+                if body.name not in comps:
+                    raise KeyError(f"{body.name} (the scene has one, the checkpoint not)")
+                body.set_state(comps[body.name])
+            coupling = {}
+            for key, v in comps.get("coupling", {}).items():
+                name, k = key.split(":", 1)
+                coupling.setdefault(name, {})[k] = v
+            for body in self.bodies:   # (checkpoints that kept N_at with the body)
+                if body.name not in coupling and "N_at" in comps[body.name]:
+                    coupling[body.name] = {"N_at": comps[body.name]["N_at"]}
+            self.integrator.set_state(coupling)
+        except (KeyError, ValueError, TypeError, IndexError, AttributeError) as exc:
+            text = str(exc).strip("'\"") or type(exc).__name__
+            error = f"{path} does not fit this scene or is incomplete: {text}"
+        try:
+            agree(self.grid.comm.tompi4py(), error)
+        except Exception as exc:
+            raise CheckpointError(str(exc)) from None
+        return scene_text
 
     # ------------------------------------------------------------------ loop
     def run(self, outdir, steps=None, stop_after=None):
         """Advance to step ``steps`` (default: the scene's) and write results into ``outdir``.
 
-        A run that already holds a restored state continues from its step.  SIGTERM or
-        SIGINT (on any rank) ends the run within ``SIGNAL_EVERY`` steps, on every rank
-        alike, after writing a checkpoint; ``stop_after`` does the same after that many
-        steps (for tests).  Returns the summary dict, with ``interrupted`` set if stopped.
-        What happens between steps is a :class:`clot_petsc.schedule.Schedule`; code
-        outside the package adds callbacks through :func:`clot_petsc.schedule.register`.
+        A run that already holds a restored state continues from its step.  The folder is
+        locked for the run (:func:`clot_petsc.io.folder.claim`; another job's folder is
+        refused with :class:`~clot_petsc.io.folder.FolderInUse`).  SIGTERM or SIGINT (on
+        any rank) ends the run within 0.2 s of steps or one step, whichever is longer,
+        on every rank alike, after writing a checkpoint; ``stop_after`` does the same
+        after that many steps (for tests).  A file that cannot be written (a full disk)
+        stops every rank alike with :class:`~clot_petsc.io.atomic.OutputError`, the last
+        checkpoint intact.  Returns the summary dict, with ``interrupted`` set if
+        stopped.  What happens between steps is a :class:`clot_petsc.schedule.Schedule`;
+        code outside the package adds callbacks through
+        :func:`clot_petsc.schedule.register`.
         """
+        from .io.atomic import on_rank0
+        from .io.folder import claim
         from .schedule import catch_signals
         g = self.grid
         steps = self.scene["time"]["steps"] if steps is None else steps
         out = Path(outdir)
-        rank = g.rank
         comm = g.comm.tompi4py()
-        if rank == 0:
-            out.mkdir(parents=True, exist_ok=True)
-            write_text(out / "scene.toml", to_toml(self.scene))
-        comm.Barrier()
-        with catch_signals() as caught:
+        with claim(out, comm), catch_signals() as caught:
+            on_rank0(comm, write_text, out / "scene.toml", to_toml(self.scene))
             try:
                 return self._loop(out, steps, stop_after, caught)
             except SimulationError as exc:
                 # keep what led up to the blow-up: the records so far and why it stopped
-                if rank == 0:
+                def keep():
                     self.write_body_records(out)
                     write_text(out / "summary.json", json.dumps(
                         {"steps": self.stepper.step_count, "t": self.stepper.t,
                          "stopped": str(exc)}, indent=2) + "\n")
+                on_rank0(comm, keep)
                 raise
 
     def _loop(self, out, steps, stop_after, caught):
-        """The steps, each followed by the run's schedule, then the end-of-run files."""
+        """The steps, each followed by the run's schedule, then the end-of-run files.
+
+        The end-of-run files are written by rank 0 in this order: the body records,
+        ``figures.pending`` (where figures are due), ``summary.json``, ``results.xdmf``,
+        the figures, and ``figures.pending`` removed: a run killed while drawing is
+        finished and says that its figures are still to be made (a sweep makes them).
+        """
         from . import schedule as sch
+        from .io.atomic import on_rank0, remove_quietly
+        from .io.folder import FIGURES_PENDING
         st, g = self.stepper, self.grid
-        rank = g.rank
         first = st.step_count
         t0 = time.perf_counter()
         schedule = sch.build(self, out, first, steps, caught, stop_after=stop_after,
@@ -226,14 +274,21 @@ class Simulation:
                        np.abs(st.divergence()).max(), op=MPI.MAX))}
         summary["phase_seconds"] = self.phase_seconds()
         summary.update(self.body_summaries())
-        if rank == 0:
+        figures = bool(self.scene["output"]["plots"]) and interrupted is None
+
+        def finish():
             self.write_body_records(out)
+            if figures:
+                write_text(out / FIGURES_PENDING, "figures still to be made: run "
+                           f"`python -m clot_petsc plot {out}`\n")
             write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
             from .io.xdmf import write_xdmf
             write_xdmf(out)
-            if self.scene["output"]["plots"] and interrupted is None:
+            if figures:
                 from .io.plots import make_all
                 make_all(out)
+                remove_quietly(out / FIGURES_PENDING)
+        on_rank0(g.comm.tompi4py(), finish)
         return summary
 
     def progress_text(self):

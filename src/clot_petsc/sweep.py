@@ -4,7 +4,10 @@ Cases are the built-in scenes or files named (shell-style patterns match built-i
 ``'thesis_*'`` is the eight thesis cases) times the product of the ``--vary key=a,b,...``
 lists.  Each case runs into its own folder ``OUT/<case>/`` with the usual results; a case
 whose ``summary.json`` says it finished is skipped, so a killed sweep resubmitted picks up
-where it stopped and never redoes a finished case.  A case that blows up is a result
+where it stopped and never redoes a finished case (one killed while drawing its figures
+gets them then; an interrupted case continues from scratch in its folder).  Two sweeps
+into one folder at once share the work safely: a case folder being run by one job is
+locked, and the other leaves that case to it.  A case that blows up is a result
 ("stopped: ..."), not the end of the sweep.
 
 Side by side: ``--groups G`` splits the job's ranks into G groups (contiguous blocks of
@@ -201,43 +204,73 @@ def _collected(d):
 def run_cases(todo, out, color=0, ngroups=1, comm=None):
     """Run (or find finished) every case of ``todo``; group ``color`` of ``ngroups`` takes
     cases color, color + ngroups, ...  Returns the rows of all cases, in order, on every
-    rank of the job.  Collective over COMM_WORLD."""
+    rank of the job.  Collective over COMM_WORLD.
+
+    A signal ends the sweep at the next case at the latest: one that arrives during a
+    case's run ends the run (a checkpoint, the case pending), one that arrives between
+    runs (a case writing its last files, a finished case skipped) is agreed among the
+    group's ranks before each case.  A finished case whose figures were never made (the
+    job was killed while drawing them: ``figures.pending``) gets them now.  A case folder
+    in use by another job is left to it (pending).
+    """
     from mpi4py import MPI
+
+    from .io.folder import FIGURES_PENDING, FolderInUse
+    from .schedule import catch_signals
     from .simulation import Simulation
     world = MPI.COMM_WORLD
     grank = world.Get_rank() if comm is None else comm.getRank()
+    gcomm = world if comm is None else comm.tompi4py()
     mine = {}
-    interrupted = 0
-    for k in range(color, len(todo), ngroups):
-        c = todo[k]
-        name, scene, d = c["name"], c["scene"], out / c["name"]
-        if interrupted:  # stopped by a signal: leave the rest to the resubmitted job
-            mine[k] = _row(c, {"stopped": "not run yet", "pending": True}, d)
-            continue
-        done = finished(d)
-        if done is not None:
-            log.info(f"sweep: {name}: finished earlier, kept")
-        else:
-            log.info(f"sweep: {name}: running")
-            scene["output"]["plots"] = True
-            try:
-                sim = Simulation(scene, comm=comm)
-            except ValueError as exc:  # raised alike on the group's ranks: replicated build
-                sim, done = None, {"stopped": f"refused: {exc}"}
-            try:
-                if sim is not None:
-                    done = sim.run(d)
-            except SimulationError as exc:
-                done = {"stopped": str(exc)}
-            if "stopped" in done and grank == 0:
-                d.mkdir(parents=True, exist_ok=True)
-                (d / "stopped.txt").write_text(done["stopped"] + "\n")
-            if done.get("interrupted"):
-                interrupted = done["interrupted"]
-                done = {"stopped": f"interrupted by signal {interrupted} (a resubmitted "
-                                   "sweep runs it again)", "pending": True}
-        if grank == 0:  # the group's rank 0 wrote the case's files: it reads them
-            mine[k] = _row(c, done, d)
+    interrupted, told = 0, False  # told: a row already says which signal
+    with catch_signals() as caught:
+        for k in range(color, len(todo), ngroups):
+            c = todo[k]
+            name, scene, d = c["name"], c["scene"], out / c["name"]
+            if not interrupted and caught:
+                interrupted = caught[-1]
+            if gcomm.Get_size() > 1:
+                interrupted = gcomm.allreduce(interrupted, op=MPI.MAX)
+            if interrupted:  # stopped by a signal: leave the rest to the resubmitted job
+                text = "not run yet" if told else (f"interrupted by signal {interrupted} "
+                                                   "before it ran (a resubmitted sweep "
+                                                   "runs it)")
+                told = True
+                mine[k] = _row(c, {"stopped": text, "pending": True}, d)
+                continue
+            done = finished(d)
+            if done is not None:
+                log.info(f"sweep: {name}: finished earlier, kept")
+                if (d / FIGURES_PENDING).exists() and grank == 0:
+                    log.info(f"sweep: {name}: making its figures")
+                    from .io.atomic import remove_quietly
+                    from .io.plots import make_all
+                    make_all(d)
+                    remove_quietly(d / FIGURES_PENDING)
+            else:
+                log.info(f"sweep: {name}: running")
+                scene["output"]["plots"] = True
+                try:
+                    sim = Simulation(scene, comm=comm)
+                except ValueError as exc:  # raised alike on the group's ranks
+                    sim, done = None, {"stopped": f"refused: {exc}"}
+                try:
+                    if sim is not None:
+                        done = sim.run(d)
+                except SimulationError as exc:
+                    done = {"stopped": str(exc)}
+                except FolderInUse as exc:  # told to every rank of the group alike
+                    log.warning(f"sweep: {name}: {exc}; left to that job")
+                    done = {"stopped": "in use by another job", "pending": True}
+                if "stopped" in done and not done.get("pending") and grank == 0:
+                    d.mkdir(parents=True, exist_ok=True)
+                    (d / "stopped.txt").write_text(done["stopped"] + "\n")
+                if done.get("interrupted"):
+                    interrupted, told = done["interrupted"], True
+                    done = {"stopped": f"interrupted by signal {interrupted} (a resubmitted "
+                                       "sweep runs it again)", "pending": True}
+            if grank == 0:  # the group's rank 0 wrote the case's files: it reads them
+                mine[k] = _row(c, done, d)
     rows = {}
     for part in world.allgather(mine if grank == 0 else {}):
         rows.update(part)

@@ -36,6 +36,7 @@ the outline is not convex (the semi-ellipse is).  A 1e5-bead clot builds in abou
 from __future__ import annotations
 
 import os
+import warnings
 
 import numpy as np
 from matplotlib.path import Path
@@ -429,30 +430,94 @@ def from_points(X, kind, outline=None, classify=False):
     return _triangulate(X, kind.astype(np.int8), outline=outline, classify=classify)
 
 
+def _point_file(path):
+    """``path`` as a string, after checking that it names a readable regular file."""
+    path = os.fspath(path)
+    if "\0" in path or not os.path.isfile(path):
+        raise SceneError(f"network: point file {path!r} does not exist")
+    return path
+
+
+def _first_line(exc):
+    """The first line of an exception's message (numpy's and the OS's may run longer)."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def count_points(path):
+    """Number of rows of a point file, without reading its numbers.
+
+    A ``.npy`` file's header gives its shape (the data is memory-mapped, not read); a
+    text file's rows are its lines, less a first line that is not numbers (a header).
+    Cheap enough to run before deciding whether the beads fit in memory at all.
+    """
+    path = _point_file(path)
+    if path.endswith(".npy"):
+        try:
+            data = np.load(path, mmap_mode="r", allow_pickle=False)
+        except (ValueError, OSError, EOFError) as exc:
+            raise SceneError(f"network: cannot read {path!r} as .npy: "
+                             f"{_first_line(exc)}") from None
+        return int(data.shape[0]) if getattr(data, "ndim", 0) else 0
+    n, last = 0, b"\n"
+    try:
+        with open(path, "rb") as fh:
+            head = fh.readline(4096)
+            try:
+                [float(w) for w in head.replace(b",", b" ").split()]
+            except ValueError:
+                n -= 1                     # a header line
+            fh.seek(0)
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                n += chunk.count(b"\n")
+                last = chunk[-1:]
+    except OSError as exc:
+        raise SceneError(f"network: cannot read {path!r}: {exc.strerror}") from None
+    return n + (last != b"\n")
+
+
 def load_points(path):
     """Read beads from ``.npy`` or text (``.csv``/``.txt``): rows ``x, y, kind``.
 
-    Text files may have one header line; columns are separated by commas or whitespace.
-    Returns ``X`` (n, 2) float64 and ``kind`` (n,) int8, ready for :func:`from_points`.
+    A ``.npy`` file is read with ``numpy.load(allow_pickle=False)`` and must hold a
+    numeric (n, 3) array.  Text files may have one header line; columns are separated by
+    commas or whitespace.  Every coordinate must be finite and every kind one of 0
+    (interior), 1 (boundary), 2 (anchor); at least 3 beads.  Returns ``X`` (n, 2)
+    float64 and ``kind`` (n,) int8, ready for :func:`from_points`.  Whether the beads fit
+    the channel is the scene's business (:func:`clot_petsc.checks.validate_points`).
     """
-    path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise SceneError(f"network: point file {path!r} does not exist")
+    path = _point_file(path)
     try:
         if path.endswith(".npy"):
             data = np.load(path, allow_pickle=False)
+            if not isinstance(data, np.ndarray):     # an .npz archive named .npy
+                raise ValueError("not a single array (an .npz archive?)")
+            if data.dtype.kind not in "iuf":
+                raise ValueError(f"dtype {data.dtype} is not a number type")
         else:
-            with open(path) as fh:
+            with open(path, encoding="utf-8") as fh:
                 delim = "," if "," in fh.readline() else None
-            try:
-                data = np.loadtxt(path, delimiter=delim, ndmin=2)
-            except ValueError:             # one header line, e.g. "x,y,kind"
-                data = np.loadtxt(path, delimiter=delim, ndmin=2, skiprows=1)
-    except (ValueError, OSError, IndexError) as exc:
-        raise SceneError(f"network: cannot read {path!r}: {exc}") from None
+            with warnings.catch_warnings():   # an empty file: counted below, not warned
+                warnings.simplefilter("ignore", UserWarning)
+                try:
+                    data = np.loadtxt(path, delimiter=delim, ndmin=2, encoding="utf-8")
+                except ValueError:             # one header line, e.g. "x,y,kind"
+                    data = np.loadtxt(path, delimiter=delim, ndmin=2, skiprows=1,
+                                      encoding="utf-8")
+    except (ValueError, OSError, IndexError, EOFError) as exc:
+        raise SceneError(f"network: cannot read {path!r}: {_first_line(exc)}") from None
     data = np.asarray(data, dtype=np.float64)
     if data.ndim != 2 or data.shape[1] != 3:
-        raise SceneError(f"network: {path!r} must hold rows 'x, y, kind', not {data.shape}")
-    if not np.array_equal(data[:, 2], np.round(data[:, 2])):
-        raise SceneError(f"network: {path!r}: the kind column must hold integers 0, 1, 2")
+        raise SceneError(f"network: {path!r} must hold rows 'x, y, kind', not an array of "
+                         f"shape {data.shape}")
+    if len(data) < 3:
+        raise SceneError(f"network: {path!r} holds {len(data)} beads; a clot needs at "
+                         "least 3")
+    if not np.isfinite(data[:, :2]).all():
+        row = int(np.flatnonzero(~np.isfinite(data[:, :2]).all(axis=1))[0])
+        raise SceneError(f"network: {path!r}: bead {row} has a coordinate that is not a "
+                         "finite number")
+    if not np.isin(data[:, 2], list(KIND_NAMES)).all():
+        raise SceneError(f"network: {path!r}: the kind column must hold the integers 0 "
+                         "(interior), 1 (boundary), 2 (anchor)")
     return np.ascontiguousarray(data[:, :2]), data[:, 2].astype(np.int8)

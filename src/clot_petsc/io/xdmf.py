@@ -14,20 +14,28 @@ from pathlib import Path
 
 import h5py
 
+from .atomic import write_text
+
 
 def _grid(fname, attrs, f):
     nx, ny = int(attrs["nx"]), int(attrs["ny"])
     hx, hy = attrs["lx"] / nx, attrs["ly"] / ny
+    # one layer of cells of a 3-D co-rectilinear mesh, in the x-y plane where the clot's XY
+    # geometry lies (XDMF's 2DCoRectMesh is placed in the y-z plane by VTK's readers);
+    # geometry in double precision (the readers take single otherwise)
+    dz = min(hx, hy)
     out = ['      <Grid Name="fluid" GridType="Uniform">',
-           f'        <Topology TopologyType="2DCoRectMesh" Dimensions="{ny + 1} {nx + 1}"/>',
-           '        <Geometry GeometryType="ORIGIN_DXDY">',
-           '          <DataItem Dimensions="2" Format="XML">0 0</DataItem>',
-           f'          <DataItem Dimensions="2" Format="XML">{hy:.17g} {hx:.17g}</DataItem>',
+           f'        <Topology TopologyType="3DCoRectMesh" Dimensions="2 {ny + 1} {nx + 1}"/>',
+           '        <Geometry GeometryType="ORIGIN_DXDYDZ">',
+           '          <DataItem Dimensions="3" NumberType="Float" Precision="8" '
+           'Format="XML">0 0 0</DataItem>',
+           '          <DataItem Dimensions="3" NumberType="Float" Precision="8" '
+           f'Format="XML">{dz:.17g} {hy:.17g} {hx:.17g}</DataItem>',
            '        </Geometry>']
     for name in ("u_cell", "v_cell", "p"):
         if name in f:
             out += [f'        <Attribute Name="{name}" AttributeType="Scalar" Center="Cell">',
-                    f'          <DataItem Dimensions="{ny} {nx}" NumberType="Float" '
+                    f'          <DataItem Dimensions="1 {ny} {nx}" NumberType="Float" '
                     f'Precision="8" Format="HDF">{fname}:/{name}</DataItem>',
                     '        </Attribute>']
     out.append('      </Grid>')
@@ -75,7 +83,5 @@ def write_xdmf(run_dir):
             lines += _grid(os.path.basename(path), attrs, f)
             lines.append('    </Grid>')
     lines += ['    </Grid>', '  </Domain>', '</Xdmf>']
-    tmp = run_dir / "results.xdmf.tmp"
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(run_dir / "results.xdmf")
+    write_text(run_dir / "results.xdmf", "\n".join(lines) + "\n")
     return run_dir / "results.xdmf"

@@ -1,0 +1,82 @@
+"""Property-based fuzzing of scene files and overrides against the one-line contract.
+
+Bad input gets exactly one line on stderr and exit status 2, with no traceback and no
+file written; good input checks with finite estimates.  The generator is
+bench/fuzz_scenes.py's (the campaign of docs/benchmarks/fuzz_scenes.md runs many more
+cases); hypothesis drives its random choices, derandomized so CI sees the same cases.
+``check`` runs in this process (milliseconds a case); a few validating cases also run 2
+steps in a subprocess, on 1 and on 2 ranks.
+"""
+import importlib.util
+import random
+import sys
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+ROOT = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("fuzz_scenes", ROOT / "bench" / "fuzz_scenes.py")
+fz = importlib.util.module_from_spec(_spec)
+sys.modules["fuzz_scenes"] = fz
+_spec.loader.exec_module(fz)
+
+FUZZ = settings(max_examples=300, derandomize=True, deadline=None, database=None,
+                suppress_health_check=list(HealthCheck))
+
+
+@FUZZ
+@given(rng=st.randoms(use_true_random=False), cls=st.sampled_from(fz.CLASSES))
+def test_check_of_mutated_scene_keeps_the_contract(tmp_path_factory, rng, cls):
+    case = fz.make_case(rng, cls)
+    outcome, fails, _ = fz.check_case(case, tmp_path_factory.mktemp("case"))
+    assert not fails, (case.cls, case.what, case.overrides, fails)
+    assert outcome in ("ok", "refused")
+
+
+def _validating_cases(tmp_path, count, seed=1):
+    """The first ``count`` cases of a fixed random stream that pass `check` and are small
+    enough to run, each of a different mutation class where possible."""
+    rng, found, seen = random.Random(seed), [], set()
+    for k in range(3000):
+        cls = fz.CLASSES[k % len(fz.CLASSES)]
+        if cls in seen and k < 1000:
+            continue
+        case = fz.make_case(rng, cls)
+        folder = tmp_path / f"c{k}"
+        outcome, fails, _ = fz.check_case(case, folder)
+        assert not fails, (case.what, fails)
+        if outcome == "ok" and fz.runnable(case, folder):
+            found.append(case)
+            seen.add(cls)
+            if len(found) == count:
+                break
+    return found
+
+
+def test_validating_mutated_scenes_run_two_steps(tmp_path):
+    """A few validating cases: `run` 2 steps gives exit 0 and a finite summary (or a
+    one-line refusal with nothing written; 'stopped' if the physics blows up)."""
+    cases = _validating_cases(tmp_path, 4)
+    assert len(cases) == 4
+    for k, case in enumerate(cases):
+        outcome, fails = fz.run_case(case, tmp_path / f"run{k}")
+        assert not fails and outcome in ("ok", "refused", "stopped"), (case.what, fails)
+
+
+@pytest.mark.mpi
+def test_validating_and_bad_mutated_scenes_on_two_ranks(tmp_path):
+    """On 2 ranks: a validating case runs; a refused one exits 2 with one error line.
+
+    The mpiexec launcher adds its own banner to stderr when a rank exits 2 (fixed in the
+    command line's exit path, not here), so on 2 ranks the contract is checked as
+    exactly one 'clot_petsc: error:' line, no traceback, nothing written.
+    """
+    good = _validating_cases(tmp_path, 1, seed=2)[0]
+    outcome, fails = fz.run_case(good, tmp_path / "good", n=2)
+    assert not fails and outcome in ("ok", "stopped"), (good.what, fails)
+    bad = fz.Case("non_finite", "clot_quick",
+                  (fz.SCENE_DIR / "clot_quick.toml").read_bytes(),
+                  overrides=["lysis.rate_per_s=inf"])
+    outcome, fails = fz.run_case(bad, tmp_path / "bad", n=2)
+    assert outcome == "refused" and not fails, fails
