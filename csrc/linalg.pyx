@@ -9,6 +9,8 @@ chain, keep them busy.  Each row's sum runs in column order, like the reference 
 so the result is the same to round-off (not bit for bit: the compiler may contract
 a * b + c into one fused operation).
 """
+from libc.math cimport fabs
+
 import numpy as np
 
 
@@ -119,3 +121,22 @@ cdef class SymmetricMap:
                 yv[r0 + 2] += s2
                 yv[r0 + 3] += s3
             y[:] = yv[:n]
+
+
+def max_deviation(const double[:, ::1] X, const double[:, ::1] ref):
+    """max |X - ref| over all entries of two (n, 2) arrays (NaN entries are skipped, as
+    numpy's ``max > tol`` reads them): how far markers moved from where the implicit
+    coupling's maps were built, asked once a step (one pass, no temporaries)."""
+    cdef Py_ssize_t n = X.shape[0], q
+    cdef double dev = 0.0, d
+    if ref.shape[0] != n or X.shape[1] != 2 or ref.shape[1] != 2:
+        raise ValueError("max_deviation: X and ref must both have shape (n, 2)")
+    with nogil:
+        for q in range(n):
+            d = fabs(X[q, 0] - ref[q, 0])
+            if d > dev:
+                dev = d
+            d = fabs(X[q, 1] - ref[q, 1])
+            if d > dev:
+                dev = d
+    return dev

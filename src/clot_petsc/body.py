@@ -42,7 +42,8 @@ class StepRecord:
     U : (n, 2) ndarray
         The markers' velocity over the step, set by the coupling.
     F_applied : (n, 2) ndarray
-        The force the markers applied to the fluid over the step, set by the coupling.
+        The force the markers applied to the fluid over the step, set by the coupling
+        before :meth:`Body.record` (a diagnostic).
     X1 : (n, 2) ndarray
         Marker positions at the end of the step, set by :meth:`Body.move`.
     """

@@ -104,7 +104,8 @@ class ClotModel(Body):
         self._lbuf = [np.empty(network.n_bonds), self.lprev]
         #: (F, l) at the current positions, made by the last snap test, or None
         self._next_forces = None
-        self._cache = {}   # per-topology: the moving beads and the diagnostics' sets
+        self._cache = {}   # per-topology: the diagnostics' bond sets
+        self._moving = (None, None)   # (topology version, the moving beads)
         self._warned_spacing = False
 
     # ---------------------------------------------------------------- views
@@ -132,8 +133,10 @@ class ClotModel(Body):
 
     def moving(self):
         """Indices of the beads that move with the fluid and spread force."""
-        return self._cached("moving", lambda: np.flatnonzero(
-            (self.net.kind == BOUNDARY) & self.active))
+        if self._moving[0] != self._topo_version:   # (kinds change only with it)
+            self._moving = (self._topo_version,
+                            np.flatnonzero((self.net.kind == BOUNDARY) & self.active))
+        return self._moving[1]
 
     def _hint(self):
         return (" (the explicit coupling is unstable for this eta*, dt and grid: use "
@@ -351,6 +354,7 @@ class ClotModel(Body):
     def set_state(self, st):
         n = self.net
         self._cache, self._next_forces = {}, None   # (of the topology before)
+        self._moving = (None, None)
         self._topo_version += 1
         n.X[...] = st["X"]
         n.kind[...] = st["kind"]

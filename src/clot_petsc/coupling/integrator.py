@@ -120,7 +120,6 @@ class CoupledIntegrator:
         for body, scheme, rec, ph in self._each("equilibrium"):
             with ph:
                 rec.U = scheme.velocity(rec.X, fluid)
-                rec.F_applied = scheme.applied_force(rec.F)
                 body.move(rec, fluid.step_count)
                 body.relax(rec, fluid.step_count, fluid.t)
 
@@ -130,8 +129,10 @@ class CoupledIntegrator:
                 body.update_topology(self.fluid.step_count, self.fluid.t)
 
     def record_diagnostics(self):
-        for body, _, rec, ph in self._each("diagnostics"):
+        """Each body's diagnostics, with the force its markers applied to the fluid."""
+        for body, scheme, rec, ph in self._each("diagnostics"):
             with ph:
+                rec.F_applied = scheme.applied_force(rec.F)
                 body.record(rec, self.fluid.step_count, self.fluid.t)
 
     # ------------------------------------------------------------ checkpoints

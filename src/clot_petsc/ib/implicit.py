@@ -172,20 +172,15 @@ class ImplicitForce:
         owners = [r for r, has in enumerate(self._mpi.allgather(bool(mine))) if has]
         return owners[0] if len(owners) == 1 else None
 
-    def stale(self, X, K=None, moved=None):
-        """Whether N must be rebuilt for markers X (moved too far, or a new set).
-
-        ``moved``: max |X - built_at| if the caller has it already (the clot gathers
-        its markers and measures it in one pass, clot_petsc._clot_step.gather_rows).
-        """
+    def stale(self, X, K=None):
+        """Whether N must be rebuilt for markers X (moved more than ``refresh`` cells
+        since it was built, or a new marker set), or for a new stiffness K."""
         g = self.grid
         if self._N_at is None or self._N_at.shape != X.shape:
             return True
         if K is not None and K is not self._K_at:
             return True
-        if moved is None:
-            moved = np.abs(X - self._N_at).max()
-        return moved > self.refresh * min(g.hx, g.hy)
+        return _linalg.max_deviation(X, self._N_at) > self.refresh * min(g.hx, g.hy)
 
     @property
     def built_at(self):
