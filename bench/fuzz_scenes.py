@@ -6,6 +6,7 @@ module holds the case generator shared with tests/test_fuzz_scenes.py and, run a
 script, a long campaign that writes docs/benchmarks/fuzz_scenes.md::
 
     .venv/bin/python bench/fuzz_scenes.py [--cases 5000] [--seed 0] [--runs 12]
+                                          [--mpi-cases 600]
 
 A *case* starts from a built-in scene's TOML and applies one mutation of a class in
 :data:`CLASSES` (random keys and values, type swaps, deep nesting, bytes that are not
@@ -13,7 +14,8 @@ UTF-8, huge integers, NaN/inf, subnormal numbers, booleans in lists, path tricks
 names and files, point files good and bad, raw byte damage), either in the file or as a
 command-line override.  :func:`check_case` runs ``check`` in this process (a few
 milliseconds) and returns the failures of the contract, :func:`run_case` a 2-step ``run``
-in a subprocess for the few cases that validate.
+in a subprocess for the few cases that validate, and :func:`mpi_batch` (under
+``mpiexec -n 2``, ``--mpi-batch N``) the same contract on every rank in-process.
 """
 from __future__ import annotations
 
@@ -529,14 +531,87 @@ def run_case(case, folder, n=None, timeout=300):
     if p.returncode == 2:
         if after - before:
             fails.append(f"files written: {sorted(map(str, after - before))[:3]}")
-        errs = [ln for ln in lines if ln.startswith("clot_petsc: error:")]
-        if len(errs) != 1 or (n is None and len(lines) != 1):
-            fails.append(f"exit 2 with stderr {p.stderr[:300]!r}")
+        # one line on any number of ranks (run/mpiexec silences OpenMPI's own banner)
+        if len(lines) != 1 or not lines[0].startswith("clot_petsc: error:"):
+            fails.append(f"exit 2 with {len(lines)} stderr lines: {p.stderr[:300]!r}")
         return "refused", fails
     if p.returncode == 1 and any(ln.startswith("clot_petsc: run stopped:") for ln in lines):
         return "stopped", fails
     fails.append(f"exit {p.returncode}: {p.stderr.strip()[-300:]!r}")
     return f"exit {p.returncode}", fails
+
+
+# ----------------------------------------------------------------- on several ranks
+def _in_process(argv, folder):
+    """``python -m clot_petsc ARGV`` in this process, in ``folder``: (rc, out, err)."""
+    from clot_petsc import cli
+    out, err, cwd = io.StringIO(), io.StringIO(), os.getcwd()
+    os.chdir(folder)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                rc = cli.main(argv)
+            except SystemExit as exc:
+                rc = exc.code
+    except Exception as exc:              # anything escaping main is a failure
+        rc, err = "exception", io.StringIO(f"{type(exc).__name__}: {exc}")
+    finally:
+        os.chdir(cwd)
+    return rc, out.getvalue(), err.getvalue()
+
+
+def mpi_batch(count, seed, tmp):
+    """The contract on every rank of COMM_WORLD (run under mpiexec), ``count`` cases of
+    a seeded stream, each in this process on every rank: ``check``, and for a case that
+    ``check`` refuses also ``run`` (refused before anything is built).  Every rank must
+    give the same exit status; rank 0 at most the one line, the other ranks nothing;
+    and a refused ``run`` leaves no file (its results folder not even made).
+
+    Returns (on rank 0) a list of (case number, class, what, failures) for the cases
+    that broke it, and a Counter of outcomes; None elsewhere.
+    """
+    import collections
+    from mpi4py import MPI
+    comm = MPI.COMM_WORLD
+    rank = comm.Get_rank()
+    rng = random.Random(seed)
+    failures, outcomes = [], collections.Counter()
+    for k in range(count):
+        case = make_case(rng, CLASSES[k % len(CLASSES)])
+        folder = Path(tmp) / f"m{k}"
+        if rank == 0:
+            scene = write_case(case, folder)
+        comm.Barrier()
+        scene = folder / "scene_under_test.toml"
+        fails = []
+        for verb in ("check", "run"):
+            before = _files(folder) if rank == 0 else None
+            argv = case.argv(scene, verb)
+            if verb == "run":
+                argv += ["time.steps=2", "output.plots=false", "--quiet", "--out",
+                         str(folder / "out")]
+            rc, out, err = _in_process(argv, folder)
+            comm.Barrier()
+            got = comm.gather((rc, err), root=0)
+            if rank == 0:
+                if len({g[0] for g in got}) != 1:
+                    fails.append(f"{verb}: exit statuses differ across ranks {[g[0] for g in got]}")
+                if any(g[1].strip() for g in got[1:]):
+                    fails.append(f"{verb}: rank 1 printed {got[1][1][:200]!r}")
+                if verb == "check":
+                    outcome, f, _ = judge(rc, out, err, before, _files(folder))
+                else:
+                    outcome, f, _ = judge(rc, "", err, before, _files(folder))
+                    if (folder / "out").exists():
+                        f.append("run: the results folder was made")
+                fails += [f"{verb}: {x}" for x in f]
+                outcomes[f"{verb} {outcome}"] += 1
+            refused = comm.bcast(rc == 2 if rank == 0 else None, root=0)
+            if not refused:
+                break                     # (a valid scene is not run in this process)
+        if rank == 0 and fails:
+            failures.append((k, case.cls, case.what, fails))
+    return (failures, outcomes) if rank == 0 else None
 
 
 # ----------------------------------------------------------------- campaign
@@ -550,8 +625,27 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--runs", type=int, default=12, help="2-step runs of validating cases")
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks" / "fuzz_scenes.md"))
+    ap.add_argument("--mpi-batch", type=int, default=None, metavar="N",
+                    help="(under mpiexec) N cases on every rank in this process; print "
+                         "a JSON report, write no table")
+    ap.add_argument("--mpi-cases", type=int, default=600,
+                    help="cases of the campaign's 2-rank batch (0: none)")
     args = ap.parse_args(argv)
     sys.argv = [sys.argv[0]]               # (petsc4py.init reads nothing of ours)
+    if args.mpi_batch is not None:
+        import tempfile
+        from mpi4py import MPI
+        tmp = tempfile.mkdtemp() if MPI.COMM_WORLD.Get_rank() == 0 else None
+        tmp = MPI.COMM_WORLD.bcast(tmp, root=0)
+        res = mpi_batch(args.mpi_batch, args.seed, tmp)
+        if res is not None:
+            import shutil
+            shutil.rmtree(tmp, ignore_errors=True)
+            failures, outcomes = res
+            print(json.dumps({"cases": args.mpi_batch, "outcomes": dict(outcomes),
+                              "failures": [list(f) for f in failures[:20]],
+                              "n_failures": len(failures)}))
+        return 0
     rng = random.Random(args.seed)
     table = collections.defaultdict(collections.Counter)
     failures, messages, runs = [], collections.Counter(), []
@@ -570,18 +664,37 @@ def main(argv=None):
             if outcome == "ok" and len(runs) < args.runs and runnable(case, folder):
                 n = 2 if len(runs) % 3 == 2 else None
                 runs.append((k, case, n) + run_case(case, Path(tmp) / f"r{k}", n=n))
+    mpi = mpi_campaign(args.mpi_cases, args.seed + 1) if args.mpi_cases else None
     wall = time.time() - t0
-    write_report(args, table, failures, messages, runs, wall)
+    write_report(args, table, failures, messages, runs, wall, mpi)
     print(f"{args.cases} cases, {len(failures)} failures, {len(runs)} runs "
-          f"({sum(bool(r[4]) for r in runs)} failed) in {wall:.0f} s; {args.out}")
-    return 1 if failures or any(r[4] for r in runs) else 0
+          f"({sum(bool(r[4]) for r in runs)} failed)"
+          + (f", {mpi['cases']} cases on 2 ranks ({mpi['n_failures']} failures)" if mpi
+             else "") + f" in {wall:.0f} s; {args.out}")
+    return 1 if failures or any(r[4] for r in runs) or (mpi and mpi["n_failures"]) else 0
 
 
-def write_report(args, table, failures, messages, runs, wall):
+def mpi_campaign(count, seed, n=2, timeout=1200):
+    """:func:`mpi_batch` of ``count`` cases under ``run/mpiexec -n n``; its JSON report
+    (``n_failures`` counts a failed batch as one failure, with its output)."""
+    cmd = [str(ROOT / "run" / "mpiexec"), "-n", str(n), sys.executable, __file__,
+           "--mpi-batch", str(count), "--seed", str(seed)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT,
+                       env=dict(os.environ))
+    try:
+        return json.loads(p.stdout.strip().splitlines()[-1])
+    except (IndexError, ValueError):
+        return {"cases": count, "outcomes": {}, "n_failures": 1,
+                "failures": [[None, "batch", "", [f"exit {p.returncode}: "
+                                                   f"{p.stderr[-500:]!r}"]]]}
+
+
+def write_report(args, table, failures, messages, runs, wall, mpi=None):
     outcomes = sorted({o for c in table.values() for o in c})
     lines = ["# Scene input fuzzing", "",
              f"`.venv/bin/python bench/fuzz_scenes.py --cases {args.cases} --seed "
-             f"{args.seed} --runs {args.runs}` ({wall:.0f} s, 1 rank for `check`; the "
+             f"{args.seed} --runs {args.runs} --mpi-cases {args.mpi_cases}` ({wall:.0f} s, "
+             "1 rank for `check`, then a batch on 2 ranks; the "
              "generator is the one tests/test_fuzz_scenes.py draws a few hundred cases "
              "from).", "",
              "Each case is a built-in scene's TOML with one mutation (a fifth of them a "
@@ -609,6 +722,20 @@ def write_report(args, table, failures, messages, runs, wall):
         what = case.what[:50].replace("|", "\\|").replace("\n", " ")
         lines.append(f"| {k} | {case.cls} | `{what}` | {n or 1} | {outcome} | "
                      f"{'; '.join(fails)[:120] or 'none'} |")
+    if mpi:
+        lines += ["", f"## The same contract on 2 ranks ({mpi['cases']} cases, seed "
+                  f"{args.seed + 1})", "",
+                  "Under `run/mpiexec -n 2`, each case in-process on both ranks: `check`, and "
+                  "for a case that `check` refuses also `run` (refused before anything is "
+                  "built).  Both ranks must exit alike; rank 0 prints the one line, rank 1 "
+                  "nothing; a refused `run` leaves no file and makes no folder.", "",
+                  "| verb | outcome | cases |", "|---|---|---:|"]
+        for key in sorted(mpi["outcomes"]):
+            verb, outcome = key.split(" ", 1)
+            lines.append(f"| {verb} | {outcome} | {mpi['outcomes'][key]} |")
+        lines += ["", f"Failures on 2 ranks: **{mpi['n_failures']}**.", ""]
+        for k, cls, what, fails in mpi["failures"][:20]:
+            lines.append(f"- case {k} ({cls}, {str(what)[:60]!r}): {'; '.join(fails)[:200]}")
     lines += ["", "## Most frequent refusals (numbers shown as N)", ""]
     for msg, count in messages.most_common(25):
         lines.append(f"- {count} x `{msg.strip()}`")

@@ -384,35 +384,91 @@ cdef inline int block_stencil(int kid, double half, Py_ssize_t npts, double s,
     return 1
 
 
+cdef inline Py_ssize_t _wall_rows(int kid, double half, Py_ssize_t npts, double t,
+                                  Py_ssize_t nyf, Py_ssize_t mb, Py_ssize_t mt,
+                                  bint images, Py_ssize_t ys, Py_ssize_t ye,
+                                  Py_ssize_t* rows, double* w) noexcept nogil:
+    """The y rows of one marker's stencil in [ys, ye) and their weights, rows ascending;
+    returns their count.
+
+    Rows are the face rows 0 <= j < nyf of the family.  With ``images``, the weight of a
+    stencil row beyond a no-slip wall goes to its mirror image inside with the opposite
+    sign -- the ghost rule of the boundary conditions, u_ghost = -u and v_ghost = -v
+    (method of images; the wall face of v, where v = 0, is its own mirror and gets
+    nothing): so J u is the interpolation of the velocity with its ghost values, exact
+    for a velocity linear across the wall, and J^T spreads a marker's force with its
+    image, so that the pair stays adjoint.  The mirror of row j is mb - j below the
+    bottom wall and mt - j above the top one.  Without ``images`` such weights are
+    dropped."""
+    cdef Py_ssize_t m, j, q, j0, jlo, n = 0
+    cdef double acc[2 * MAXPTS]
+    cdef double wy[MAXPTS]
+    if not (fabs(t) < SMAX):
+        return 0
+    j0 = <Py_ssize_t>floor(t - half) + 1
+    _weights(kid, t, j0, 0, npts, wy)
+    # the accumulator's first row: the stencil's first inside, or the lowest mirror of
+    # rows beyond the top wall (a marker at or past it)
+    jlo = j0 if j0 > 0 else 0
+    if images and j0 + npts > nyf and mt - (j0 + npts - 1) < jlo:
+        jlo = mt - (j0 + npts - 1) if mt - (j0 + npts - 1) > 0 else 0
+    for q in range(2 * npts):
+        acc[q] = 0.0
+    for m in range(npts):
+        j = j0 + m
+        if j < 0 or j >= nyf:
+            if not images:
+                continue
+            j = mb - j if j < 0 else mt - j
+            if j < 0 or j >= nyf or j == j0 + m:   # (a wall face, or beyond both walls)
+                continue
+            q = j - jlo
+            if 0 <= q < 2 * npts:
+                acc[q] -= wy[m]
+        else:
+            acc[j - jlo] += wy[m]
+    for q in range(2 * npts):
+        j = jlo + q
+        if acc[q] != 0.0 and ys <= j < ye:
+            rows[n] = j
+            w[n] = acc[q]
+            n += 1
+    return n
+
+
 cdef inline Py_ssize_t _row(int kid, double half, Py_ssize_t npts, double s, double t,
                             Py_ssize_t xs, Py_ssize_t xe, Py_ssize_t ys, Py_ssize_t ye,
+                            Py_ssize_t nyf, Py_ssize_t mb, Py_ssize_t mt, bint images,
                             Py_ssize_t ld, Py_ssize_t p, int32_t* col, double* val,
                             double* wx, double* wy) noexcept nogil:
     """One marker's CSR row on one face family from entry p on: the weights
-    phi(s - i) phi(t - j) of the faces (i, j) in [xs, xe) x [ys, ye), in column
-    (j - ys) ld + (i - xs), j-major, i increasing.  Returns the next free entry."""
-    cdef Py_ssize_t a, b, base, m, i0 = 0, j0 = 0, a0 = 0, a1 = 0, b0 = 0, b1 = 0
+    phi(s - i) w_j of the faces (i, j) in [xs, xe) x [ys, ye), w_j the y weights with
+    the walls' images (:func:`_wall_rows`), in column (j - ys) ld + (i - xs), j-major, i
+    increasing.  Returns the next free entry."""
+    cdef Py_ssize_t a, b, base, m, nr, i0 = 0, a0 = 0, a1 = 0
+    cdef Py_ssize_t rows[2 * MAXPTS]
     cdef double w
-    if (block_stencil(kid, half, npts, s, xs, xe, wx, &i0, &a0, &a1)
-            and block_stencil(kid, half, npts, t, ys, ye, wy, &j0, &b0, &b1)):
-        m = a1 - a0
-        for b in range(b0, b1):
-            base = (j0 + b - ys) * ld + i0 - xs
-            w = wy[b]
-            if m == 4:      # the whole 4-point stencil (the default kernel): unrolled
-                col[p] = <int32_t>(base + a0)
-                col[p + 1] = <int32_t>(base + a0 + 1)
-                col[p + 2] = <int32_t>(base + a0 + 2)
-                col[p + 3] = <int32_t>(base + a0 + 3)
-                val[p] = w * wx[a0]
-                val[p + 1] = w * wx[a0 + 1]
-                val[p + 2] = w * wx[a0 + 2]
-                val[p + 3] = w * wx[a0 + 3]
-            else:
-                for a in range(a0, a1):
-                    col[p + a - a0] = <int32_t>(base + a)
-                    val[p + a - a0] = w * wx[a]
-            p += m
+    if not block_stencil(kid, half, npts, s, xs, xe, wx, &i0, &a0, &a1):
+        return p
+    nr = _wall_rows(kid, half, npts, t, nyf, mb, mt, images, ys, ye, rows, wy)
+    m = a1 - a0
+    for b in range(nr):
+        base = (rows[b] - ys) * ld + i0 - xs
+        w = wy[b]
+        if m == 4:      # the whole 4-point stencil (the default kernel): unrolled
+            col[p] = <int32_t>(base + a0)
+            col[p + 1] = <int32_t>(base + a0 + 1)
+            col[p + 2] = <int32_t>(base + a0 + 2)
+            col[p + 3] = <int32_t>(base + a0 + 3)
+            val[p] = w * wx[a0]
+            val[p + 1] = w * wx[a0 + 1]
+            val[p + 2] = w * wx[a0 + 2]
+            val[p + 3] = w * wx[a0 + 3]
+        else:
+            for a in range(a0, a1):
+                col[p + a - a0] = <int32_t>(base + a)
+                val[p + a - a0] = w * wx[a]
+        p += m
     return p
 
 
@@ -424,12 +480,14 @@ cdef class MarkerMap:
     block [xs, xe) x [ys, ye) of global cells, in column (j - ys) (xe - xs) + (i - xs):
     the local numbering of a rank's owned block (or, for the whole grid, the natural
     one, j nx + i).  Jv likewise on the v faces, the upper-wall dummy row j = ny - 1
-    left out.  Faces outside the channel (beyond walls, inflow and outflow) are not
-    faces of the grid, so J gives them no weight: interpolation J u does not see wall
-    ghost values, and the force a marker near a wall would spread beyond it is dropped
-    (the wall takes it).  Interpolation is J (no 1/(hx hy): the rows sum to one away
-    from walls), spreading J^T / (hx hy): the pair is adjoint to round-off by
-    construction, sum(fu u + fv v) hx hy == sum_k F_k . U_k.
+    left out.  Near the no-slip walls the stencil's rows beyond a wall are folded onto
+    their mirror images with the ghost rule's sign (``images``, the default; see
+    :func:`_wall_rows`): J u is then the interpolation of the velocity with its wall
+    ghost values, right next to the wall, and J^T spreads a force with its image.  Faces
+    beyond the inflow and the outflow get no weight (far from any clot).  Interpolation
+    is J (no 1/(hx hy): the rows sum to one away from walls), spreading J^T / (hx hy):
+    the pair is adjoint to round-off by construction, sum(fu u + fv v) hx hy ==
+    sum_k F_k . U_k.
 
     Why here and not scipy: J is rebuilt whenever the markers move (every step for the
     explicit force) and applied a few times a step to vectors of a few hundred markers;
@@ -448,8 +506,12 @@ cdef class MarkerMap:
         Global cells.
     xs, xe, ys, ye : int
         The block of faces that get columns (a rank's owned range, or 0, nx, 0, ny).
+    images : bool
+        Fold the weights beyond the walls onto their mirror images (default) instead of
+        dropping them.
     """
     cdef int kid
+    cdef bint images
     cdef double half, hx, hy
     cdef Py_ssize_t npts, nx, ny, xs, xe, ys, ye, yev
     cdef object bufs      # the numpy arrays behind the views below
@@ -459,8 +521,10 @@ cdef class MarkerMap:
     cdef readonly Py_ssize_t n, nlocal
 
     def __init__(self, int kernel_id, double hx, double hy, Py_ssize_t nx, Py_ssize_t ny,
-                 Py_ssize_t xs, Py_ssize_t xe, Py_ssize_t ys, Py_ssize_t ye):
+                 Py_ssize_t xs, Py_ssize_t xe, Py_ssize_t ys, Py_ssize_t ye,
+                 bint images=True):
         kernel_size(kernel_id, &self.half, &self.npts)
+        self.images = images
         if not (0 <= xs <= xe <= nx and 0 <= ys <= ye <= ny):
             raise ValueError(f"MarkerMap: block [{xs}, {xe}) x [{ys}, {ye}) is not within "
                              f"the {nx} x {ny} grid")
@@ -490,6 +554,7 @@ cdef class MarkerMap:
                      int* which) noexcept nogil:
         # (locals: the stores through the row pointers could alias the fields)
         cdef Py_ssize_t k, pu = 0, pv = 0, ld = self.xe - self.xs, npts = self.npts
+        cdef bint images = self.images
         cdef Py_ssize_t xs = self.xs, xe = self.xe, ys = self.ys, ye = self.ye
         cdef Py_ssize_t yev = self.yev, nx = self.nx, ny = self.ny
         cdef int dim, kid = self.kid
@@ -515,11 +580,14 @@ cdef class MarkerMap:
                     if first[0] < 0:
                         first[0], which[0] = k, dim
             # u faces: x = (i + 1) hx, y = (j + 1/2) hy
-            pu = _row(kid, half, npts, sx - 1.0, sy - 0.5, xs, xe, ys, ye, ld, pu, ui, ud,
-                      wx, wy)
+            # (rows 0 <= j < ny; mirrors -1 - j and 2 ny - 1 - j about the walls)
+            pu = _row(kid, half, npts, sx - 1.0, sy - 0.5, xs, xe, ys, ye, ny, -1,
+                      2 * ny - 1, images, ld, pu, ui, ud, wx, wy)
             # v faces: x = (i + 1/2) hx, y = (j + 1) hy
-            pv = _row(kid, half, npts, sx - 0.5, sy - 1.0, xs, xe, ys, yev, ld, pv, vi, vd,
-                      wx, wy)
+            # (rows 0 <= j < ny - 1; the walls are rows -1 and ny - 1, mirrors -2 - j and
+            # 2 ny - 2 - j)
+            pv = _row(kid, half, npts, sx - 0.5, sy - 1.0, xs, xe, ys, yev, ny - 1, -2,
+                      2 * ny - 2, images, ld, pv, vi, vd, wx, wy)
             up[k + 1] = pu
             vp[k + 1] = pv
 

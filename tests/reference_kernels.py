@@ -100,10 +100,13 @@ def delta_2d(name, dx, dy, hx, hy):
     return phi(np.asarray(dx) / hx) * phi(np.asarray(dy) / hy) / (hx * hy)
 
 
-def delta_matrix(X, grid, field, name):
+def delta_matrix(X, grid, field, name, images=True):
     """Sparse (n, nx*ny) interpolation weights from the field's faces to the markers.
 
-    Column ``j * nx + i`` is face (i, j); faces outside the channel are left out.
+    Column ``j * nx + i`` is face (i, j).  Faces beyond the inflow and the outflow are
+    left out; rows beyond a no-slip wall are folded onto their mirror images with the
+    sign of the ghost rule (u and v odd about the wall; the wall face of v, v = 0, gets
+    nothing), or, without ``images``, left out too.
     """
     phi, half = PHI[name], SUPPORT[name]
     X = np.asarray(X, dtype=float)
@@ -121,7 +124,18 @@ def delta_matrix(X, grid, field, name):
     II = np.broadcast_to(I[:, None, :], W.shape)
     JJ = np.broadcast_to(Jj[:, :, None], W.shape)
     rows = np.broadcast_to(np.arange(len(X))[:, None, None], W.shape)
+    if images:
+        # mirror rows: u rows j at (j + 1/2) h, walls at j = -1/2 and ny - 1/2; v rows
+        # j at (j + 1) h, walls at j = -1 and ny - 1
+        lo_wall, hi_wall = (-0.5, nyf - 0.5) if field == "u" else (-1.0, nyf)
+        beyond = (JJ < 0) | (JJ >= nyf)
+        mirror = np.where(JJ < 0, 2 * lo_wall - JJ, np.where(JJ >= nyf, 2 * hi_wall - JJ, JJ))
+        mirror = np.rint(mirror).astype(np.int64)
+        W = np.where(beyond, -W, W)
+        W = np.where(beyond & (mirror == JJ), 0.0, W)          # the wall face itself
+        JJ = mirror
     inside = (II >= 0) & (II < grid.nx) & (JJ >= 0) & (JJ < nyf) & (W != 0.0)
+    # (coo -> csr sums the weights of a row and its image that land on one face)
     return sp.csr_matrix((W[inside], (rows[inside], (JJ * grid.nx + II)[inside])),
                          shape=(len(X), grid.nx * grid.ny))
 

@@ -222,14 +222,39 @@ def test_absurd_sizes_refused_up_front_against_the_memory_estimate(tmp_path):
     assert p.returncode == 0 and "WARNING: memory" in p.stdout
 
 
-@pytest.mark.parametrize("opts,needle", [
-    (["-pressure_ksp_type", "nosuch"], "KSP type nosuch"),
-    (["-velocity_pc_type", "hypre", "-velocity_pc_hypre_type", "xyz"], "xyz"),
-    (["-pressure_ksp_rtol", "abc"], "abc"),
+#: the first solve's pressure KSP gives up after one iteration and says so: accepted
+#: when the solver is set up, refused at the first solve
+FIRST_SOLVE = ["-pressure_ksp_type", "cg", "-pressure_pc_type", "none",
+               "-pressure_ksp_max_it", "1", "-pressure_ksp_error_if_not_converged"]
+
+
+@pytest.mark.parametrize("scene,opts,needle", [
+    ("channel_quick", ["-pressure_ksp_type", "nosuch"], "KSP type nosuch"),
+    ("channel_quick", ["-velocity_pc_type", "hypre", "-velocity_pc_hypre_type", "xyz"], "xyz"),
+    ("channel_quick", ["-pressure_ksp_rtol", "abc"], "abc"),
+    # at the solvers' set-up (a direct solver's factorisation package)
+    ("channel_quick", ["solver.velocity=direct", "-velocity_pc_factor_mat_solver_type",
+                       "nonsense"], "solver type nonsense"),
+    ("clot_quick", ["-clot_pc_type", "nonsense"], "PC type nonsense"),
+    # the interior beads' SNES factorises steps into the run: tried up front
+    ("clot_quick", ["-clot_pc_factor_mat_solver_type", "nonsense"], "solver type nonsense"),
+    # at the first solve: the run's files are taken away again
+    ("channel_quick", FIRST_SOLVE, "at the first solve"),
 ])
-def test_invalid_petsc_options_one_line(tmp_path, opts, needle):
-    p, out = _run(tmp_path, "channel_quick", *opts, sub=True)   # (options: at start-up)
+def test_invalid_petsc_options_one_line(tmp_path, scene, opts, needle):
+    p, out = _run(tmp_path, scene, *opts, sub=True)
     refused(p, needle, out)
+    assert sorted(tmp_path.iterdir()) == []
+
+
+def test_petsc_error_at_the_first_solve_leaves_a_folder_as_it_was(tmp_path):
+    """A folder that existed (with a file of the user's) is left exactly as it was."""
+    out = tmp_path / "res"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine\n")
+    p = run_cli(["run", "channel_quick", "time.steps=2", "--out", out] + FIRST_SOLVE)
+    refused(p, "KSPSolve has not converged")
+    assert sorted(os.listdir(out)) == ["notes.txt"]
 
 
 def test_invalid_clot_petsc_option_one_line(tmp_path):
@@ -238,14 +263,20 @@ def test_invalid_clot_petsc_option_one_line(tmp_path):
 
 
 @pytest.mark.mpi
-def test_bad_points_and_petsc_options_on_two_ranks(tmp_path):
-    """On 2 ranks the refusal is one error line too; mpiexec's own banner on a nonzero
-    exit is the command line's to silence, so only the error lines are counted here."""
-    np.save(tmp_path / "b.npy", _beads(4.0, 0))
-    for args in (["clot.shape=points", f"clot.points_file={tmp_path}/b.npy"],
-                 ["-pressure_ksp_type", "nosuch"]):
-        out = tmp_path / "res"
-        p = run_cli(["run", "clot_quick", "time.steps=2", "--out", out] + args, n=2)
-        assert p.returncode == 2, p.stderr
-        assert p.stderr.count("clot_petsc: error:") == 1 and "Traceback" not in p.stderr
-        assert not out.exists()
+@pytest.mark.parametrize("args,needle", [
+    (["points"], "outflow"),
+    (["-pressure_ksp_type", "nosuch"], "KSP type nosuch"),
+    (["solver.velocity=direct", "-velocity_pc_factor_mat_solver_type", "nonsense"],
+     "solver type nonsense"),
+    (["-clot_pc_type", "nonsense"], "PC type nonsense"),
+    (FIRST_SOLVE, "at the first solve"),
+])
+def test_bad_points_and_petsc_options_on_two_ranks(tmp_path, args, needle):
+    """On 2 ranks the refusal is exactly one line on stderr too (run/mpiexec silences
+    OpenMPI's banner), exit 2, and nothing written: not even the results folder."""
+    if args == ["points"]:
+        np.save(tmp_path / "b.npy", _beads(4.0, 0))
+        args = ["clot.shape=points", f"clot.points_file={tmp_path}/b.npy"]
+    out = tmp_path / "res"
+    p = run_cli(["run", "clot_quick", "time.steps=2", "--out", out] + args, n=2)
+    refused(p, needle, out)

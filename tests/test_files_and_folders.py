@@ -69,6 +69,23 @@ def test_read_only_folder(mount, capsys):
     assert rc == 2 and one_line(lines, "cannot write there (Read-only file system)")
     rc, lines = cli(["run", "channel_quick", "--out", ro], capsys)
     assert rc == 2 and one_line(lines, "cannot write there (Read-only file system)")
+    assert os.listdir(ro) == []
+
+
+def test_disk_full_before_the_run_leaves_no_folder(mount, capsys):
+    """A disk with no room even for the lock file's line: one line, exit 2, and the
+    folders the run would have made are not left behind."""
+    disk = mount("size=64k")
+    fd = os.open(disk / "filler", os.O_WRONLY | os.O_CREAT)
+    try:
+        with pytest.raises(OSError):
+            while True:
+                os.write(fd, b"x" * 4096)
+    finally:
+        os.close(fd)
+    rc, lines = cli(["run", "channel_quick", "--quiet", "--out", disk / "a" / "b"], capsys)
+    assert rc == 2 and one_line(lines, "No space left on device")
+    assert sorted(os.listdir(disk)) == ["filler"]
 
 
 @pytest.mark.mpi

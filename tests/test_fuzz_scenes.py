@@ -5,7 +5,8 @@ file written; good input checks with finite estimates.  The generator is
 bench/fuzz_scenes.py's (the campaign of docs/benchmarks/fuzz_scenes.md runs many more
 cases); hypothesis drives its random choices, derandomized so CI sees the same cases.
 ``check`` runs in this process (milliseconds a case); a few validating cases also run 2
-steps in a subprocess, on 1 and on 2 ranks.
+steps in a subprocess, on 1 and on 2 ranks; and 300 cases run in-process on both ranks
+of one ``mpiexec -n 2`` job (``check``, and ``run`` of those refused).
 """
 import importlib.util
 import random
@@ -66,17 +67,29 @@ def test_validating_mutated_scenes_run_two_steps(tmp_path):
 
 @pytest.mark.mpi
 def test_validating_and_bad_mutated_scenes_on_two_ranks(tmp_path):
-    """On 2 ranks: a validating case runs; a refused one exits 2 with one error line.
-
-    The mpiexec launcher adds its own banner to stderr when a rank exits 2 (fixed in the
-    command line's exit path, not here), so on 2 ranks the contract is checked as
-    exactly one 'clot_petsc: error:' line, no traceback, nothing written.
-    """
+    """On 2 ranks: a validating case runs; a refused one exits 2 with exactly one line on
+    stderr (run/mpiexec silences OpenMPI's own banner), no traceback, nothing written."""
     good = _validating_cases(tmp_path, 1, seed=2)[0]
     outcome, fails = fz.run_case(good, tmp_path / "good", n=2)
     assert not fails and outcome in ("ok", "stopped"), (good.what, fails)
-    bad = fz.Case("non_finite", "clot_quick",
-                  (fz.SCENE_DIR / "clot_quick.toml").read_bytes(),
-                  overrides=["lysis.rate_per_s=inf"])
-    outcome, fails = fz.run_case(bad, tmp_path / "bad", n=2)
-    assert outcome == "refused" and not fails, fails
+    for over in ("lysis.rate_per_s=inf", "scene.name=\"../..\""):
+        bad = fz.Case("non_finite", "clot_quick",
+                      (fz.SCENE_DIR / "clot_quick.toml").read_bytes(), overrides=[over])
+        outcome, fails = fz.run_case(bad, tmp_path / f"bad{len(over)}", n=2)
+        assert outcome == "refused" and not fails, (over, fails)
+
+
+@pytest.mark.mpi
+def test_mutated_scenes_keep_the_contract_on_two_ranks():
+    """300 cases of the generator's seeded stream, each in-process on both ranks of one
+    mpiexec -n 2 job (bench/fuzz_scenes.py --mpi-batch): ``check``, and ``run`` for the
+    refused ones; alike on both ranks, rank 0 one line at most, rank 1 silent, no file
+    and no results folder made."""
+    from conftest import run_mpi
+    p = run_mpi([ROOT / "bench" / "fuzz_scenes.py", "--mpi-batch", "300", "--seed", "7"],
+                timeout=300)
+    import json
+    report = json.loads(p.stdout.strip().splitlines()[-1])
+    assert report["n_failures"] == 0, report["failures"]
+    assert report["outcomes"]["run refused"] > 150 and report["outcomes"]["check ok"] > 10
+    assert not p.stderr.strip(), p.stderr[-2000:]

@@ -378,18 +378,57 @@ def test_spread_added_to_a_right_hand_side(grid):
     assert np.array_equal(grid.owned_array(ru), grid.owned_array(fu))
 
 
-def test_force_beyond_wall_is_dropped(grid):
-    # a marker half a cell above the bottom wall loses the part spread below y = 0
+def test_force_near_a_wall_is_spread_with_its_image(grid):
+    # a marker half a cell above the bottom wall: the part of its force that would fall
+    # below y = 0 comes back with the opposite sign (the no-slip wall's image), so the
+    # fluid gets less than F -- the wall takes the rest
     tr = Transfer(grid, kernel="peskin4")
     X = np.array([[1.0, 0.5 * grid.hy]])
     F = np.array([[1.0, 1.0]])
     fu, fv = tr.spread(X, F, grid.create_vec(), grid.create_vec())
     sx = grid.gather(fu).sum() * grid.hx * grid.hy
     sy = grid.gather(fv).sum() * grid.hx * grid.hy
-    assert 0.5 < sx < 1.0 and 0.3 < sy < 1.0
+    assert 0.0 < sx <= 0.5 and 0.0 < sy < 0.5
+    # ... exactly what the image rule gives: the y weights of the rows inside minus
+    # those of the rows beyond the wall (u rows at (j + 1/2) h: the marker is on row
+    # 0, its stencil rows -1..2; v rows at (j + 1) h: stencil rows -2..1, row -1 the
+    # wall itself, where v = 0)
+    phi = ref.PHI["peskin4"]
+    ju, jv = np.arange(-1, 3), np.arange(-2, 2)
+    wu, wv = phi(0.0 - ju), phi(-0.5 - jv)
+    assert sx == pytest.approx(wu[ju >= 0].sum() - wu[ju < 0].sum(), rel=1e-12)
+    assert sy == pytest.approx(wv[jv >= 0].sum() - wv[jv < -1].sum(), rel=1e-12)
     # ... and its interpolation weights sum to as much (the adjoint)
     ones = np.ones(grid.ghosted.shape)
     assert tr.interpolate(ones, ones, X)[0] == pytest.approx([sx, sy], rel=1e-14)
+
+
+@pytest.mark.parametrize("name,tol", [("peskin4", 0.025), ("peskin6", 0.03),
+                                      ("roma3", 0.015), ("hat2", 0.01)])
+def test_marker_velocity_of_poiseuille_flow_near_the_wall(name, tol):
+    # the thesis grid (h = 0.02): J u within tol of exact from 0.05 to 2 cells above
+    # either wall (the images: without them J u is several times too large there);
+    # the remaining error is the kernel's smoothing of the profile's curvature, O(h)
+    # relative next to the wall
+    g = MACGrid(5.0, 1.0, 250, 50, comm=PETSc.COMM_SELF)
+    u, v = g.create_vec(), g.create_vec()
+    g.set_from_function(u, "u", lambda X, Y: 6.0 * Y * (1.0 - Y))
+    UL = g.local_array(u, g.da.createLocalVec()).copy()
+    VL = g.local_array(v, g.da.createLocalVec()).copy()
+    heights = np.array([0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 1.5, 2.0]) * g.hy
+    for y in (heights, 1.0 - heights):
+        X = np.stack([np.full(len(y), 1.3), y], axis=1)
+        got = Transfer(g, kernel=name).interpolate(UL, VL, X)
+        exact = 6.0 * y * (1.0 - y)
+        assert np.abs(got[:, 0] / exact - 1.0).max() < tol, (name, got[:, 0] / exact)
+        assert np.abs(got[:, 1]).max() == 0.0
+    # the same markers without images: the bias the images remove
+    plain = _ib_transfer.MarkerMap(KERNELS[name].kid, g.hx, g.hy, g.nx, g.ny, 0, g.nx, 0,
+                                   g.ny, images=False)
+    plain.update(np.ascontiguousarray(X))
+    z = np.empty(2 * len(X))
+    plain.interpolate(u, v, z)
+    assert z[0::2][0] / (6.0 * heights[0] * (1 - heights[0])) > 1.5
 
 
 def _linear_fields(grid):

@@ -133,6 +133,15 @@ def test_a_finished_run_is_left_alone(run_dir, capsys):
     assert listing(run_dir) == before
 
 
+def test_petsc_options_refused_at_the_first_solve_of_a_restart(run_dir):
+    """Options PETSc accepts at set-up and refuses at the restart's first solve: one
+    line, exit 2, and the folder as it was (its scene.toml too)."""
+    refused(run_dir, "at the first solve", ["time.steps=30", "-pressure_ksp_type", "cg",
+                                            "-pressure_pc_type", "none",
+                                            "-pressure_ksp_max_it", "1",
+                                            "-pressure_ksp_error_if_not_converged"])
+
+
 @pytest.mark.mpi
 def test_bad_checkpoint_on_two_ranks_one_line(run_dir):
     ck = run_dir / "checkpoint.h5"

@@ -260,6 +260,49 @@ def check_petsc_options(scene):
             raise SceneError(f"PETSc options -{prefix}...: {why}") from None
         finally:
             obj.destroy()
+    if scene["clot"]["enabled"]:
+        _check_clot_factorisation()
+
+
+#: factorisations whose solver package an option may name
+FACTOR_PCS = ("lu", "cholesky", "ilu", "icc")
+
+
+def _check_clot_factorisation():
+    """``-clot_pc_factor_mat_solver_type``: the interior beads' SNES factorises only at
+    its first Newton iteration that needs a Jacobian (often steps into the run), so an
+    unknown or unbuilt package is tried here, on a 2 x 2 matrix of the SNES's own kind
+    (sequential AIJ, its preonly + LU unless ``-clot_pc_type`` says otherwise)."""
+    from petsc4py import PETSc
+    opts = PETSc.Options("clot_")
+    if not opts.hasName("pc_factor_mat_solver_type"):
+        return
+    package = opts.getString("pc_factor_mat_solver_type", "")
+    pc_type = opts.getString("pc_type", "lu") if opts.hasName("pc_type") else "lu"
+    if not package or pc_type not in FACTOR_PCS:
+        return
+    A = PETSc.Mat().createAIJ((2, 2), nnz=1, comm=PETSc.COMM_SELF)
+    A.setValue(0, 0, 2.0)
+    A.setValue(1, 1, 2.0)
+    A.assemble()
+    A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+    ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
+    try:
+        ksp.setType(PETSc.KSP.Type.PREONLY)
+        ksp.getPC().setType(pc_type)
+        ksp.getPC().setFactorSolverType(package)
+        ksp.setOperators(A)
+        ksp.setUp()
+    except PETSc.Error as exc:
+        lines = [ln.strip() for ln in str(exc).splitlines()]
+        lines = [ln[3:].strip() if ln.startswith("[0]") else ln for ln in lines]
+        why = next((ln for ln in reversed(lines)
+                    if ln and not ln.startswith("error code")), f"error {exc}")
+        raise SceneError(f"PETSc options -clot_pc_factor_mat_solver_type {package}: "
+                         f"{why}") from None
+    finally:
+        ksp.destroy()
+        A.destroy()
 
 
 def enforce(scene, warn):

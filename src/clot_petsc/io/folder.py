@@ -138,10 +138,22 @@ def _acquire(path, what, fresh, overwrite):
     problem = check(path, what, fresh, overwrite)
     if problem:
         raise (FolderInUse if "in use by" in problem else FolderError)(problem)
+    made = missing_folders(path)       # what a refusal below must take away again
+    lock_made = not (path / LOCK).exists()
+    fd = None
+
+    def undo():
+        if fd is not None:
+            os.close(fd)
+        if lock_made:
+            with contextlib.suppress(OSError):
+                os.unlink(path / LOCK)
+        remove_folders(made)
     try:
         path.mkdir(parents=True, exist_ok=True)
         fd = os.open(path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
     except OSError as exc:
+        undo()
         raise FolderError(f"{what} {path}: cannot write there ({exc.strerror}); give a "
                           "folder you can write to") from None
     try:
@@ -152,6 +164,8 @@ def _acquire(path, what, fresh, overwrite):
         if exc.errno in (errno.EACCES, errno.EAGAIN):
             raise FolderInUse(f"{what} {path} is in use by another run ({text or 'unknown'})"
                               "; wait for it to end or give another folder") from None
+        fd = None
+        undo()
         raise FolderError(f"{what} {path}: cannot lock it ({exc.strerror})") from None
     try:
         os.ftruncate(fd, 0)
@@ -161,9 +175,60 @@ def _acquire(path, what, fresh, overwrite):
             for name in earlier_run(path):
                 os.unlink(path / name)
     except OSError as exc:
-        os.close(fd)
+        undo()
         raise FolderError(f"{what} {path}: cannot write there ({exc.strerror})") from None
     _held[key] = [fd, 1]
+
+
+def missing_folders(path):
+    """``path`` and those of its parents that do not exist yet, innermost first: what
+    creating ``path`` makes (and what :func:`remove_folders` takes away again)."""
+    made = []
+    for p in [Path(path)] + list(Path(path).parents):
+        if p.exists():
+            break
+        made.append(p)
+    return made
+
+
+def remove_folders(folders):
+    """Remove the folders of :func:`missing_folders`, innermost first, as long as each
+    is empty (best effort: a folder that something else filled meanwhile stays)."""
+    for p in folders:
+        try:
+            os.rmdir(p)
+        except OSError:
+            break
+
+
+def snapshot(path):
+    """What :func:`undo_run` needs to put folder ``path`` back as it is now: the folders
+    creating it would make, and its files with their bytes (small ones: scene.toml)."""
+    path = Path(path)
+    names = set(os.listdir(path)) if path.is_dir() else set()
+    keep = {}
+    for n in ("scene.toml",):
+        with contextlib.suppress(OSError):
+            if n in names:
+                keep[n] = (path / n).read_bytes()
+    return {"path": path, "made": missing_folders(path), "names": names, "bytes": keep}
+
+
+def undo_run(snap):
+    """Put a results folder back as :func:`snapshot` found it (rank 0, best effort): the
+    files the run added removed -- its lock file too, if it made it --, the saved small
+    files rewritten, the folders it created removed.  For a run refused at its first
+    solve, so that it leaves nothing behind (what ``--overwrite`` deleted stays gone)."""
+    path = snap["path"]
+    with contextlib.suppress(OSError):
+        for n in set(os.listdir(path)) - snap["names"]:
+            with contextlib.suppress(OSError):
+                os.unlink(path / n)
+    for n, data in snap["bytes"].items():
+        with contextlib.suppress(OSError):
+            if (path / n).read_bytes() != data:
+                (path / n).write_bytes(data)
+    remove_folders(snap["made"])
 
 
 def _release(path):
