@@ -18,8 +18,14 @@ $(TEST_STAMP): $(STAMP) run/setup.sh
 	bash run/setup.sh --test
 	touch $(TEST_STAMP)
 
+# `make run`: the default scene (SCENE, the same as clot_petsc.cli.DEFAULT_SCENE) into
+# results/SCENE (replacing an earlier `make run`'s files there), then its figures and the
+# animation clot.gif.  `make run SCENE=thesis_re346_f1e5 ARGS='time.steps=4000'` runs another.
+SCENE ?= carotid_soft_clot
+OUT ?= results/$(SCENE)
 run: $(STAMP)
-	run/mpiexec -n $(NP) $(PY) -m clot_petsc run $(ARGS)
+	run/mpiexec -n $(NP) $(PY) -m clot_petsc run $(SCENE) output.plots=false $(ARGS) --out $(OUT) --overwrite
+	$(PY) -m clot_petsc plot $(OUT) --gif
 
 test: $(STAMP) $(TEST_STAMP)
 	$(PY) -m pytest -q tests

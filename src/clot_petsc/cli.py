@@ -4,17 +4,18 @@ PETSc options (single dash, e.g. ``-pressure_ksp_type cg -log_view``) may appear
 after the verb; they are handed to PETSc before petsc4py.PETSc is imported.  Scene
 overrides are ``section.key=value``.
 
-Exit statuses (each rank's; under mpiexec see README, "Exit statuses"):
+Exit statuses (each rank's; under mpiexec see docs/guide.md, "Exit statuses"):
 
 * 0 -- done (also a restart of a run that had finished already: one line says so);
 * 2 -- bad input, one line ``clot_petsc: error: ...`` and nothing written: a bad scene or
   command line, an unusable results folder (a file, under a file, not writable, holding
   an earlier run without ``--overwrite``, in use by another job), a restart from an
   unreadable, foreign, corrupted or impossible checkpoint, of an edited ``scene.toml``, or
-  to fewer steps than done;
+  to fewer steps than done; PETSc options with invalid values, found when the solvers
+  are set up or at their first solve (then the run's files are taken away again);
 * 1 -- the run stopped: it blew up (``clot_petsc: run stopped: ...``) or a file could not
   be written, e.g. a full disk (``clot_petsc: cannot write: ...``; the last checkpoint is
-  intact); or an unexpected error (a traceback; on several ranks the job is aborted,
+  intact), or PETSc failed later (``clot_petsc: run stopped: PETSc error at step K``); or an unexpected error (a traceback; on several ranks the job is aborted,
   so that no rank is left waiting);
 * 128 + N -- stopped by signal N (143 for SIGTERM, 130 for SIGINT) after writing a
   checkpoint.
@@ -120,7 +121,7 @@ def build_parser():
     return p
 
 
-DEFAULT_SCENE = "thesis_re346_f1e5"
+DEFAULT_SCENE = "carotid_soft_clot"
 
 
 def _positionals(args, extra):
@@ -147,6 +148,7 @@ def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     ours, petsc = split_petsc_args(argv)
     args, extra = build_parser().parse_known_args(ours)
+    args.petsc = petsc
     if args.verb is None:
         build_parser().print_help()
         return 2
@@ -173,7 +175,7 @@ def main(argv=None):
         return 2
     except SimulationError as exc:
         if rank == 0:
-            print(f"clot_petsc: run stopped: {exc}", file=sys.stderr)
+            print(f"clot_petsc: run stopped: {_one_line(str(exc))}", file=sys.stderr)
         return 1
     except OutputError as exc:  # raised alike on every rank (see clot_petsc.io.atomic)
         if rank == 0:
@@ -188,6 +190,99 @@ def main(argv=None):
         return 1
 
 
+def _one_line(text):
+    """A message of several lines (a PETSc error's call stack) as one: its first line
+    and, from PETSc's stack, the last line that says why."""
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    if len(lines) <= 1:
+        return lines[0] if lines else text
+    return f"{lines[0]}: {_petsc_reason(chr(10).join(lines[1:]))}"
+
+
+def _petsc_reason(text):
+    """The line of a PETSc error's text that says why (the innermost call's message,
+    not a frame of its call stack)."""
+    import re
+    lines = [re.sub(r"^\[\d+\]", "", ln).strip() for ln in str(text).splitlines()]
+    why = [ln for ln in lines if ln and not ln.startswith("error code")
+           and not re.fullmatch(r"\S+\(\) at \S+:\d+", ln)]
+    return why[-1] if why else (lines[0] if lines and lines[0] else "error")
+
+
+#: a duplicate of COMM_WORLD on which ranks that caught an error find each other
+_ERROR_COMM = []
+
+
+def _all_ranks_failed(timeout=10.0):
+    """Whether every rank has caught the error too (each calls this from its handler):
+    a non-blocking barrier on a communicator of its own, so that a rank still waiting in
+    one of the solver's collective calls cannot be confused with one that failed."""
+    import time
+
+    comm = _ERROR_COMM[0]
+    if comm.Get_size() == 1:
+        return True
+    req = comm.Ibarrier()
+    deadline = time.monotonic() + timeout
+    while not req.Test():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.005)
+    return True
+
+
+def _stepped(sim, out, args, rank, snap, what=""):
+    """``sim.run(out)``, with what PETSc raises while stepping made a clear line.
+
+    An error before the first step is done, in a run given PETSc options, comes from
+    those options (a solver PETSc accepted when it was set up but refuses at its first
+    solve): the run's files are taken away again (:func:`clot_petsc.io.folder.undo_run`)
+    and it is refused like any bad input (one line, exit 2).  Later, or without PETSc
+    options, it stops the run (one line, exit 1).  Either needs every rank to have
+    failed alike; an error on some ranks only prints its line there and aborts the job
+    (the others may be waiting in a collective call)."""
+    from petsc4py import PETSc
+
+    from .io import folder
+    _error_comm()
+    first = sim.stepper.step_count
+    try:
+        return sim.run(out, stop_after=args.stop_after)
+    except (PETSc.Error, SimulationError) as exc:
+        cause = exc if isinstance(exc, PETSc.Error) else exc.__cause__
+        if not isinstance(cause, PETSc.Error):
+            raise
+        at = sim.stepper.step_count
+        error = _petsc_failure(cause, rank, at, at == first and args.petsc, what)
+        if isinstance(error, SceneError) and rank == 0:
+            folder.undo_run(snap)
+        raise error from None
+
+
+def _error_comm():
+    from mpi4py import MPI
+    if not _ERROR_COMM:
+        _ERROR_COMM.append(MPI.COMM_WORLD.Dup())
+
+
+def _petsc_failure(exc, rank, at, options, what=""):
+    """The one-line error for a PETSc error raised while stepping after step ``at``:
+    with ``options`` (PETSc options were given and no step is done yet) bad input
+    (SceneError, exit 2), else the run stopped (SimulationError, exit 1).  Every rank
+    must have failed alike (:func:`_all_ranks_failed`); where some did not, this rank
+    prints its line and aborts the job."""
+    from mpi4py import MPI
+    reason = _petsc_reason(str(exc))
+    if not _all_ranks_failed():
+        print(f"clot_petsc: run stopped: PETSc error on rank {rank} at step {at + 1}: "
+              f"{reason}; the other ranks are aborted", file=sys.stderr, flush=True)
+        MPI.COMM_WORLD.Abort(1)
+    if options:
+        return SceneError(f"{what}PETSc options: {reason} (at the first solve; nothing "
+                          "written)")
+    return SimulationError(f"PETSc error at step {at + 1}: {reason}")
+
+
 def _build(scene):
     """The Simulation of a resolved scene; what PETSc refuses only while building the
     solvers (an unknown factorisation package, say) is bad input: one line, exit 2."""
@@ -198,9 +293,7 @@ def _build(scene):
     except ValueError as exc:
         raise SceneError(str(exc)) from None
     except PETSc.Error as exc:
-        lines = [ln.strip().removeprefix("[0]").strip() for ln in str(exc).splitlines()]
-        reason = next((ln for ln in reversed(lines) if ln), "error")
-        raise SceneError(f"PETSc options: {reason}") from None
+        raise SceneError(f"PETSc options: {_petsc_reason(str(exc))}") from None
 
 
 def _dispatch(args, rank):
@@ -297,8 +390,9 @@ def _dispatch(args, rank):
         raise folder.FolderError(problem)
     sim = _build(scene)
     from mpi4py import MPI
+    snap = folder.snapshot(out) if rank == 0 else None
     with folder.claim(out, MPI.COMM_WORLD, fresh=True, overwrite=args.overwrite):
-        summary = sim.run(out, stop_after=args.stop_after)
+        summary = _stepped(sim, out, args, rank, snap)
     return _report(summary, out, rank, args.quiet)
 
 
@@ -361,10 +455,14 @@ def _restart(args, rank):
         raise SceneError(f"restart: {exc}") from None
     console.setup(rank, quiet=args.quiet)
     sim = _build(scene)
+    from petsc4py import PETSc
+    _error_comm()
     try:
         sim.restore(ckpt)
     except CheckpointError as exc:
         raise SceneError(f"restart: {exc}") from None
+    except PETSc.Error as exc:   # (restoring an implicit coupling solves already)
+        raise _petsc_failure(exc, rank, 0, bool(args.petsc), "restart: ") from None
     at = sim.stepper.step_count
     if steps < at:
         raise SceneError(f"restart: time.steps = {steps} is fewer than the {at} steps "
@@ -372,8 +470,9 @@ def _restart(args, rank):
     if steps == at:
         console.log.info(f"clot_petsc: restart: the checkpoint is at step {at} = "
                          "time.steps; nothing left to step, writing the final results")
+    snap = folder.snapshot(run_dir) if rank == 0 else None
     with folder.claim(run_dir, MPI.COMM_WORLD, what="restart:"):
-        summary = sim.run(run_dir, stop_after=args.stop_after)
+        summary = _stepped(sim, run_dir, args, rank, snap, what="restart: ")
     return _report(summary, run_dir, rank, args.quiet)
 
 

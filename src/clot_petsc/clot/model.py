@@ -325,6 +325,9 @@ class ClotModel(Body):
             max_stretch=stretch,
             force_x=fx, force_y=fy,
             adhesion_x=ax, adhesion_y=ay,
+            # the same in N per metre of depth: a 2-D force per depth times rho U^2 L
+            adhesion_x_N_per_m=ax * self.scales.rho * self.scales.U ** 2 * self.scales.L,
+            adhesion_y_N_per_m=ay * self.scales.rho * self.scales.U ** 2 * self.scales.L,
             area=area,
             spacing_ratio=edge / min(g.hx, g.hy),
             snes_iterations=int(eq.iterations),

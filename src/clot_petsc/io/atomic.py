@@ -116,10 +116,14 @@ def write_hdf5(path, fill):
 
 
 def write_csv(path, rows, fieldnames=None):
-    """A list of dicts as CSV (columns: ``fieldnames``, default the first row's keys)."""
+    """A list of dicts as CSV (columns: ``fieldnames``, default every key of the rows in
+    the order they first appear; a row without a column leaves it empty -- rows restored
+    from a run that recorded fewer columns)."""
+    if fieldnames is None:
+        fieldnames = list(dict.fromkeys(k for r in rows for k in r))
     with temporary(path) as tmp:
         with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(fieldnames or rows[0].keys()))
+            w = csv.DictWriter(f, fieldnames=list(fieldnames))
             w.writeheader()
             w.writerows(rows)
 

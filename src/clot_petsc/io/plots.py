@@ -1,11 +1,18 @@
 """Figures of a run, remade from its saved results alone (``plot RUN_DIR``).
 
-* ``snapshots.png``: the clot (beads, intact bonds) over the velocity magnitude at every
-  saved field step (the thesis's snapshot steps where reached);
+* ``snapshots.png``: the clot (beads, intact bonds; emboli ringed in orange) over the
+  velocity magnitude at the saved field steps (at most :data:`MAX_PANELS`, evenly
+  thinned);
 * ``boundary_speed.png``: mean speed of the boundary beads against step and against
   physical time (thesis Figs 4.1, 4.14, 4.23, 4.24);
 * ``bonds_emboli.png``: bonds intact and emboli against physical time;
-* ``obstacle.png``: drag and lift of a tethered obstacle.
+* ``obstacle.png``: drag and lift of a tethered obstacle;
+* ``wall_shear_stress.png`` and ``wall_shear_stress.csv``: the wall shear stress (Pa)
+  along both walls at every saved field step, from the u velocity next to the walls
+  (:func:`wall_shear_stress`);
+* ``adhesion.png``: the clot's adhesion force on its wall anchors against physical time,
+  in N per metre of depth and in N for the depth the 2-D clot stands for
+  (:func:`adhesion_force`).
 
 Of a sweep (:func:`sweep_figures`, :func:`detachment_map`): ``sweep_panels.png``,
 ``sweep_speed.png`` and the detachment map ``detachment_map.png``.
@@ -31,6 +38,24 @@ def _read_csv(path):
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]} if rows else {}
 
 
+def _embolus_beads(d):
+    """Mask of the active beads of a fields file that no chain of intact bonds ties to a
+    wall anchor (the emboli), for drawing them large."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    n = len(d["beads"])
+    b = d["bonds"][d["bond_alive"].astype(bool)]
+    g = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(n, n))
+    _, lab = connected_components(g, directed=False)
+    anchored = np.zeros(lab.max() + 1, dtype=bool)
+    anchored[lab[d["bead_kind"] == 2]] = True      # clot.kinds.ANCHOR
+    return d["bead_active"].astype(bool) & ~anchored[lab]
+
+
+#: most panels in snapshots.png: more saved steps are thinned evenly (first and last kept)
+MAX_PANELS = 8
+
+
 def snapshots(run_dir, out=None):
     files = sorted(glob.glob(str(Path(run_dir) / "fields_[0-9]*.h5")))
     final = Path(run_dir) / "fields_final.h5"
@@ -38,6 +63,9 @@ def snapshots(run_dir, out=None):
         files.append(str(final))
     if not files:
         return None
+    if len(files) > MAX_PANELS:
+        keep = np.unique(np.round(np.linspace(0, len(files) - 1, MAX_PANELS)).astype(int))
+        files = [files[k] for k in keep]
     n = len(files)
     cols = 2 if n > 1 else 1
     rows = (n + cols - 1) // cols
@@ -55,7 +83,10 @@ def snapshots(run_dir, out=None):
             from matplotlib.collections import LineCollection
             ax.add_collection(LineCollection(segs, colors="w", linewidths=0.3, alpha=0.8))
             ax.plot(X[act, 0], X[act, 1], ".", color="r", ms=1.0)
-        ax.set_title(f"step {int(attrs['step'])}, t = {attrs['t']:.3g}", fontsize=9)
+            emb = _embolus_beads(d)
+            if emb.any():
+                ax.plot(X[emb, 0], X[emb, 1], "o", mfc="none", mec="orange", ms=6, mew=1.2)
+        ax.set_title(_time_label(run_dir, attrs), fontsize=9)
         ax.set_xticks([])
         ax.set_yticks([])
     for ax in axes.ravel()[n:]:
@@ -66,6 +97,17 @@ def snapshots(run_dir, out=None):
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def _time_label(run_dir, attrs):
+    """'step N, t = ... (... ms)': the dimensionless and, where the scene is known, the
+    physical time of a fields file."""
+    text = f"step {int(attrs['step'])}, t = {attrs['t']:.3g}"
+    try:
+        T = physical_scales(run_scene(run_dir, attrs))["T"]
+    except Exception:   # a file without a readable scene: the dimensionless time only
+        return text
+    return text + f" ({attrs['t'] * T * 1e3:.1f} ms)"
 
 
 def _save(fig, path):
@@ -119,9 +161,182 @@ def obstacle(run_dir):
     return _save(fig, Path(run_dir) / "obstacle.png")
 
 
+# ------------------------------------------------------------- physical outputs
+def run_scene(run_dir, attrs=None):
+    """The resolved scene of a run (a nested dict): from a fields file's ``scene``
+    attribute when given, else from ``RUN_DIR/scene.toml``; None when neither exists."""
+    import tomllib
+    text = (attrs or {}).get("scene")
+    if text is None:
+        p = Path(run_dir) / "scene.toml"
+        if not p.exists():
+            return None
+        text = p.read_text()
+    if isinstance(text, bytes):
+        text = text.decode()
+    return tomllib.loads(str(text))
+
+
+def physical_scales(scene):
+    """``dict(L, U, T, rho, mu, force, depth)`` of a resolved scene, in SI.
+
+    L, U, T as the run used them (:class:`clot_petsc.units.Scales` from ``flow.Re`` and
+    ``[units]``: for a physical scene L = H and U its mean velocity, docs/scenes.md);
+    ``force`` = rho U^2 L, the scale of a dimensionless force per unit depth in N/m;
+    ``depth`` = 1 m / ``clot.stiffness_factor``, the out-of-plane depth the 2-D clot
+    stands for (docs/model.md, 'Physical units and the out-of-plane depth').
+    """
+    from ..units import Scales
+    u = scene["units"]
+    s = Scales.from_reynolds(scene["flow"]["Re"], rho=u["rho"], mu=u["mu"], D=u["D"],
+                             Q=u["Q"], kappa=u["kappa"], eta=u["eta"])
+    factor = float(scene.get("clot", {}).get("stiffness_factor", 1.0) or 1.0)
+    return dict(L=s.L, U=s.U, T=s.T, rho=s.rho, mu=s.mu, force=s.rho * s.U ** 2 * s.L,
+                depth=1.0 / factor)
+
+
+def wall_shear_from_fields(d, attrs, scales):
+    """Wall shear stress (Pa) along the lower and upper walls of one fields file.
+
+    ``u`` lives on the vertical faces x = (i + 1) hx at heights (j + 1/2) hy, the walls
+    at y = 0 and y = ly carry u = 0 (no slip); the wall gradient is the second-order
+    one-sided difference du/dy = (9 u_0 - u_1) / (3 hy) through the wall value and the
+    first two face values (exact for a parabola).  Both stresses are positive for flow
+    in +x: tau_low = mu du/dy at y = 0, tau_up = -mu du/dy at y = ly.  In SI
+    tau = mu_phys (U / L) (du*/dy*).
+
+    Returns
+    -------
+    x_m, tau_low, tau_up : ndarray (nx,)
+    """
+    u = np.asarray(d["u"], dtype=float)
+    ny, nx = u.shape
+    hx, hy = attrs["lx"] / nx, attrs["ly"] / ny
+    low = (9.0 * u[0] - u[1]) / (3.0 * hy)
+    up = (9.0 * u[-1] - u[-2]) / (3.0 * hy)
+    k = scales["mu"] * scales["U"] / scales["L"]
+    x = (np.arange(nx) + 1.0) * hx * scales["L"]
+    return x, k * low, k * up
+
+
+def _field_files(run_dir):
+    files = sorted(glob.glob(str(Path(run_dir) / "fields_[0-9]*.h5")))
+    final = Path(run_dir) / "fields_final.h5"
+    if final.exists():
+        files.append(str(final))
+    return files
+
+
+def wall_shear_stress(run_dir):
+    """``wall_shear_stress.png`` and ``wall_shear_stress.csv`` from the saved fields.
+
+    The figure: the stress along the lower wall (the clot's) and the upper wall at each
+    saved step (darker = later; the last in black) with the clot's footprint shaded,
+    and the time series of the largest and the mean stress on each wall.  The CSV: one
+    row per saved step and wall position (step, t_s, x_mm, tau_lower_Pa, tau_upper_Pa).
+    Needs no solver output beyond the fields files.
+    """
+    files = _field_files(run_dir)
+    if not files:
+        return None
+    rows, series = [], []
+    profiles = []
+    scales = None
+    for path in files:
+        d, attrs = read_fields(path)
+        if "u" not in d:
+            continue
+        scene = run_scene(run_dir, attrs)
+        if scene is None:
+            return None
+        scales = scales or physical_scales(scene)
+        x, lo, up = wall_shear_from_fields(d, attrs, scales)
+        t_s = float(attrs["t"]) * scales["T"]
+        step = int(attrs["step"])
+        if profiles and profiles[-1][0] == step:   # fields_final repeats the last step
+            continue
+        profiles.append((step, t_s, x, lo, up))
+        series.append((t_s, lo.max(), lo.mean(), up.max(), up.mean()))
+        rows += [dict(step=step, t_s=t_s, x_mm=xi * 1e3, tau_lower_Pa=a, tau_upper_Pa=b)
+                 for xi, a, b in zip(x, lo, up)]
+    if not profiles:
+        return None
+    from .atomic import write_csv
+    write_csv(Path(run_dir) / "wall_shear_stress.csv", rows)
+    scene = run_scene(run_dir)
+    fig, (a, b, c) = plt.subplots(3, 1, figsize=(8, 8.2))
+    n = len(profiles)
+    for k, (step, t_s, x, lo, up) in enumerate(profiles):
+        last = k == n - 1
+        col = "k" if last else plt.cm.viridis(0.15 + 0.7 * k / max(n - 1, 1))
+        kw = dict(color=col, lw=1.4 if last else 0.7,
+                  label=f"t = {t_s:.3g} s" if (last or k == 0) else None)
+        a.plot(x * 1e3, lo, **kw)
+        b.plot(x * 1e3, up, **kw)
+    c_ = (scene or {}).get("clot", {})
+    if c_.get("enabled"):
+        L = scales["L"] * 1e3
+        for cx in (c_.get("centers") or [c_.get("cx", 0.0)]):
+            a.axvspan((cx - c_.get("a", 0.0)) * L, (cx + c_.get("a", 0.0)) * L,
+                      color="r", alpha=0.12, lw=0, label="clot's base")
+    for ax, wall in ((a, "lower wall (clot side)"), (b, "upper wall")):
+        ax.set_xlabel("x along the vessel (mm)")
+        ax.set_ylabel("wall shear stress (Pa)")
+        ax.set_title(wall, fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    S = np.array(series)
+    c.plot(S[:, 0], S[:, 1], "C3.-", label="lower wall, max")
+    c.plot(S[:, 0], S[:, 2], "C3:", label="lower wall, mean")
+    c.plot(S[:, 0], S[:, 3], "C0.-", label="upper wall, max")
+    c.plot(S[:, 0], S[:, 4], "C0:", label="upper wall, mean")
+    c.set_xlabel("physical time (s)")
+    c.set_ylabel("wall shear stress (Pa)")
+    c.grid(alpha=0.3)
+    c.legend(fontsize=7)
+    return _save(fig, Path(run_dir) / "wall_shear_stress.png")
+
+
+def adhesion_force(run_dir):
+    """``adhesion.png``: the force the clot's anchors take from the wall against
+    physical time, in N per metre of depth (left axis) and in N for the depth the 2-D
+    clot stands for (right axis), components along and across the flow and magnitude.
+
+    Uses the ``adhesion_*_N_per_m`` columns of diagnostics.csv where the run wrote
+    them, else the dimensionless ``adhesion_x``/``adhesion_y`` times rho U^2 L.
+    """
+    p = Path(run_dir) / "diagnostics.csv"
+    scene = run_scene(run_dir)
+    if not p.exists() or scene is None:
+        return None
+    d = _read_csv(p)
+    if "adhesion_x" not in d:
+        return None
+    sc = physical_scales(scene)
+    if "adhesion_x_N_per_m" in d:
+        fx, fy = d["adhesion_x_N_per_m"], d["adhesion_y_N_per_m"]
+    else:
+        fx, fy = d["adhesion_x"] * sc["force"], d["adhesion_y"] * sc["force"]
+    fig, a = plt.subplots(figsize=(7, 3.6))
+    a.plot(d["t_phys"], np.hypot(fx, fy), "k", lw=1.2, label="|F|")
+    a.plot(d["t_phys"], fx, "C3", lw=0.8, label="F_x (along the flow)")
+    a.plot(d["t_phys"], fy, "C0", lw=0.8, label="F_y (across)")
+    a.set_xlabel("physical time (s)")
+    a.set_ylabel("adhesion force (N per m of depth)")
+    a.grid(alpha=0.3)
+    a.legend(fontsize=7)
+    dep = sc["depth"]
+    sec = a.secondary_yaxis("right", functions=(lambda f: f * dep * 1e6,
+                                                lambda n: n / (dep * 1e6)))
+    sec.set_ylabel(f"uN for a depth of {dep * 1e6:.3g} um")
+    a.set_title("force on the clot's wall anchors", fontsize=9)
+    return _save(fig, Path(run_dir) / "adhesion.png")
+
+
 def make_all(run_dir):
     """Every figure the run's files allow; returns the paths written."""
-    made = [f(run_dir) for f in (snapshots, boundary_speed, bonds_emboli, obstacle)]
+    made = [f(run_dir) for f in (snapshots, boundary_speed, bonds_emboli, obstacle,
+                                 wall_shear_stress, adhesion_force)]
     return [m for m in made if m is not None]
 
 
@@ -267,16 +482,20 @@ def detachment_map(out, cells):
 def animation(run_dir, fps=4):
     """``clot.gif``: the clot over |u| through every saved field step (Pillow writer)."""
     from matplotlib.animation import FuncAnimation, PillowWriter
-    files = sorted(glob.glob(str(Path(run_dir) / "fields_[0-9]*.h5")))
-    if len(files) < 2:
+    data = []
+    for p in _field_files(run_dir):          # the saved steps, then the final state
+        d, a = read_fields(p)
+        if not data or int(data[-1][1]["step"]) != int(a["step"]):
+            data.append((d, a))
+    if len(data) < 2:
         return None
-    data = [read_fields(p) for p in files]
     vmax = max(float(np.hypot(d["u_cell"], d["v_cell"]).max()) for d, _ in data) or 1.0
     d0, a0 = data[0]
     fig, ax = plt.subplots(figsize=(7, 1.9))
     im = ax.imshow(np.hypot(d0["u_cell"], d0["v_cell"]), origin="lower",
                    extent=(0, a0["lx"], 0, a0["ly"]), cmap="viridis", vmin=0, vmax=vmax)
     dots, = ax.plot([], [], ".", color="r", ms=1.0)
+    rings, = ax.plot([], [], "o", mfc="none", mec="orange", ms=6, mew=1.2)   # emboli
     title = ax.set_title("")
     ax.set_xticks([])
     ax.set_yticks([])
@@ -287,8 +506,10 @@ def animation(run_dir, fps=4):
         if "beads" in d:
             X, act = d["beads"], d["bead_active"].astype(bool)
             dots.set_data(X[act, 0], X[act, 1])
-        title.set_text(f"step {int(a['step'])}, t = {a['t']:.3g}")
-        return im, dots, title
+            emb = _embolus_beads(d)
+            rings.set_data(X[emb, 0], X[emb, 1])
+        title.set_text(_time_label(run_dir, a))
+        return im, dots, rings, title
     anim = FuncAnimation(fig, frame, frames=len(data), blit=False)
     out = Path(run_dir) / "clot.gif"
     anim.save(out, writer=PillowWriter(fps=fps))

@@ -1,0 +1,51 @@
+"""The default scene (`make run`): it resolves, is physical, and a tiny run of it (a
+coarser grid, a few steps) writes the wall-shear-stress and adhesion outputs."""
+import csv
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from clot_petsc import physical
+from clot_petsc import scene as sc
+from clot_petsc.cli import DEFAULT_SCENE
+from conftest import ROOT, run_cli
+
+TINY = ["domain.nx=100", "domain.ny=20", "clot.n_boundary=40", "time.steps=12",
+        "output.interval=6", "output.progress=0"]
+
+
+def test_default_scene_is_physical_and_the_makefile_runs_it():
+    s = sc.resolve(DEFAULT_SCENE)
+    assert physical.is_physical(s) and s["clot"]["enabled"]
+    assert s["clot"]["modulus_Pa"] > 0 and s["clot"]["viscosity_Pa_s"] > 0
+    assert 1.0 <= s["vessel"]["height_mm"] <= 10.0
+    assert s["clot"]["stop_at_emboli"] >= 1
+    make = (ROOT / "Makefile").read_text()
+    assert re.search(rf"^SCENE \?= {DEFAULT_SCENE}$", make, re.M)
+    assert "--gif" in make
+
+
+def test_tiny_default_run_writes_wall_shear_stress_and_adhesion(tmp_path):
+    out = tmp_path / "run"
+    p = run_cli(["run", DEFAULT_SCENE, *TINY, "--out", out, "--quiet"])
+    assert p.returncode == 0, p.stderr
+    for name in ("wall_shear_stress.png", "wall_shear_stress.csv", "adhesion.png"):
+        assert (out / name).stat().st_size > 0, name
+    with open(out / "diagnostics.csv") as f:
+        rows = list(csv.DictReader(f))
+    s = sc.resolve(DEFAULT_SCENE, TINY)
+    rho, U, H = (s["blood"]["density_kg_m3"], s["flow"]["mean_velocity_m_s"],
+                 s["vessel"]["height_mm"] * 1e-3)
+    last = rows[-1]
+    assert float(last["adhesion_x_N_per_m"]) == pytest.approx(
+        float(last["adhesion_x"]) * rho * U * U * H, rel=1e-9)
+    assert float(last["adhesion_x_N_per_m"]) > 0      # the flow pushes the clot downstream
+    with open(out / "wall_shear_stress.csv") as f:
+        w = [r for r in csv.DictReader(f) if int(r["step"]) == 12]
+    # at the inflow the profile is Poiseuille: 6 mu U / H on both walls, in Pa
+    tau = 6 * s["blood"]["viscosity_Pa_s"] * U / H
+    assert float(w[0]["tau_lower_Pa"]) == pytest.approx(tau, rel=0.02)
+    assert float(w[0]["tau_upper_Pa"]) == pytest.approx(tau, rel=0.02)
+    assert np.isclose(float(w[-1]["x_mm"]), s["vessel"]["length_mm"])
