@@ -26,7 +26,19 @@ if [ ${#missing[@]} -gt 0 ]; then
   echo "setup: installing Debian packages: ${missing[*]}"
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   $SUDO apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}" >/dev/null
+  if [ "${1:-}" = "--test" ]; then
+    # test tools a Debian release may not have (ParaView): the tests that need one skip
+    # and say so; the rest of the suite does not depend on them
+    have=()
+    for p in "${missing[@]}"; do
+      if apt-cache show "$p" >/dev/null 2>&1; then have+=("$p")
+      else echo "setup: $p is not available here; the tests that need it will skip"; fi
+    done
+    missing=("${have[@]}")
+  fi
+  if [ ${#missing[@]} -gt 0 ]; then
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}" >/dev/null
+  fi
 fi
 
 if [ "${1:-}" = "--test" ]; then
