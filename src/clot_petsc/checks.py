@@ -253,15 +253,21 @@ def check_petsc_options(scene):
             obj.setOptionsPrefix(prefix)
             obj.setFromOptions()
         except PETSc.Error as exc:
-            lines = [ln.strip() for ln in str(exc).splitlines()]
-            lines = [ln[3:].strip() if ln.startswith("[0]") else ln for ln in lines]
-            why = next((ln for ln in reversed(lines)
-                        if ln and not ln.startswith("error code")), f"error {exc}")
-            raise SceneError(f"PETSc options -{prefix}...: {why}") from None
+            raise SceneError(f"PETSc options -{prefix}...: {petsc_reason(exc)}") from None
         finally:
             obj.destroy()
     if scene["clot"]["enabled"]:
         _check_clot_factorisation()
+
+
+def petsc_reason(exc):
+    """The line of a PETSc error (or its text) that says why: the innermost call's
+    message, without the rank prefix, the error code or a frame of the call stack."""
+    import re
+    lines = [re.sub(r"^\[\d+\]", "", ln).strip() for ln in str(exc).splitlines()]
+    why = [ln for ln in lines if ln and not ln.startswith("error code")
+           and not re.fullmatch(r"\S+\(\) at \S+:\d+", ln)]
+    return why[-1] if why else (lines[0] if lines and lines[0] else "error")
 
 
 #: factorisations whose solver package an option may name
@@ -294,12 +300,8 @@ def _check_clot_factorisation():
         ksp.setOperators(A)
         ksp.setUp()
     except PETSc.Error as exc:
-        lines = [ln.strip() for ln in str(exc).splitlines()]
-        lines = [ln[3:].strip() if ln.startswith("[0]") else ln for ln in lines]
-        why = next((ln for ln in reversed(lines)
-                    if ln and not ln.startswith("error code")), f"error {exc}")
         raise SceneError(f"PETSc options -clot_pc_factor_mat_solver_type {package}: "
-                         f"{why}") from None
+                         f"{petsc_reason(exc)}") from None
     finally:
         ksp.destroy()
         A.destroy()

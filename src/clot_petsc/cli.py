@@ -200,13 +200,8 @@ def _one_line(text):
 
 
 def _petsc_reason(text):
-    """The line of a PETSc error's text that says why (the innermost call's message,
-    not a frame of its call stack)."""
-    import re
-    lines = [re.sub(r"^\[\d+\]", "", ln).strip() for ln in str(text).splitlines()]
-    why = [ln for ln in lines if ln and not ln.startswith("error code")
-           and not re.fullmatch(r"\S+\(\) at \S+:\d+", ln)]
-    return why[-1] if why else (lines[0] if lines and lines[0] else "error")
+    from .checks import petsc_reason   # (one rule for every PETSc error's one line)
+    return petsc_reason(text)
 
 
 #: a duplicate of COMM_WORLD on which ranks that caught an error find each other
