@@ -1,0 +1,97 @@
+"""The implicit and the explicit coupling where both are stable: first snap, first embolus.
+
+At stiffness factor 1 (the thesis clot, Re 346) the thesis's explicit coupling is stable
+at dt = 1e-3, so the two couplings can be compared on the same grids: the first bond to
+snap, when, and the first embolus (its beads and where it formed).  Each case is one CLI
+run that ends at the first embolus (``clot.stop_at_emboli=1``) or after ``--steps``.
+Writes docs/benchmarks/coupling_agreement.md.
+
+    .venv/bin/python bench/coupling_agreement.py               # three grids, ~15 min
+    .venv/bin/python bench/coupling_agreement.py --grids 125x25 --steps 3000   # a look
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from datetime import datetime, timezone
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_case(grid, coupling, steps, out):
+    nx, ny = grid.split("x")
+    cmd = [sys.executable, "-m", "clot_petsc", "run", "thesis_re346_f1e5",
+           "clot.stiffness_factor=1", f"clot.coupling={coupling}", f"domain.nx={nx}",
+           f"domain.ny={ny}", f"time.steps={steps}", "clot.stop_at_emboli=1",
+           "output.plots=false", "output.progress=0", "output.interval=0",
+           "output.snapshots=[]", "--out", str(out), "--quiet", "--overwrite"]
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=dict(os.environ))
+    if p.returncode:
+        return {"error": p.stderr.strip().splitlines()[-1] if p.stderr else p.returncode}
+    ev = json.loads((out / "events.json").read_text())
+    snap = next((e for e in ev if e["event"] == "snap"), None)
+    emb = next((e for e in ev if e["event"] == "fragment" and e["embolus"]), None)
+    return {"snap": snap, "embolus": emb,
+            "steps": json.loads((out / "summary.json").read_text())["steps"]}
+
+
+def fmt(e, what):
+    if e is None:
+        return "none"
+    if what == "snap":
+        return f"{e['t_phys']:.5f} s (step {e['step']}, bond {e['bonds'][0]})"
+    c = e["centroid"]
+    return (f"{e['t_phys']:.5f} s (step {e['step']}, {e['beads']} bead"
+            f"{'s' if e['beads'] > 1 else ''} at x = {c[0]:.3f}, y = {c[1]:.3f})")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--grids", default="125x25,250x50,500x100")
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks" / "coupling_agreement.md"))
+    a = ap.parse_args()
+    tmp = ROOT / "results" / "coupling_agreement"
+    tmp.mkdir(parents=True, exist_ok=True)
+    cases = [(g, c) for g in a.grids.split(",") for c in ("implicit", "explicit")]
+    with ThreadPoolExecutor(max_workers=2) as pool:   # (2 cores: two runs at a time)
+        res = dict(zip(cases, pool.map(lambda gc: run_case(gc[0], gc[1], a.steps,
+                                                           tmp / f"{gc[0]}_{gc[1]}"),
+                                       cases)))
+    L = ["# Implicit and explicit coupling where both are stable", "",
+         f"Made by `bench/coupling_agreement.py` on {datetime.now(timezone.utc):%Y-%m-%d %H:%M} "
+         "UTC.  Scene: thesis_re346_f1e5 with clot.stiffness_factor = 1 (kappa* and eta* "
+         "of the thesis's Table 4.I, no factor), dt = 1e-3, each run to its first embolus "
+         f"or {a.steps} steps.", "",
+         "| grid | coupling | first snap | first embolus |", "|---|---|---|---|"]
+    for (g, c), r in res.items():
+        if "error" in r:
+            L.append(f"| {g} | {c} | error: {r['error']} | |")
+        else:
+            L.append(f"| {g} | {c} | {fmt(r['snap'], 'snap')} | {fmt(r['embolus'], 'emb')} |")
+    L += ["", "Relative difference of the couplings (explicit against implicit):", ""]
+    for g in a.grids.split(","):
+        ri, re_ = res[(g, "implicit")], res[(g, "explicit")]
+        parts = []
+        for key in ("snap", "embolus"):
+            ei, ee = ri.get(key), re_.get(key)
+            if ei and ee:
+                same = (ei.get("bonds") == ee.get("bonds") if key == "snap"
+                        else ei["beads"] == ee["beads"])
+                parts.append(f"first {key}: {100 * (ee['t_phys'] / ei['t_phys'] - 1):+.2f} %"
+                             f" ({'same' if same else 'different'} "
+                             f"{'bond' if key == 'snap' else 'piece size'})")
+            else:
+                parts.append(f"first {key}: not reached by both")
+        L.append(f"- {g}: " + "; ".join(parts))
+    Path(a.out).write_text("\n".join(L) + "\n")
+    print("\n".join(L))
+
+
+if __name__ == "__main__":
+    main()
