@@ -76,8 +76,8 @@ def worker(spec):
     sim.step()
     comm.Barrier()
     first = time.perf_counter() - t0
-    clot, imp = sim.clot, sim.clot.implicit
-    for timers in (sim.stepper.timers, clot.timers, imp.timers):
+    clot, imp = sim.clot, sim.integrator.coupling("clot").marker_solve
+    for timers in (sim.stepper.timers, sim.integrator.timers, imp.timers):
         timers.clear()
     times, its = [], []
     for _ in range(spec["steps"]):
@@ -87,7 +87,7 @@ def worker(spec):
         times.append(time.perf_counter() - t)
         its.append(imp.iterations)
     n = spec["steps"]
-    ph = {k: v / n * 1e3 for k, v in {**sim.stepper.timers, **clot.timers,
+    ph = {k: v / n * 1e3 for k, v in {**sim.stepper.timers, **sim.integrator.timers,
                                        **imp.timers}.items()}
     peak = comm.allreduce(_hwm(), op=MPI.MAX)
     est = estimates(scene, ranks=comm.Get_size())

@@ -55,22 +55,22 @@ def bench_clot(steps=300, warm=20):
     for _ in range(warm):
         sim.step()
     sim.stepper.timers.clear()
-    sim.clot.timers.clear()
-    sim.clot.implicit.timers.clear()
+    sim.integrator.timers.clear()
+    sim.integrator.coupling("clot").marker_solve.timers.clear()
     sim.grid.comm.tompi4py().Barrier()
     t0 = time.perf_counter()
     for _ in range(steps):
         sim.step()
     wall = (time.perf_counter() - t0) / steps * 1e3
     fluid = {k: v / steps * 1e3 for k, v in sim.stepper.timers.items()}
-    clot = {k: v / steps * 1e3 for k, v in sim.clot.timers.items()}
+    clot = {k: v / steps * 1e3 for k, v in sim.integrator.timers.items()}
     # 'clot spread' runs inside the stepper's 'advection' phase, and the implicit
     # coupling's extra projection (a pressure solve) inside 'clot implicit': both are
     # reported on their own and the report moves them to where they belong
-    ib = {k: v / steps * 1e3 for k, v in sim.clot.implicit.timers.items()}
+    ib = {k: v / steps * 1e3 for k, v in sim.integrator.coupling("clot").marker_solve.timers.items()}
     return dict(ms_per_step=wall, fluid=fluid, clot=clot, ib=ib, ranks=sim.grid.size,
                 beads=int(sim.clot.net.n_beads), boundary=int(len(sim.clot.moving())),
-                rebuilds=int(sim.clot.implicit.rebuilds))
+                rebuilds=int(sim.integrator.coupling("clot").marker_solve.rebuilds))
 
 
 def report():

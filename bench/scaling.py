@@ -47,9 +47,9 @@ def worker(nx, ny, out):
         sim.step()
     warm = time.perf_counter() - t0
     sim.stepper.timers.clear()
-    sim.clot.timers.clear()
-    if sim.clot.implicit is not None:
-        sim.clot.implicit.timers.clear()
+    sim.integrator.timers.clear()
+    if getattr(sim.integrator.coupling("clot"), "marker_solve", None) is not None:
+        sim.integrator.coupling("clot").marker_solve.timers.clear()
     times = []
     for _ in range(STEPS):
         comm.Barrier()
@@ -57,8 +57,8 @@ def worker(nx, ny, out):
         sim.step()
         comm.Barrier()
         times.append(time.perf_counter() - t)
-    imp = sim.clot.implicit.timers if sim.clot.implicit is not None else {}
-    phases = {k: v / STEPS * 1e3 for k, v in {**sim.stepper.timers, **sim.clot.timers,
+    imp = sim.integrator.coupling("clot").marker_solve.timers if getattr(sim.integrator.coupling("clot"), "marker_solve", None) is not None else {}
+    phases = {k: v / STEPS * 1e3 for k, v in {**sim.stepper.timers, **sim.integrator.timers,
                                                  **imp}.items()}
     if comm.Get_rank() == 0:
         np.save(out, sim.clot.net.X)
