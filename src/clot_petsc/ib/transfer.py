@@ -8,10 +8,10 @@ sparse matrix J, the delta weights from the faces a rank owns to the markers
 force density is J^T F / (hx hy), the marker velocity J u.  The pair is adjoint by
 construction, so the power the markers put into the fluid equals the power the fluid
 does on them (Peskin 2002, section 6); the implicit coupling
-(:mod:`clot_petsc.ib.implicit`) uses the same J.  Faces outside the channel (beyond a
-wall, the inflow face x = 0, past the outflow, the upper-wall dummy v row) are not in
-J: force spread there is dropped, and interpolation does not read the boundary
-conditions' ghost values.
+(:mod:`clot_petsc.ib.implicit`) uses the same J.  Rows beyond a no-slip wall fold onto
+their mirror images with the ghost rule's sign (``_ib_transfer.MarkerMap``, ``images``):
+interpolation is right next to the wall and spreading carries the force's image.  Faces
+beyond the inflow face x = 0 and past the outflow are not in J.
 
 Parallel design
 ---------------
@@ -62,12 +62,11 @@ class Transfer:
 
     Notes
     -----
-    Force spread onto face points outside the physical domain (beyond a wall, the inflow
-    face x = 0, or past the outflow) and onto the upper-wall dummy v row is dropped: a
-    marker within ``support`` cells of a wall loses that part of its force.  This is the
-    usual near-wall behaviour of the IB method (the wall takes the load); total force is
-    conserved only for markers farther from the walls.  Likewise delta interpolation
-    near a wall sums weights below one.
+    Within ``support`` cells of a no-slip wall the part of a marker's stencil beyond the
+    wall comes back as its image, with the opposite sign: the fluid gets less than the
+    marker's force (the wall takes the rest), and delta interpolation reads the velocity
+    with its ghost values, exact for a velocity linear across the wall.  Force spread
+    past the inflow face x = 0 or the outflow is dropped.
     """
 
     def __init__(self, grid, kernel="peskin4", interpolation="delta"):
