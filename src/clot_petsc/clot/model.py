@@ -42,6 +42,15 @@ from .records import ClotRecords
 from .stiffness import BoundaryResponse
 
 COUPLINGS = ("implicit", "explicit")
+#: K_eff (built at the bond directions of its last build) is rebuilt when the last step's
+#: force on the fluid and the anchors' adhesion differ by more than this fraction of the
+#: force: for a massless clot the two balance, and what they miss is the linearisation's
+#: error, which a lagged K_eff dominates (measured on the thesis clot: the balance error
+#: stays below this on every step, against up to 2 % with K_eff rebuilt only with N) ...
+BALANCE_TOL = 0.005
+#: ... but at most once in this many steps (an error the rebuild cannot remove, e.g. a
+#: fast-moving clot's nonlinearity, must not rebuild it every step)
+BALANCE_MIN_STEPS = 10
 log = logging.getLogger("clot_petsc")
 
 
@@ -94,6 +103,7 @@ class ClotModel(Body):
         #: labelling (made by _relabel)
         self._frags = self._bedges = self._tri_alive = None
         self._stale_K = True   # the stiffness no longer matches the topology
+        self._K_age = 0        # steps since K_eff was built
         #: where the last K_eff was built (positions, kinds, flags, moving beads, lysis
         #: factors): a restart rebuilds the same one there
         self._K_built = None
@@ -153,6 +163,13 @@ class ClotModel(Body):
     def stiffness_changed(self):
         if self._stale_K:
             return True
+        if self._K_age >= BALANCE_MIN_STEPS and self.history and \
+                self.coupling == "implicit":
+            h = self.history[-1]
+            f = np.hypot(h["force_x"], h["force_y"])
+            if np.hypot(h["force_x"] + h["adhesion_x"],
+                        h["force_y"] + h["adhesion_y"]) > BALANCE_TOL * f:
+                return True
         # lysis weakens bonds continuously: rebuild once one lost 5 % since the last build
         built = None if self._K_built is None else self._K_built[4]
         return built is not None and float(np.abs(self.law.scale - built).max()) > 0.05
@@ -168,7 +185,7 @@ class ClotModel(Body):
             self.response.update(net.X, net.alive, mv)
             self._K_built = (net.X.copy(), net.kind.copy(), net.alive.copy(), mv.copy(),
                              None if law.scale is None else law.scale.copy())
-            self._stale_K = False
+            self._stale_K, self._K_age = False, 0
         return self.response.K
 
     def begin_step(self, X):
@@ -307,6 +324,7 @@ class ClotModel(Body):
             edges=np.flatnonzero(self._bedges))
 
     def record(self, rec, step, t):
+        self._K_age += 1
         net, g, law = self.net, self.grid, self.law
         c = self._cached("record", self._record_sets)
         stretch, edge, ax, ay, speed, fx, fy = _bonds.network_diagnostics(
@@ -349,7 +367,7 @@ class ClotModel(Body):
             st["scale"] = self.law.scale
         if self._K_built is not None and self.coupling == "implicit":
             Xk, kk, ak, mk, sk = self._K_built
-            st.update(K_X=Xk, K_kind=kk, K_alive=ak, K_moving=mk)
+            st.update(K_X=Xk, K_kind=kk, K_alive=ak, K_moving=mk, K_age=self._K_age)
             if sk is not None:
                 st["scale_built"] = sk
         return st
@@ -383,7 +401,7 @@ class ClotModel(Body):
             self.response.update(n.X, n.alive, mk)
             self._K_built = (n.X.copy(), n.kind.copy(), n.alive.copy(), mk, sk)
             n.X[...], n.kind[...], n.alive[...] = cur
-            self._stale_K = False
+            self._stale_K, self._K_age = False, int(st.get("K_age", 0))
 
     # ---------------------------------------------------------------- reports
     def progress_text(self):

@@ -215,6 +215,10 @@ class ImplicitForce:
         # and _N_at, where both were built: a restart rebuilds them there, bit for bit)
         keep_N = (mode == "dense" and self.mode == "dense" and self.N is not None
                   and not self.stale(X))
+        # (likewise the Krylov mode keeps J where it was built: only the stiffness, and
+        # with it the preconditioner, is new -- both modes then solve the same system)
+        at = (self._N_at if mode == "krylov" and self.mode == "krylov"
+              and not self.stale(X) else X)
         self.mode = mode
         if mode == "dense":
             self.C = self.c * Ks.toarray()
@@ -236,9 +240,9 @@ class ImplicitForce:
                           if n < SPLIT_FROM else None)
         else:
             self.N = self._CA = self._maps = None
-            self._build_J(X)
-            self._build_preconditioner(Ks, *self._all_columns(X), fluid)
-            self._N_at = X.copy()
+            self._build_J(at)
+            self._build_preconditioner(Ks, *self._all_columns(at), fluid)
+            self._N_at = np.array(at, dtype=float)
             self.rebuilds += 1
         self._K_at = K
 
