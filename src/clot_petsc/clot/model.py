@@ -45,8 +45,8 @@ COUPLINGS = ("implicit", "explicit")
 #: K_eff (built at the bond directions of its last build) is rebuilt when the last step's
 #: force on the fluid and the anchors' adhesion differ by more than this fraction of the
 #: force: for a massless clot the two balance, and what they miss is the linearisation's
-#: error, which a lagged K_eff dominates (measured on the thesis clot: the balance error
-#: stays below this on every step, against up to 2 % with K_eff rebuilt only with N) ...
+#: error, which a lagged K_eff dominates (docs/benchmarks/force_balance.md: on the
+#: thesis clot the balance error then stays within about this on every step) ...
 BALANCE_TOL = 0.005
 #: ... but at most once in this many steps (an error the rebuild cannot remove, e.g. a
 #: fast-moving clot's nonlinearity, must not rebuild it every step)
