@@ -204,6 +204,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                 "condensed stiffness) once a boundary bead has moved this "
                                 "many grid cells; larger is cheaper for clots that deform "
                                 "fast (bench/snap_convergence.py measures the effect)"),
+        "balance_tol": Key(float, 0.005, "a number in [0, 1)", lambda v: 0 <= v < 1,
+                           "rebuild the condensed stiffness once the force on the fluid "
+                           "and the anchors' adhesion differ by more than this fraction "
+                           "of the force (implicit coupling; 0: only with the mobility; "
+                           "docs/benchmarks/force_balance.md)"),
     },
     "obstacle": {
         "enabled": Key(bool, False, "true or false",

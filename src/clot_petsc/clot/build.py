@@ -56,7 +56,8 @@ def build_clot(scene, grid, exit_x=None):
     model = ClotModel(build_network(c), grid, scales.kappa_star(f), scales.eta_star(f),
                       scene["time"]["dt"], scales, coupling=c["coupling"],
                       tension_only=c["tension_only"], snap_ratio=c["snap_ratio"],
-                      jacobian_lag=c["jacobian_lag"], exit_x=exit_x)
+                      jacobian_lag=c["jacobian_lag"], exit_x=exit_x,
+                      balance_tol=c["balance_tol"])
     ly = scene["lysis"]
     if ly["enabled"]:
         from .lysis import Lysis

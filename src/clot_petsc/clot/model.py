@@ -42,14 +42,10 @@ from .records import ClotRecords
 from .stiffness import BoundaryResponse
 
 COUPLINGS = ("implicit", "explicit")
-#: K_eff (built at the bond directions of its last build) is rebuilt when the last step's
-#: force on the fluid and the anchors' adhesion differ by more than this fraction of the
-#: force: for a massless clot the two balance, and what they miss is the linearisation's
-#: error, which a lagged K_eff dominates (docs/benchmarks/force_balance.md: on the
-#: thesis clot the balance error then stays within about this on every step) ...
-BALANCE_TOL = 0.005
-#: ... but at most once in this many steps (an error the rebuild cannot remove, e.g. a
-#: fast-moving clot's nonlinearity, must not rebuild it every step)
+#: K_eff (built at the bond directions of its last build) is rebuilt when the force
+#: balance's error exceeds ``balance_tol`` (ClotModel), but at most once in this many
+#: steps (an error the rebuild cannot remove, e.g. a fast-moving clot's nonlinearity,
+#: must not rebuild it every step)
 BALANCE_MIN_STEPS = 10
 log = logging.getLogger("clot_petsc")
 
@@ -76,16 +72,24 @@ class ClotModel(Body):
     exit_x : float, optional
         Emboli with a bead beyond this x leave the model (default: three cells before
         the outflow, where a 4-point kernel's support reaches it).
+    balance_tol : float
+        Implicit coupling: K_eff is rebuilt when the last step's force on the fluid and
+        the anchors' adhesion differ by more than this fraction of the force.  For a
+        massless clot the two balance; what they miss is the linearisation's error,
+        which a lagged K_eff dominates (docs/benchmarks/force_balance.md: the balance
+        error then stays within about this on every step).  0: K_eff is rebuilt only
+        with the marker mobility (cheaper, a few % off).
     """
 
     name = "clot"
 
     def __init__(self, network, grid, kappa, eta, dt, scales, coupling="implicit",
-                 tension_only=False, snap_ratio=3.0, jacobian_lag=1, exit_x=None):
+                 tension_only=False, snap_ratio=3.0, jacobian_lag=1, exit_x=None,
+                 balance_tol=0.005):
         if coupling not in COUPLINGS:
             raise ValueError(f"clot.coupling must be one of {COUPLINGS}")
         self.net, self.grid, self.dt, self.scales = network, grid, float(dt), scales
-        self.coupling = coupling
+        self.coupling, self.balance_tol = coupling, float(balance_tol)
         self.exit_x = grid.lx - 3.0 * grid.hx if exit_x is None else float(exit_x)
         self.law = BondLaw(network, kappa, eta, dt, tension_only=tension_only,
                            snap_ratio=snap_ratio)
@@ -163,12 +167,12 @@ class ClotModel(Body):
     def stiffness_changed(self):
         if self._stale_K:
             return True
-        if self._K_age >= BALANCE_MIN_STEPS and self.history and \
-                self.coupling == "implicit":
+        if self.balance_tol > 0 and self._K_age >= BALANCE_MIN_STEPS and self.history \
+                and self.coupling == "implicit":
             h = self.history[-1]
             f = np.hypot(h["force_x"], h["force_y"])
             if np.hypot(h["force_x"] + h["adhesion_x"],
-                        h["force_y"] + h["adhesion_y"]) > BALANCE_TOL * f:
+                        h["force_y"] + h["adhesion_y"]) > self.balance_tol * f:
                 return True
         # lysis weakens bonds continuously: rebuild once one lost 5 % since the last build
         built = None if self._K_built is None else self._K_built[4]
