@@ -215,21 +215,10 @@ def validate_points(scene):
     X, _ = load_points(c["points_file"])
     h = max(d["lx"] / d["nx"], d["ly"] / d["ny"])
     margin = 4 * h
-    x0, x1 = float(X[:, 0].min()), float(X[:, 0].max())
-    y0, y1 = float(X[:, 1].min()), float(X[:, 1].max())
-    where = f"clot.points_file {c['points_file']!r}"
-    if x0 < margin:
-        raise SceneError(f"{where}: a bead at x = {x0:g} overlaps the inflow region; beads "
-                         f"must lie at x >= {margin:g} (4 cells)")
-    if x1 > d["lx"] - margin:
-        raise SceneError(f"{where}: a bead at x = {x1:g}; beads must lie at x <= "
-                         f"{d['lx'] - margin:g} (4 cells before the outflow)")
-    if y0 < 0:
-        raise SceneError(f"{where}: a bead at y = {y0:g} is below the wall; beads must lie "
-                         "at y >= 0")
-    if y1 > d["ly"] - margin:
-        raise SceneError(f"{where}: a bead at y = {y1:g}; beads must stay below y = "
-                         f"{d['ly'] - margin:g} (4 cells under the upper wall)")
+    from .scene import check_extent
+    check_extent(f"clot.points_file {c['points_file']!r}", d, margin,
+                 float(X[:, 0].min()), float(X[:, 0].max()), float(X[:, 1].min()),
+                 float(X[:, 1].max()))
 
 
 #: options prefixes of the solvers a run builds, and the PETSc object behind each

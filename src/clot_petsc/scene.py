@@ -592,6 +592,25 @@ def boundary_spacing(clot):
     return per / clot["n_boundary"]
 
 
+def check_extent(what, domain, margin, x0=None, x1=None, y0=None, top=None):
+    """Refuse a clot whose extent [x0, x1] x [y0, top] (each bound optional) comes within
+    ``margin`` (the delta kernel's support plus a cell) of the inflow, the outflow or the
+    upper wall, or lies below the lower wall; ``what`` names it in the one-line error."""
+    lx, ly = domain["lx"], domain["ly"]
+    if x0 is not None and x0 < margin:
+        raise SceneError(f"{what}: starts at x = {x0:g}, overlapping the inflow region; "
+                         f"must start at x >= {margin:g} (4 cells)")
+    if x1 is not None and x1 > lx - margin:
+        raise SceneError(f"{what}: ends at x = {x1:g}; must end at x <= {lx - margin:g} "
+                         f"(4 cells before the outflow)")
+    if y0 is not None and y0 < 0:
+        raise SceneError(f"{what}: reaches y = {y0:g}, below the wall; must stay at "
+                         "y >= 0")
+    if top is not None and top > ly - margin:
+        raise SceneError(f"{what}: reaches y = {top:g}; must stay below y = "
+                         f"{ly - margin:g} (4 cells under the upper wall)")
+
+
 def validate(scene):
     """Rules that involve several keys, and that the scene writes back as it is.
 
@@ -657,15 +676,9 @@ def _validate_bodies(scene):
     margin = 4 * h  # the delta kernel's support plus a cell, clear of inflow and outflow
     if c["centers"]:
         _validate_centers(c, d, x0, x1, margin)
-    elif x0 < margin:
-        raise SceneError(f"clot: starts at x = {x0:g}, overlapping the inflow region; "
-                         f"must start at x >= {margin:g} (4 cells)")
-    elif x1 > d["lx"] - margin:
-        raise SceneError(f"clot: ends at x = {x1:g}; must end at x <= {d['lx'] - margin:g} "
-                         f"(4 cells before the outflow)")
-    if top > d["ly"] - margin:
-        raise SceneError(f"clot: reaches y = {top:g}; must stay below y = "
-                         f"{d['ly'] - margin:g} (4 cells under the upper wall)")
+        check_extent("clot", d, margin, top=top)
+    else:
+        check_extent("clot", d, margin, x0, x1, top=top)
     ds = boundary_spacing(c)
     if ds > h:
         need = math.ceil(c["n_boundary"] * ds / h)
