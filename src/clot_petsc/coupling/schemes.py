@@ -103,8 +103,10 @@ class ExplicitCoupling(_Scheme):
                 "clot.coupling = 'implicit')")
 
     def _interpolate(self, fluid, X):
-        UL, VL = fluid.local_velocity()
         try:
+            if self.transfer.interpolation == "delta":   # (owned values: no ghosts)
+                return self.transfer.interpolate_vecs(fluid.u, fluid.v, X)
+            UL, VL = fluid.local_velocity()
             return self.transfer.interpolate(UL, VL, X)
         except ValueError as exc:   # a marker beyond the grid: the body has blown up
             raise self.blown_up(fluid.step_count, exc) from None

@@ -25,7 +25,7 @@ rebuilt only when markers have moved by more than ``refresh`` grid cells or the 
 set changed.  Each step costs one extra projection and a small dense solve.
 
 J is the delta interpolation of clot_petsc.ib.transfer, the same operator
-(``_ib_transfer.MarkerMap``, faces outside the channel have no column), so that J^T /
+(``_ib_transfer.MarkerMap``, with the walls' images), so that J^T /
 (hx hy) is exactly the spreading of the explicit force.  Each rank builds the columns
 of its owned faces from the replicated marker positions and applies them; marker-space
 vectors are summed over ranks (or broadcast from the one rank that owns every column,
@@ -196,7 +196,7 @@ class ImplicitForce:
     def prepare(self, X, K, dt, fluid):
         """Set this step's markers X (n, 2) and stiffness K (2n, 2n, bead-major).
 
-        K is a dense array or a :class:`clot_petsc.clot.stiffness.CondensedStiffness`;
+        K is a dense array or a :class:`clot_petsc.markerspace.CondensedStiffness`;
         a new object means a new stiffness (everything is rebuilt).
         """
         from ..markerspace import CondensedStiffness

@@ -157,17 +157,13 @@ class Transfer:
         if UL.shape != gh.shape or VL.shape != gh.shape:
             raise ValueError(f"interpolate: UL {UL.shape} and VL {VL.shape} must both be "
                              f"the ghosted shape {gh.shape}")
-        if self.interpolation == "delta":
-            bad, first, which = self._map.update(X, None, STENCIL_WIDTH)
-            if bad:
-                self._outside(X, bad, first, which, self.kernel.support)
+        if self.interpolation == "delta":   # (J reads the owned values only)
             if self._uw is None:
                 self._uw, self._vw = g.create_vec(), g.create_vec()
             owned = (slice(o.ys - gh.ys, o.ye - gh.ys), slice(o.xs - gh.xs, o.xe - gh.xs))
             for vec, L in ((self._uw, UL), (self._vw, VL)):
                 g.owned_array(vec)[...] = L[owned]
-            out = np.empty(X.shape)
-            self._map.interpolate(self._uw, self._vw, out.reshape(-1))
+            return self.interpolate_vecs(self._uw, self._vw, X)
         else:
             m = self._locate(X)
             Xm = X[m]
@@ -177,6 +173,28 @@ class Transfer:
                                               gh.xs, gh.ys, g.hx, g.hy)
             out = np.zeros_like(X)
             out[m] = om
+        if self._mpi.Get_size() > 1:
+            self._mpi.Allreduce(MPI.IN_PLACE, out, op=MPI.SUM)
+        return out
+
+    def interpolate_vecs(self, u, v, X):
+        """Delta interpolation J (u, v) at all markers from the global vectors u, v (no
+        ghost exchange: J reads owned values only); on every rank (collective).
+
+        Raises
+        ------
+        ValueError
+            A marker's support leaves the grid, or X is not finite (on every rank).
+        """
+        if self.interpolation != "delta":
+            raise ValueError("interpolate_vecs is the delta interpolation; the bilinear "
+                             "one reads ghost values: use interpolate")
+        X = _markers(X)
+        bad, first, which = self._map.update(X, None, STENCIL_WIDTH)
+        if bad:
+            self._outside(X, bad, first, which, self.kernel.support)
+        out = np.empty(X.shape)
+        self._map.interpolate(u, v, out.reshape(-1))
         if self._mpi.Get_size() > 1:
             self._mpi.Allreduce(MPI.IN_PLACE, out, op=MPI.SUM)
         return out
