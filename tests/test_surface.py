@@ -68,6 +68,59 @@ def test_a_linear_flow_is_reproduced_up_to_the_boundary_curvature():
     assert 0 < np.abs(offset).max() < edge ** 2 / 0.3
 
 
+def test_an_edge_to_a_fixed_point_closes_the_chain_and_stays_adjoint():
+    # a chain of moving beads whose two ends are tied to fixed points (wall anchors):
+    # the points on those edges lie on them, follow the moving end only, and the pair
+    # F_m = W F_b, U_b = W^T U_m keeps the power and the total force
+    n = 6
+    X = np.ascontiguousarray(np.stack([np.linspace(0.3, 0.8, n),
+                                       0.05 + 0.1 * np.sin(np.linspace(0.2, 2.9, n))], axis=1))
+    fixed = np.array([[0.3, 0.0], [0.8, 0.0]])
+    edges = np.array([[i, i + 1] for i in range(n - 1)] + [[0, n], [n - 1, n + 1]])
+    s = 0.01
+    lay = surface.layout(X, edges, s, fixed=fixed)
+    Xm = lay.positions(X)
+    assert np.array_equal(Xm[:n], X)
+    P = np.vstack([X, fixed])
+    for e, (i, j) in enumerate(edges):
+        a, b = P[i], P[j]
+        L = np.hypot(*(b - a))
+        m = int(np.ceil(L / s))
+        assert lay.counts[e] == m
+        pts = a + np.outer(np.arange(1, m) / m, b - a)
+        found = [np.hypot(*(Xm - q).T).min() for q in pts]
+        assert max(found, default=0.0) < 1e-14      # every point of the edge is there
+    # the fixed points' shares do not move with the beads
+    dX = np.random.default_rng(3).standard_normal(X.shape) * 1e-3
+    moved = lay.positions(X + dX) - Xm
+    assert np.allclose(moved, lay.E @ dX, rtol=0, atol=1e-15)
+    near = np.flatnonzero(Xm[:, 1] < 0.01)
+    assert len(near) and np.all(np.abs(moved[near]) < np.abs(dX).max())
+    rng = np.random.default_rng(2)
+    Fb, Um = rng.standard_normal((n, 2)), rng.standard_normal((lay.n, 2))
+    assert np.sum(lay.forces(Fb) * Um) == pytest.approx(np.sum(Fb * lay.velocities(Um)),
+                                                        rel=1e-13)
+    assert np.allclose(lay.forces(Fb).sum(axis=0), Fb.sum(axis=0), rtol=0, atol=1e-13)
+    with pytest.raises(ValueError, match="two fixed ends"):
+        surface.layout(X, np.array([[n, n + 1]]), s, fixed=fixed)
+
+
+def test_the_clot_surface_reaches_the_wall_at_its_feet():
+    # the last moving bead of each foot sits above the wall; on a grid fine enough that
+    # the gap to the wall exceeds the spacing, the foot edge to the anchor carries points
+    # down to the wall: no slot between the surface and the wall wider than the spacing
+    sim = clot_sim("domain.nx=400", "domain.ny=80", "clot.marker_spacing=0.25")
+    model = sim.clot
+    lay = model.marker_layout()
+    X = model.markers()
+    s = 0.25 * sim.grid.hy
+    foot = lay.edges[lay.edges[:, 1] >= len(X)]
+    assert len(foot) >= 2                       # an anchored edge at each foot
+    low = lay.positions(X)[:, 1].min()
+    assert low <= s + 1e-12
+    assert X[:, 1].min() > s                    # (the beads alone would leave a slot)
+
+
 def clot_sim(*extra):
     return Simulation(sc.resolve("clot_quick", ["clot.n_boundary=24",
                                                 "clot.marker_spacing=0.5", *extra]))

@@ -198,15 +198,33 @@ class ClotModel(Body):
         """The bead numbers of :meth:`markers` (the moving beads)."""
         return self.moving()
 
+    def _anchors(self):
+        """Indices of the wall anchors (fixed for the run: kinds never make or unmake
+        one), the fixed points of the marker layout's edges."""
+        return self._cached("anchors", lambda: np.flatnonzero(self.net.kind == ANCHOR))
+
     def _edges(self):
-        """The boundary edges between two moving beads, as pairs of rows of markers()."""
+        """The boundary edges that carry markers, as pairs of rows of the points
+        [markers(); the anchors]: between two moving beads, and from a moving bead to a
+        wall anchor (the clot's foot: its points close the surface down to the wall;
+        the anchor is the second column).  Edges between two anchors lie on the wall
+        and carry none."""
         if self._bedges is None:   # (before the first step's labelling)
             self._relabel()
-        mv = self.moving()
+        mv, an = self.moving(), self._anchors()
         loc = np.full(self.net.n_beads, -1, dtype=np.int64)
         loc[mv] = np.arange(len(mv))
+        loc[an] = len(mv) + np.arange(len(an))
         e = loc[self.net.bonds[self._bedges]]
-        return np.ascontiguousarray(e[(e >= 0).all(axis=1)])
+        e = e[(e >= 0).all(axis=1)]
+        e = e[(e < len(mv)).any(axis=1)]
+        flip = e[:, 0] >= len(mv)   # (the anchor second)
+        e[flip] = e[flip, ::-1]
+        return np.ascontiguousarray(e)
+
+    def _edge_points(self, X):
+        """The points the marker edges index: the moving beads at X, then the anchors."""
+        return np.vstack([X, self.net.X[self._anchors()]])
 
     def _marker_gap(self, X1):
         """The largest distance between neighbouring markers along the boundary edges,
@@ -215,23 +233,26 @@ class ClotModel(Body):
         lay = self._layout
         if not len(lay.edges):
             return 0.0
-        d = X1[lay.edges[:, 1]] - X1[lay.edges[:, 0]]
+        P = self._edge_points(X1)
+        d = P[lay.edges[:, 1]] - P[lay.edges[:, 0]]
         return float((np.hypot(d[:, 0], d[:, 1]) / lay.counts).max())
 
     def marker_layout(self, X=None, edges=None):
         """The immersed-boundary markers of the moving beads at X (default: where they
-        are) along ``edges`` (pairs of rows of X; default: the boundary edges now), or
-        None where the beads are the markers (``marker_spacing`` 0)."""
+        are) along ``edges`` (pairs of rows of [X; the anchors]; default: the boundary
+        edges now), or None where the beads are the markers (``marker_spacing`` 0)."""
         if self.marker_spacing <= 0.0:
             return None
         X = self.markers() if X is None else X
         now = edges is None   # (the current edges: the layout the diagnostics report)
         edges = self._cached("edges", self._edges) if now else edges
         last = self._layout
+        P = self._edge_points(X)
         if last is not None and last.edges is edges and np.array_equal(
-                surface.points_per_edge(X, edges, self.marker_spacing), last.counts):
+                surface.points_per_edge(P, edges, self.marker_spacing), last.counts):
             return last   # (E and W depend on the edges and their points only)
-        lay = surface.layout(X, edges, self.marker_spacing)
+        lay = surface.layout(X, edges, self.marker_spacing,
+                             fixed=self.net.X[self._anchors()])
         if now:
             self._layout = lay
         return lay
