@@ -1,29 +1,34 @@
 """Convergence of the detachment events users read from a clot run -- the first bond snap,
-the first embolus and the first debris -- for a soft clot with a fixed bead network, the
-fluid refined around it.
+the first embolus and the first debris -- for a soft clot, the fluid, the markers and the
+network refined in turn.
 
     .venv/bin/python bench/snap_convergence.py                 # every study, then the report
-    .venv/bin/python bench/snap_convergence.py --study grid    # one study (grid, dt, scheme, ranks)
+    .venv/bin/python bench/snap_convergence.py --study grid    # one study (see below)
     .venv/bin/python bench/snap_convergence.py --tabulate      # the report from the cache only
 
 The scene is ``thesis_re346_f1e5`` with ``clot.stiffness_factor = 1`` (the soft thesis
 clot, Re 346): one semi-ellipse network (``clot.n_boundary`` boundary beads, the seeded
 interior) built from the [clot] section alone, so the same beads and bonds at the same
 places on every grid.  Its immersed-boundary markers lie along the boundary edges at most
-``clot.marker_spacing`` cells apart, so they follow the grid while the network does not.
-Each run goes until its first embolus (a free piece of at least ``clot.embolus_min_area``)
-or ``--max-time``, and records on the way the first snap (the bonds, their end beads),
-the first debris and the first embolus (its beads).
+min(``clot.marker_spacing`` h, bead spacing / ``clot.markers_per_edge``) apart, so they
+resolve both the grid and the network's edges.  Each run goes until its first embolus (a
+free piece of at least ``clot.embolus_min_area``) or ``--max-time``, and records on the
+way the first snap (the bonds, their end beads), the first debris and the first embolus
+(its beads).
 
-Studies (each a table of docs/benchmarks/snap_convergence.md, one row per run):
+Studies (each a table of docs/benchmarks/snap_convergence.md, one row per run), all at
+``--spacing`` cells and ``--per-edge`` markers per edge unless they vary them:
 
-* ``grid``: the grids ``--grids`` at each marker spacing of ``--spacings`` (chorin,
-  dt 1e-3): event times, their differences to the finest grid and between successive
+* ``grid``: the grids ``--grids`` (chorin, dt 1e-3; a grid named with ``@2`` runs on 2
+  ranks): event times, their differences to the finest grid and between successive
   grids, the observed order from three successive grids, whether the piece is the same.
-* ``dt``: ``--dts`` on ``--dt-grids`` at ``--spacing``.
-* ``scheme``: ``time.scheme = 'ab2cn'`` on ``--scheme-grids`` at ``--spacing``, beside
-  chorin (and whether the ab2cn viscous-number warning fires).
+* ``markers``: ``clot.markers_per_edge`` over ``--per-edges`` on each of
+  ``--marker-grids`` (the markers refined at a fixed grid and network).
+* ``dt``: ``--dts`` on ``--dt-grids``.
+* ``scheme``: ``time.scheme = 'ab2cn'`` on ``--scheme-grids``, beside chorin.
 * ``ranks``: ``--ranks-grid`` on 2 ranks (``run/mpiexec``) beside the 1-rank run.
+* ``network``: ``clot.n_boundary`` over ``--boundaries`` on ``--network-grid`` (the
+  network refined at a fixed grid; each network its own seeded interior).
 
 Every finished run is stored in ``--cache`` (JSON) at once, and a run found there is not
 repeated (``--fresh`` repeats it), so an interrupted study goes on where it stopped and
@@ -50,26 +55,30 @@ import provenance
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "benchmarks"
 SCENE = "thesis_re346_f1e5"
-STUDIES = ("grid", "dt", "scheme", "ranks")
+STUDIES = ("grid", "markers", "dt", "scheme", "ranks", "network")
 MAX_TIME = 15.0   # default end of a run without an embolus (dimensionless time)
+N_BOUNDARY = 100  # the scene's clot.n_boundary
 
 
 # ----------------------------------------------------------------------------- one run
-def case_key(grid, spacing, dt, scheme="chorin", ranks=1):
+def case_key(grid, spacing, per_edge, dt, scheme="chorin", ranks=1, n_boundary=N_BOUNDARY):
     """The cache key of one run."""
-    return f"{grid}|ms={spacing:g}|dt={dt:g}|{scheme}|ranks={ranks}"
+    return (f"{grid}|ms={spacing:g}|k={per_edge}|nb={n_boundary}|dt={dt:g}|{scheme}"
+            f"|ranks={ranks}")
 
 
 def parse_key(key):
-    grid, ms, dt, scheme, ranks = key.split("|")
-    return dict(grid=grid, spacing=float(ms[3:]), dt=float(dt[3:]), scheme=scheme,
-                ranks=int(ranks[6:]))
+    grid, ms, k, nb, dt, scheme, ranks = key.split("|")
+    return dict(grid=grid, spacing=float(ms[3:]), per_edge=int(k[2:]), n_boundary=int(nb[3:]),
+                dt=float(dt[3:]), scheme=scheme, ranks=int(ranks[6:]))
 
 
-def _overrides(grid, spacing, dt, scheme):
-    nx, ny = (int(v) for v in grid.split("x"))
+def _overrides(c):
+    nx, ny = (int(v) for v in c["grid"].split("x"))
     return [f"domain.nx={nx}", f"domain.ny={ny}", "clot.stiffness_factor=1",
-            f"clot.marker_spacing={spacing:g}", f"time.dt={dt:g}", f"time.scheme={scheme}"]
+            f"clot.marker_spacing={c['spacing']:g}", f"clot.markers_per_edge={c['per_edge']}",
+            f"clot.n_boundary={c['n_boundary']}", f"time.dt={c['dt']:g}",
+            f"time.scheme={c['scheme']}"]
 
 
 def _piece(model, event):
@@ -98,7 +107,7 @@ def run_case(key, max_time, save=None, every=1000):
     from clot_petsc.simulation import Simulation
     c = parse_key(key)
     t0 = time.perf_counter()
-    scene = sc.resolve(SCENE, _overrides(c["grid"], c["spacing"], c["dt"], c["scheme"]))
+    scene = sc.resolve(SCENE, _overrides(c))
     warnings = []
     checks.enforce(scene, warnings.append)
     sim = Simulation(scene)
@@ -154,6 +163,7 @@ def _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, digest, 
                 max_time=max_time, wall_s=time.perf_counter() - t0,
                 ranks_run=int(PETSc.COMM_WORLD.getSize()), warnings=warnings,
                 h=float(min(g.hx, g.hy)), markers=markers,
+                marker_length=float(model.marker_spacing),
                 T_s=float(sim.scales.physical_time(1.0)),
                 network=dict(beads=int(net.n_beads), bonds=int(len(net.bonds)),
                              boundary=int(np.count_nonzero(kind0 == 1)),
@@ -358,96 +368,97 @@ def _cap(rows):
     return "" if m == MAX_TIME else f" --max-time {m:g}"
 
 
+def _grid_name(g):
+    """(grid, ranks) of a --grids entry such as '2000x400@2'."""
+    grid, _, ranks = g.partition("@")
+    return grid, int(ranks or 1)
+
+
+def _network_text(n):
+    return (f"{n['beads']} beads ({n['boundary']} boundary, {n['anchors']} anchors on the "
+            f"wall, {n['interior']} interior), {n['bonds']} bonds, boundary beads "
+            f"{n['boundary_spacing']:.5f} apart")
+
+
 def report(a):
     data = load(a.cache)
     got = lambda keys: [data[k] for k in keys if k in data]  # noqa: E731
+    key = lambda g, **kw: case_key(g, kw.pop("spacing", a.spacing),  # noqa: E731
+                                   kw.pop("per_edge", a.per_edge), kw.pop("dt", 1e-3), **kw)
     L = ["# Soft clot: convergence of the first snap, first debris and first embolus", ""]
     some = next(iter(data.values()), None)
     if some:
-        n = some["network"]
-        grids = sorted({v["grid"] for v in data.values()}, key=lambda g: int(g.split("x")[0]))
-        hmin = min(v["h"] for v in data.values())
-        nets = {v["network"]["sha256"] for v in data.values()}
         L += [f"Scene `{SCENE}` with `clot.stiffness_factor=1` (the soft thesis clot, "
               "Re 346), implicit coupling at its defaults (marker solve to rtol 1e-6), "
-              f"`clot.embolus_min_area` at its default.  The network, built from the "
-              f"[clot] section alone, is the same on every grid ({len(nets)} distinct "
-              f"network{'s' if len(nets) > 1 else ''} by a hash of positions, bonds and "
-              f"kinds over the {len(data)} runs): {n['beads']} beads ({n['boundary']} "
-              f"boundary, {n['anchors']} anchors on the wall, {n['interior']} interior), "
-              f"{n['bonds']} bonds; boundary beads {n['boundary_spacing']:.5f} apart = "
-              f"{n['boundary_spacing'] / hmin:.2f} h of the finest grid run "
-              f"(h = {hmin:g}; grids {', '.join(grids)}).  The immersed-boundary markers "
-              "lie along the boundary edges at most `clot.marker_spacing` cells apart.  "
-              "Each run goes until its first embolus or t = "
-              f"{MAX_TIME:g} (dimensionless; steps = t / dt; a table whose command has "
-              "--max-time stopped its runs without an embolus there).", "",
+              "`clot.embolus_min_area` at its default.  The network is built from the "
+              "[clot] section alone: at a given `clot.n_boundary` it is the same on every "
+              "grid (the report checks it by a hash of positions, bonds and kinds).  The "
+              "immersed-boundary markers lie along the boundary edges, the edges from the "
+              "clot's feet to the wall included, at most s = min(`clot.marker_spacing` h, "
+              "bead spacing / `clot.markers_per_edge`) apart.  Each run goes until its "
+              f"first embolus or t = {MAX_TIME:g} (dimensionless; steps = t / dt; a table "
+              "whose command has --max-time stopped its runs without an embolus there).",
+              "",
               "Times t are dimensionless (physical seconds = t x "
               f"{some['T_s']:.5g} s); a snapped bond is given by its index, the kinds of its "
               "ends at the build (a anchor, b boundary, i interior) and its rest midpoint; "
               "'bead overlap' is |A and B| / |A or B| of the embolus's beads against those "
               "of the last row that has an embolus.  The differences are relative, to the "
               "last row that has the event and to the row before; an event's time is "
-              "known to one step (dt).  An earlier series in which the "
-              "boundary beads themselves were the markers (sparser than the grid on the "
-              "fine grids) diverged under refinement.", ""]
-    grids = a.grids.split(",")
+              "known to one step (dt).", ""]
+
+    def same_network(rows):
+        nets = {r["network"]["sha256"] for r in rows}
+        return (f"the network: {_network_text(rows[0]['network'])}; "
+                + ("the same on every row (hash)." if len(nets) == 1
+                   else f"{len(nets)} different networks (one per row)."))
+
+    settings = f"--spacing {a.spacing:g} --per-edge {a.per_edge}"
     if "grid" in a.study_list or a.tabulate:
-        for ms in a.spacing_list:
-            rows = got([case_key(g, ms, 1e-3) for g in grids])
-            if not rows:
-                continue
-            L += [f"## Grid refinement, clot.marker_spacing = {ms:g} (chorin, dt = 1e-3)", "",
-                  f"`python bench/snap_convergence.py --study grid --grids {_grids(rows)} "
-                  f"--spacings {ms:g}{_cap(rows)}`; {_provenance(rows)}.", ""]
-            L += series_table(rows, lambda r: r["grid"], "grid") + [""]
-    rows = [r for r in data.values()
-            if r["dt"] == 1e-3 and r["scheme"] == "chorin" and r["ranks"] == 1]
-    if len({r["spacing"] for r in rows}) > 1:
-        # the markers' spacing in lengths: min(spacing x h, the beads' own) at the build
-        rows.sort(key=lambda r: (-r["spacing"] * r["h"], -r["h"]))
-        L += ["## The grid runs by the markers' spacing in lengths", "",
-              "The same chorin runs at dt = 1e-3, ordered by s = clot.marker_spacing x h "
-              "(the largest marker gap an edge may have; edges shorter than s carry no "
-              "points, so the beads, "
-              f"{rows[0]['network']['boundary_spacing']:.5f} apart at rest, are the "
-              "markers there).", "",
-              "| s | grid | clot.marker_spacing | markers at the start | first snap t | "
-              "first debris t | first embolus t | embolus beads |",
-              "|---|---|---|---|---|---|---|---|"]
-        for r in rows:
-            e = r["first_embolus"]
-            grid = r["grid"] + ("" if r.get("complete", True) else " (stopped early)")
-            L.append(f"| {r['spacing'] * r['h']:g} | {grid} | {r['spacing']:g} | "
-                     f"{r['markers']} | {_fmt(_t(r, 'first_snap'))} | "
-                     f"{_fmt(_t(r, 'first_debris'))} | {_fmt(_t(r, 'first_embolus'))} | "
-                     f"{e['beads'] if e else '-'} |")
-        L.append("")
-    if "dt" in a.study_list or a.tabulate:
-        for g in a.dt_grids.split(","):
-            rows = got([case_key(g, a.spacing, dt) for dt in a.dt_list])
+        rows = got([key(g, ranks=r) for g, r in map(_grid_name, a.grid_list)])
+        if rows:
+            L += [f"## Grid refinement (clot.marker_spacing = {a.spacing:g}, "
+                  f"clot.markers_per_edge = {a.per_edge}; chorin, dt = 1e-3)", "",
+                  f"`python bench/snap_convergence.py --study grid --grids {a.grids} "
+                  f"{settings}{_cap(rows)}`; {_provenance(rows)}; {same_network(rows)}  "
+                  "Marker spacing s: " + ", ".join(
+                      f"{r['grid']} {r['marker_length']:.5g} ({r['markers']} markers)"
+                      for r in rows) + ".", ""]
+            L += series_table(rows, lambda r: r["grid"] + (
+                f" ({r['ranks']} ranks)" if r["ranks"] > 1 else ""), "grid") + [""]
+    if "markers" in a.study_list or a.tabulate:
+        for g in a.marker_grids.split(","):
+            rows = got([key(g, per_edge=k) for k in a.per_edge_list])
             if len(rows) < 2:
                 continue
-            L += [f"## Time step, {g}, clot.marker_spacing = {a.spacing:g} (chorin)", "",
+            L += [f"## Markers refined at a fixed grid and network: {g} "
+                  f"(clot.marker_spacing = {a.spacing:g}; chorin, dt = 1e-3)", "",
+                  f"`python bench/snap_convergence.py --study markers --marker-grids {g} "
+                  f"--per-edges {','.join(str(r['per_edge']) for r in rows)} "
+                  f"--spacing {a.spacing:g}{_cap(rows)}`; {_provenance(rows)}; "
+                  f"{same_network(rows)}", ""]
+            L += series_table(rows, lambda r: f"{r['per_edge']} (s = {r['marker_length']:.4g}, "
+                              f"{r['markers']} markers)", "markers per edge") + [""]
+    if "dt" in a.study_list or a.tabulate:
+        for g in a.dt_grids.split(","):
+            rows = got([key(g, dt=dt) for dt in a.dt_list])
+            if len(rows) < 2:
+                continue
+            L += [f"## Time step, {g} (chorin)", "",
                   f"`python bench/snap_convergence.py --study dt --dt-grids {g} "
-                  f"--dts {_dts(rows)} "
-                  f"--spacing {a.spacing:g}{_cap(rows)}`; {_provenance(rows)}.", ""]
+                  f"--dts {_dts(rows)} {settings}{_cap(rows)}`; {_provenance(rows)}.", ""]
             L += series_table(rows, lambda r: f"{r['dt']:g}", "dt") + [""]
     if "scheme" in a.study_list or a.tabulate:
-        sg = a.scheme_grids.split(",")
-        rows = got([case_key(g, a.spacing, 1e-3, "ab2cn") for g in sg])
+        rows = got([key(g, scheme="ab2cn") for g in a.scheme_grids.split(",")])
         if rows:
-            L += [f"## Time scheme ab2cn, clot.marker_spacing = {a.spacing:g} (dt = 1e-3)", "",
+            L += ["## Time scheme ab2cn against chorin (dt = 1e-3)", "",
                   f"`python bench/snap_convergence.py --study scheme --scheme-grids "
-                  f"{_grids(rows)} --spacing {a.spacing:g}{_cap(rows)}`; "
-                  f"{_provenance(rows)}.", ""]
-            L += series_table(rows, lambda r: r["grid"], "grid") + [""]
-            L += ["ab2cn against chorin on the same grid:", "",
+                  f"{_grids(rows)} {settings}{_cap(rows)}`; {_provenance(rows)}.", "",
                   "| grid | dt / (Re h^2) | snap t chorin | snap t ab2cn | difference | "
                   "embolus t chorin | embolus t ab2cn | difference | same piece (overlap) |",
                   "|---|---|---|---|---|---|---|---|---|"]
             for r in rows:
-                c = data.get(case_key(r["grid"], a.spacing, 1e-3))
+                c = data.get(key(r["grid"]))
                 if c is None:
                     continue
                 ov = _jaccard((r["first_embolus"] or {}).get("members"),
@@ -460,14 +471,11 @@ def report(a):
                          f"{'-' if ov is None else f'{ov:.2f}'} |")
             L.append("")
     if "ranks" in a.study_list or a.tabulate:
-        one = data.get(case_key(a.ranks_grid, a.ranks_spacing, 1e-3))
-        two = data.get(case_key(a.ranks_grid, a.ranks_spacing, 1e-3, ranks=2))
+        one, two = data.get(key(a.ranks_grid)), data.get(key(a.ranks_grid, ranks=2))
         if one and two:
-            L += [f"## 1 rank against 2 ranks, {a.ranks_grid}, clot.marker_spacing = "
-                  f"{a.ranks_spacing:g} (chorin, dt = 1e-3)", "",
+            L += [f"## 1 rank against 2 ranks, {a.ranks_grid} (chorin, dt = 1e-3)", "",
                   f"`python bench/snap_convergence.py --study ranks --ranks-grid "
-                  f"{a.ranks_grid} --ranks-spacing {a.ranks_spacing:g}` (2 ranks through "
-                  "run/mpiexec); "
+                  f"{a.ranks_grid} {settings}` (2 ranks through run/mpiexec); "
                   f"{_provenance([one, two])}.", "",
                   "| event | 1 rank: step, t | 2 ranks: step, t | same bonds / beads |",
                   "|---|---|---|---|"]
@@ -483,12 +491,27 @@ def report(a):
                          + f" | {'-' if not (e1 or e2) else 'yes' if same else 'no'} |")
             L += ["", f"Largest stretch over the run: {one['max_stretch']:.6f} (1 rank), "
                   f"{two['max_stretch']:.6f} (2 ranks).", ""]
+    if "network" in a.study_list or a.tabulate:
+        rows = got([key(a.network_grid, n_boundary=nb) for nb in a.boundary_list])
+        if len(rows) > 1:
+            L += [f"## The network refined at a fixed grid, {a.network_grid} "
+                  "(chorin, dt = 1e-3)", "",
+                  f"`python bench/snap_convergence.py --study network --network-grid "
+                  f"{a.network_grid} --boundaries "
+                  f"{','.join(str(r['n_boundary']) for r in rows)} {settings}{_cap(rows)}`; "
+                  f"{_provenance(rows)}.  Each row its own network (`clot.n_boundary` "
+                  "boundary beads, the interior seeded at the scene's "
+                  "`clot.interior_spacing` times their spacing):", ""]
+            L += [f"- n_boundary {r['n_boundary']}: {_network_text(r['network'])}; "
+                  f"markers {r['markers']}, s = {r['marker_length']:.4g}" for r in rows]
+            L += [""] + series_table(rows, lambda r: str(r["n_boundary"]), "n_boundary") + [""]
     from clot_petsc.io.atomic import write_csv, write_text
     write_text(OUT / "snap_convergence.md", "\n".join(L).rstrip() + "\n")
     rows = []
     for r in sorted(data.values(), key=lambda r: r["key"]):
-        row = {k: r[k] for k in ("grid", "spacing", "dt", "scheme", "ranks", "steps",
-                                 "wall_s", "max_stretch", "markers", "commit", "date")}
+        row = {k: r[k] for k in ("grid", "spacing", "per_edge", "n_boundary", "marker_length",
+                                 "dt", "scheme", "ranks", "steps", "wall_s", "max_stretch",
+                                 "markers", "commit", "date")}
         for name, _ in EVENTS:
             e = r[name]
             row[f"{name}_step"] = e["step"] if e else None
@@ -514,16 +537,19 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--study", default=",".join(STUDIES),
-                    help="comma-separated studies to run: grid, dt, scheme, ranks "
+                    help=f"comma-separated studies to run: {', '.join(STUDIES)} "
                          "(default: all)")
-    ap.add_argument("--grids", default="125x25,250x50,500x100,1000x200",
-                    help="grids of the grid study, coarse to fine")
-    ap.add_argument("--spacings", default="0.5,1.0",
-                    help="clot.marker_spacing values of the grid study (cells)")
     ap.add_argument("--spacing", type=float, default=0.5,
-                    help="clot.marker_spacing of the dt and scheme studies")
-    ap.add_argument("--ranks-spacing", type=float, default=1.0,
-                    help="clot.marker_spacing of the ranks study")
+                    help="clot.marker_spacing (cells) of every study")
+    ap.add_argument("--per-edge", type=int, default=4,
+                    help="clot.markers_per_edge of every study but markers")
+    ap.add_argument("--grids", default="125x25,250x50,500x100,1000x200",
+                    help="grids of the grid study, coarse to fine (NXxNY, or NXxNY@2 for "
+                         "2 ranks)")
+    ap.add_argument("--per-edges", default="1,2,4,8",
+                    help="clot.markers_per_edge values of the markers study")
+    ap.add_argument("--marker-grids", default="500x100,1000x200",
+                    help="grids of the markers study")
     ap.add_argument("--dts", default="1e-3,5e-4,2.5e-4", help="time steps of the dt study")
     ap.add_argument("--dt-grids", default="500x100,1000x200",
                     help="grids of the dt study")
@@ -531,6 +557,10 @@ def main(argv=None):
                     help="grids of the ab2cn runs")
     ap.add_argument("--ranks-grid", default="250x50",
                     help="grid of the 1-rank against 2-rank comparison")
+    ap.add_argument("--boundaries", default="50,100,200",
+                    help="clot.n_boundary values of the network study")
+    ap.add_argument("--network-grid", default="1000x200",
+                    help="grid of the network study")
     ap.add_argument("--max-time", type=float, default=MAX_TIME,
                     help="dimensionless time at which a run without an embolus stops")
     ap.add_argument("--cache", type=Path, default=OUT / "snap_convergence.json",
@@ -545,7 +575,10 @@ def main(argv=None):
     bad = set(a.study_list) - set(STUDIES)
     if bad:
         ap.error(f"--study: unknown {', '.join(sorted(bad))} (choose from {', '.join(STUDIES)})")
-    a.spacing_list, a.dt_list = _floats(a.spacings), _floats(a.dts)
+    a.dt_list = _floats(a.dts)
+    a.grid_list = [g for g in a.grids.split(",") if g]
+    a.per_edge_list = [int(v) for v in a.per_edges.split(",") if v]
+    a.boundary_list = [int(v) for v in a.boundaries.split(",") if v]
     if a.case:
         from petsc4py import PETSc
         rank0 = PETSc.COMM_WORLD.getRank() == 0
@@ -555,17 +588,22 @@ def main(argv=None):
             store(a.cache, r)
         return
     if not a.tabulate:
+        key = lambda g, **kw: case_key(g, a.spacing, kw.pop("per_edge", a.per_edge),  # noqa
+                                       kw.pop("dt", 1e-3), **kw)
         keys = []
         if "grid" in a.study_list:
-            keys += [case_key(g, ms, 1e-3) for ms in a.spacing_list
-                     for g in a.grids.split(",")]
+            keys += [key(g, ranks=r) for g, r in map(_grid_name, a.grid_list)]
+        if "markers" in a.study_list:
+            keys += [key(g, per_edge=k) for g in a.marker_grids.split(",")
+                     for k in a.per_edge_list]
         if "dt" in a.study_list:
-            keys += [case_key(g, a.spacing, dt) for g in a.dt_grids.split(",")
-                     for dt in a.dt_list]
+            keys += [key(g, dt=dt) for g in a.dt_grids.split(",") for dt in a.dt_list]
         if "scheme" in a.study_list:
-            keys += [case_key(g, a.spacing, 1e-3, "ab2cn") for g in a.scheme_grids.split(",")]
+            keys += [key(g, scheme="ab2cn") for g in a.scheme_grids.split(",")]
         if "ranks" in a.study_list:
-            keys += [case_key(a.ranks_grid, a.ranks_spacing, 1e-3, ranks=r) for r in (1, 2)]
+            keys += [key(a.ranks_grid, ranks=r) for r in (1, 2)]
+        if "network" in a.study_list:
+            keys += [key(a.network_grid, n_boundary=nb) for nb in a.boundary_list]
         for k in dict.fromkeys(keys):
             ensure(k, a)
     report(a)

@@ -194,6 +194,16 @@ def test_beads_outside_the_channel_refused_before_anything_is_written(tmp_path, 
     refused(p, needle)
 
 
+def test_markers_per_edge_refused_for_a_points_file_and_out_of_range(tmp_path):
+    np.save(tmp_path / "b.npy", _beads())
+    p = cli(["check", "clot_quick", "clot.shape=points", f"clot.points_file={tmp_path}/b.npy",
+             "clot.markers_per_edge=4"])
+    refused(p, "clot.markers_per_edge needs a semi_ellipse or polygon clot")
+    for bad in ("0", "65", "2.5"):
+        p = cli(["check", "clot_quick", f"clot.markers_per_edge={bad}"])
+        refused(p, "clot.markers_per_edge")
+
+
 def test_bad_point_files(tmp_path):
     bad = {"pickle.npy": None, "nan.npy": np.array([[1.0, np.nan, 0]] * 4),
            "kind.npy": _beads() * [1, 1, 3], "shape.npy": _beads()[:, :2]}

@@ -160,6 +160,26 @@ def test_network_keeps_its_resolution_and_the_markers_follow_the_grid():
     assert markers[1] > 1.8 * markers[0] - len(sim.clot.markers())
 
 
+def test_markers_per_edge_bounds_the_spacing_by_the_network_as_well_as_the_grid():
+    # s = min(marker_spacing h, bead spacing / markers_per_edge): on a coarse grid the
+    # network's edges set it, on a fine one the grid; markers_per_edge alone turns the
+    # markers on
+    from clot_petsc.clot.build import marker_length
+    for nx, ny, ms, k in ((100, 20, 0.5, 4), (400, 80, 0.5, 4), (100, 20, 0.0, 3)):
+        sim = clot_sim(f"domain.nx={nx}", f"domain.ny={ny}", f"clot.marker_spacing={ms}",
+                       f"clot.markers_per_edge={k}")
+        c, h = sim.scene["clot"], min(sim.grid.hx, sim.grid.hy)
+        ds = sc.boundary_spacing(c)
+        assert marker_length(c, h) == pytest.approx(min(([ms * h] if ms else []) + [ds / k]))
+        lay = sim.clot.marker_layout()
+        assert lay is not None and lay.spacing <= marker_length(c, h) + 1e-15
+        X = sim.clot.markers()
+        moving = lay.edges[lay.edges[:, 1] < len(X)]
+        assert lay.counts[lay.edges[:, 1] < len(X)].min() >= k   # (every rest edge ~ ds)
+        assert len(moving)
+    assert marker_length(dict(c, marker_spacing=0.0, markers_per_edge=1), h) == 0.0
+
+
 def test_a_coarse_network_is_refused_without_markers_and_runs_with_them():
     with pytest.raises(sc.SceneError, match="marker_spacing"):
         Simulation(sc.resolve("clot_quick", ["clot.n_boundary=12", "clot.marker_spacing=0"]))

@@ -219,6 +219,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               "edges at most this many grid cells apart, tied to the "
                               "beads, so that the network keeps its resolution on any "
                               "grid (0: the boundary beads are the markers)"),
+        "markers_per_edge": Key(int, 1, "an integer in [1, 64]", lambda v: 1 <= v <= 64,
+                                "at least this many marker intervals along a boundary "
+                                "edge of the rest network: the markers are at most "
+                                "min(marker_spacing h, boundary bead spacing / "
+                                "markers_per_edge) apart (1 with marker_spacing 0: the "
+                                "boundary beads are the markers)"),
         "surface": _choice("sealed", "porous",
                            doc="the clot's surface: sealed (the boundary beads move with "
                                "the fluid) or porous (they slip through it by gamma* = "
@@ -723,6 +729,10 @@ def _validate_bodies(scene):
         if c["centers"]:
             raise SceneError("clot.centers: several clots need the semi_ellipse or polygon "
                              "shape, not points (put every clot's beads in the one file)")
+        if c["markers_per_edge"] > 1:
+            raise SceneError("clot.markers_per_edge needs a semi_ellipse or polygon clot (a "
+                             "points file's bead spacing is not known): use "
+                             "clot.marker_spacing")
         return
     margin = 4 * h  # the delta kernel's support plus a cell, clear of inflow and outflow
     if c["centers"]:
@@ -731,7 +741,8 @@ def _validate_bodies(scene):
     else:
         check_extent("clot", d, margin, x0, x1, top=top)
     ds = boundary_spacing(c)
-    if ds > h and c["marker_spacing"] == 0:   # (else markers fill the edges: surface.py)
+    if ds > h and c["marker_spacing"] == 0 and c["markers_per_edge"] == 1:
+        # (else markers fill the edges: surface.py)
         need = math.ceil(c["n_boundary"] * ds / h)
         raise SceneError(f"clot.n_boundary = {c['n_boundary']}: boundary beads {ds:.3g} apart "
                          f"on a grid of h = {h:.3g} let fluid leak through; need spacing "

@@ -50,6 +50,19 @@ def darcy_number(clot, scales):
     return float(clot["permeability_um2"]) * 1e-12 / scales.L ** 2
 
 
+def marker_length(clot, h):
+    """The largest distance between the clot's immersed-boundary markers along its
+    boundary edges: ``marker_spacing`` cells and the rest boundary spacing over
+    ``markers_per_edge``, whichever is smaller (0: the boundary beads are the markers)."""
+    bounds = []
+    if clot["marker_spacing"] > 0:
+        bounds.append(clot["marker_spacing"] * h)
+    ds = boundary_spacing(clot)
+    if clot["markers_per_edge"] > 1 and ds is not None:
+        bounds.append(ds / clot["markers_per_edge"])
+    return min(bounds, default=0.0)
+
+
 def build_clot(scene, grid, exit_x=None):
     """(ClotModel, Scales) for a scene with an enabled [clot] section; emboli leave the
     model past ``exit_x`` (see :class:`ClotModel`)."""
@@ -72,7 +85,7 @@ def build_clot(scene, grid, exit_x=None):
                       tension_only=c["tension_only"], snap_ratio=c["snap_ratio"],
                       jacobian_lag=c["jacobian_lag"], exit_x=exit_x,
                       balance_tol=c["balance_tol"], embolus_min_area=c["embolus_min_area"],
-                      marker_spacing=c["marker_spacing"] * min(grid.hx, grid.hy),
+                      marker_spacing=marker_length(c, min(grid.hx, grid.hy)),
                       surface_slip=slip)
     ly = scene["lysis"]
     if ly["enabled"]:
