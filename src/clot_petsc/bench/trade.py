@@ -6,8 +6,10 @@ Three problems with a known or reference answer:
    ab2cn), dt, solver family; error = max |u - exact| at t = 0.5, Re = 10;
 2. flow past a tethered cylinder (Re 100, developed inflow): drag at t = 3 against the
    finest-grid run, for grids and delta kernels;
-3. the thesis clot made soft enough to snap (Re 346, stiffness factor 1): time of first
-   snap and the mean boundary-bead speed curve against the finest-grid run, for grids.
+3. the thesis clot made soft enough to snap (Re 346, stiffness factor 1): times of the
+   first snap and the first embolus against the converged reference, from the runs of
+   ``bench/snap_convergence.py`` (its committed docs/benchmarks/snap_convergence.json:
+   grids and marker settings, each run's wall time), not run again here.
 
 Writes ``docs/benchmarks/trade.md``, ``trade.csv`` and the Pareto plot ``trade.png``
 (error against wall time, the non-dominated settings joined).
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -54,14 +57,6 @@ def sim_run(scene, overrides, steps, until=None):
         if until is not None and until(sim):
             break
     return time.perf_counter() - t0, sim
-
-
-def _first(sim, embolus):
-    """Step of the clot's first snap (or first embolus), None if none yet."""
-    for e in sim.clot.events:
-        if (e["event"] == "fragment" and e["embolus"]) if embolus else e["event"] == "snap":
-            return e["step"]
-    return None
 
 
 def main(argv=None):
@@ -101,42 +96,42 @@ def main(argv=None):
     for (nx, ny, kern), (w, d) in drags.items():
         if (nx, ny) != grids[-1]:
             add("cylinder", f"{nx}x{ny} {kern}", w, abs(d - ref) / abs(ref), "rel. drag error")
-    # 3. soft thesis clot: first snap, first embolus and the boundary-speed curve against
-    # the finest grid; each run goes on to its first embolus
-    cgrids = ((125, 25), (250, 50)) if a.quick else ((125, 25), (250, 50), (500, 100))
-    csteps = 400 if a.quick else 12000
-    runs = {}
-    for nx, ny in cgrids:
-        nb = max(100, int(np.ceil(0.72 / (0.8 * 5.0 / nx))))
-        w, sim = sim_run("thesis_re346_f1e5", [f"domain.nx={nx}", f"domain.ny={ny}",
-                                               "clot.stiffness_factor=1",
-                                               f"clot.n_boundary={nb}"], csteps,
-                         until=lambda s: _first(s, True) is not None)
-        h = sim.clot.history
-        runs[(nx, ny)] = (w, np.array([r["mean_boundary_speed"] for r in h]),
-                          _first(sim, False), _first(sim, True))
-    ref = runs[cgrids[-1]]
-    for (nx, ny), (w, s, sn, em) in runs.items():
-        if (nx, ny) == cgrids[-1]:
+    # 3. the soft thesis clot's first snap and first embolus: the runs of the detachment
+    # convergence study (bench/snap_convergence.py, its committed cache), each against
+    # the study's converged reference, its finest one-rank grid at the study's settings
+    study = ROOT / "docs" / "benchmarks" / "snap_convergence.json"
+    clot_rows = clot_trade(json.loads(study.read_text())) if study.exists() else []
+    for row in clot_rows:
+        add("soft clot", row["setting"], row["wall_s"], row["error"], row["quantity"])
+    write(rows, a)
+    if not clot_rows:
+        print(f"no soft-clot rows: {study} is missing (run bench/snap_convergence.py)")
+
+
+def clot_trade(runs, spacing=0.5, per_edge=4):
+    """Rows (setting, wall_s, error, quantity) of the soft clot's event times from the
+    convergence study's ``runs`` (its JSON cache): every one-rank chorin run at dt 1e-3
+    of the study's network against the finest grid at the study's marker settings
+    (``spacing`` cells, ``per_edge`` markers per edge), the converged reference."""
+    pick = [r for r in runs.values() if r["ranks"] == 1 and r["scheme"] == "chorin"
+            and r["dt"] == 1e-3 and r["n_boundary"] == 100 and r["first_snap"]]
+    main = [r for r in pick if r["spacing"] == spacing and r["per_edge"] == per_edge]
+    if not main:
+        return []
+    ref = min(main, key=lambda r: r["h"])
+    out = []
+    for r in sorted(pick, key=lambda r: (-r["h"], -r["marker_length"])):
+        if r is ref:
             continue
-        m = min(len(s), len(ref[1]))
-        add("soft clot", f"{nx}x{ny}", w,
-            float(np.linalg.norm(s[:m] - ref[1][:m]) / np.linalg.norm(ref[1][:m])),
-            "rel. L2 error of the boundary-speed curve")
-        for k, name in ((2, "first-snap"), (3, "first-embolus")):
-            if runs[(nx, ny)][k] is not None and ref[k] is not None:
-                add("soft clot", f"{nx}x{ny}", w, abs(runs[(nx, ny)][k] - ref[k]) / ref[k],
-                    f"rel. error of the {name} time")
-    write(rows, a, runs, cgrids)
-    lines = ["## Soft clot: steps of the first snap and the first embolus", "",
-             "Neither is grid-converged: bench/snap_convergence.py follows the first snap "
-             "to 1000 x 200 (snap_convergence.md).", "",
-             "| grid | first snap (step) | first embolus (step) |", "|---|---|---|"]
-    for (nx, ny), r in runs.items():
-        cell = [str(v) if v is not None else f"none in {csteps} steps" for v in r[2:]]
-        lines.append(f"| {nx}x{ny} | {cell[0]} | {cell[1]} |")
-    with open(ROOT / "docs" / "benchmarks" / "trade.md", "a") as f:
-        f.write("\n".join(lines) + "\n")
+        setting = (f"{r['grid']}, markers {r['spacing']:g} h / {r['per_edge']} per edge"
+                   f" (s = {r['marker_length']:.3g})")
+        for name, text in (("first_snap", "first-snap"), ("first_embolus", "first-embolus")):
+            if r[name] and ref[name]:
+                out.append(dict(setting=setting, wall_s=r["wall_s"],
+                                error=abs(r[name]["t"] - ref[name]["t"]) / ref[name]["t"],
+                                quantity=f"rel. error of the {text} time against "
+                                         f"{ref['grid']}"))
+    return out
 
 
 def pareto(points):
@@ -150,7 +145,7 @@ def pareto(points):
     return keep
 
 
-def write(rows, a, runs, cgrids):
+def write(rows, a):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
