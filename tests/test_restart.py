@@ -100,3 +100,96 @@ def test_restart_with_lysis_equals_uninterrupted(tmp_path):
     assert p.returncode == 0, p.stderr
     same_results(full, part)
     assert '"lysed"' in (full / "events.json").read_text()
+
+
+@pytest.mark.parametrize("ranks", [None, 2])
+def test_restart_from_an_earlier_checkpoint_drops_the_later_rows(tmp_path, ranks):
+    """diagnostics.csv grows by appending at each checkpoint; a restart from an earlier
+    checkpoint cuts it back to that checkpoint's rows and ends with the file of a run
+    that was never interrupted."""
+    import shutil
+    args = ["run", "clot_quick", "time.steps=40", "output.plots=false", "--quiet",
+            "output.checkpoint=5"]
+    full, part = tmp_path / "full", tmp_path / "part"
+    p = run_cli(args + ["time.steps=20", "--out", full], n=ranks)
+    assert p.returncode == 0, p.stderr
+    p = run_cli(args + ["--out", part, "--stop-after", "12"], n=ranks)
+    assert p.returncode == 143, p.stderr
+    shutil.copy(part / "checkpoint.h5", tmp_path / "at12.h5")
+    p = run_cli(["run", "--restart", part, "--quiet", "--stop-after", "16"], n=ranks)
+    assert p.returncode == 143, p.stderr
+    lines = (part / "diagnostics.csv").read_text().splitlines()
+    assert len(lines) == 1 + 28 and lines[-1].startswith("28,")
+    shutil.copy(tmp_path / "at12.h5", part / "checkpoint.h5")
+    p = run_cli(["run", "--restart", part, "--quiet", "time.steps=20"], n=ranks)
+    assert p.returncode == 0, p.stderr
+    same_results(full, part)
+
+
+def test_checkpoint_size_does_not_grow_with_the_steps(tmp_path):
+    """The diagnostics are counted in diagnostics.csv, not carried: a checkpoint after 60
+    steps is no larger than one after 10 but for a few bytes (the rows in between are
+    some 60 kB of JSON)."""
+    import json
+    size = {}
+    for n in (10, 60):
+        out = tmp_path / str(n)
+        p = run_cli(["run", "clot_quick", "time.steps=80", "output.plots=false", "--quiet",
+                     "--out", out, "--stop-after", str(n)])
+        assert p.returncode == 143, p.stderr
+        with h5py.File(out / "checkpoint.h5") as f:
+            assert "history" not in f["clot"].attrs
+            assert json.loads(f["clot"].attrs["diagnostics"])["rows"] == n
+            assert f["clot"].attrs["events"] == "[]"   # (no snaps: the log stays empty)
+        size[n] = (out / "checkpoint.h5").stat().st_size
+        assert len((out / "diagnostics.csv").read_text().splitlines()) == 1 + n
+    assert abs(size[60] - size[10]) < 500, size
+
+
+def test_restart_from_a_checkpoint_that_carried_its_diagnostics(tmp_path):
+    """A checkpoint of the earlier format (the diagnostics as a JSON attribute, and no
+    diagnostics.csv beside it) still continues to the uninterrupted result."""
+    import csv
+    import json
+    args = ["run", "clot_quick", "time.steps=30", "output.plots=false", "--quiet"]
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert run_cli(args + ["--out", full]).returncode == 0
+    assert run_cli(args + ["--out", part, "--stop-after", "13"]).returncode == 143
+    diag = part / "diagnostics.csv"
+    with open(diag, newline="") as fh:
+        old = [{k: int(v) if v.lstrip("-").isdigit() else float(v) for k, v in r.items()}
+               for r in csv.DictReader(fh)]
+    diag.unlink()
+    with h5py.File(part / "checkpoint.h5", "a") as f:
+        f.attrs["format"] = "clot_petsc checkpoint 1"
+        del f["clot"].attrs["diagnostics"]
+        f["clot"].attrs["history"] = json.dumps(old)
+    p = run_cli(["run", "--restart", part, "--quiet"])
+    assert p.returncode == 0, p.stderr
+    same_results(full, part)
+
+
+def test_obstacle_restart_equals_uninterrupted(tmp_path):
+    """obstacle.csv is appended at each checkpoint as diagnostics.csv is; a restart from
+    the checkpoint of step 18 with the file at step 21 cuts it back to 18 rows."""
+    args = ["run", "obstacle_cylinder", "domain.nx=100", "domain.ny=20", "time.steps=30",
+            "output.checkpoint=7", "output.plots=false", "--quiet"]
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert run_cli(args + ["--out", full]).returncode == 0
+    assert run_cli(args + ["--out", part, "--stop-after", "17"]).returncode == 143
+    with h5py.File(part / "checkpoint.h5") as f:
+        assert "history" not in f["obstacle"].attrs
+    import shutil
+    assert run_cli(["run", "--restart", part, "--quiet", "--stop-after", "1"]).returncode \
+        == 143
+    shutil.copy(part / "checkpoint.h5", tmp_path / "at18.h5")
+    assert run_cli(["run", "--restart", part, "--quiet", "--stop-after", "3"]).returncode \
+        == 143
+    assert len((part / "obstacle.csv").read_text().splitlines()) == 1 + 21
+    shutil.copy(tmp_path / "at18.h5", part / "checkpoint.h5")
+    p = run_cli(["run", "--restart", part, "--quiet"])
+    assert p.returncode == 0, p.stderr
+    with h5py.File(full / "fields_final.h5") as fa, h5py.File(part / "fields_final.h5") as fb:
+        for k in ("u", "v", "p"):
+            assert np.array_equal(fa[k][...], fb[k][...]), k
+    assert (full / "obstacle.csv").read_text() == (part / "obstacle.csv").read_text()

@@ -150,3 +150,16 @@ def test_bad_checkpoint_on_two_ranks_one_line(run_dir):
     with h5py.File(ck, "w") as f:
         f.create_dataset("x", data=[1])
     refused(run_dir, "is not a clot_petsc checkpoint", n=2)
+
+
+def test_diagnostics_that_lost_rows(run_dir, capsys):
+    """The checkpoint counts its rows in diagnostics.csv: a file without them is refused
+    (one line naming the file and what to do), as is a missing one."""
+    diag = run_dir / "diagnostics.csv"
+    diag.write_text("".join(diag.read_text().splitlines(True)[:4]))
+    msg = refused(run_dir, "holds 3 complete rows, fewer than the 5 its checkpoint counts",
+                  capsys=capsys)
+    assert str(diag) in msg and "start the run again" in msg
+    diag.unlink()
+    refused(run_dir, "No such file or directory; its checkpoint counts 5 rows",
+            capsys=capsys)

@@ -147,5 +147,15 @@ class Body:
         """Arrays to store beside the flow in each fields file ({} for none)."""
         return {}
 
+    def flush_records(self, out):
+        """Bring the body's per-step record files in the folder ``out`` up to the steps
+        so far (rank 0 only), before a checkpoint that counts their rows there instead
+        of carrying them (:mod:`clot_petsc.io.rowfile`)."""
+
+    def restore_records(self, folder):
+        """After :meth:`set_state`: read back the per-step records that the state counts
+        in the body's record files in ``folder`` (every rank), or raise
+        :class:`clot_petsc.io.rowfile.RowFileError`."""
+
     def write_records(self, out):
         """Write the body's own result files into the folder ``out`` (rank 0 only)."""

@@ -23,7 +23,7 @@ import numpy as np
 
 from .body import Body, StepRecord
 from .errors import SceneError
-from .io.atomic import write_csv
+from .io.rowfile import RowFile
 
 
 #: How far outside its markers a body's surface lies for the fluid, in grid spacings, per
@@ -93,7 +93,14 @@ class TetheredBody(Body):
         self.X = self.Y.copy()
         self.kt, self.dt = float(stiffness), float(dt)
         self.K = self.kt * np.eye(2 * len(self.X))   # (one object: never rebuilt)
-        self.history = []
+        self.table = RowFile("obstacle.csv")
+        self._pending = None   # (set_state's count of rows in obstacle.csv)
+
+    @property
+    def history(self):
+        """Drag, lift and the largest offset from the tether points, one dict a step
+        (the rows of obstacle.csv)."""
+        return self.table.rows
 
     def markers(self):
         return self.X
@@ -114,11 +121,22 @@ class TetheredBody(Body):
                                  max_offset=float(np.abs(self.X - self.Y).max())))
 
     def state(self):
-        return {"X": self.X, "history": self.history}
+        # (the rows are in obstacle.csv, written just before a checkpoint; it counts them)
+        return {"X": self.X, "records": self.table.state()}
 
     def set_state(self, st):
         self.X = np.array(st["X"])
-        self.history = list(st["history"])
+        self._pending = st.get("records")
+        # (a checkpoint that carried the rows itself; else restore_records reads them)
+        self.table.set_rows(st["history"] if self._pending is None else [])
+
+    def restore_records(self, folder):
+        if self._pending is not None:
+            self.table.restore(folder, self._pending)
+            self._pending = None
+
+    def flush_records(self, out):
+        self.table.flush(out)
 
     def summary(self):
         if not self.history:
@@ -127,8 +145,7 @@ class TetheredBody(Body):
         return {"drag": h["drag"], "lift": h["lift"], "max_offset": h["max_offset"]}
 
     def write_records(self, out):
-        if self.history:
-            write_csv(out / "obstacle.csv", self.history)
+        self.table.flush(out)
 
 def build_obstacle(scene, grid):
     """The TetheredBody a scene's [obstacle] section describes."""

@@ -203,18 +203,28 @@ class Simulation:
         return comps
 
     def save_checkpoint(self, out):
-        """Write ``OUT/checkpoint.h5`` (collective; see :mod:`clot_petsc.io.checkpoint`).
+        """Write ``OUT/checkpoint.h5`` (collective; see :mod:`clot_petsc.io.checkpoint`),
+        after appending the bodies' per-step rows since the last one to their record
+        files in ``OUT`` (diagnostics.csv, obstacle.csv), where the checkpoint counts them.
 
         Raises
         ------
         OutputError
             On every rank, if it could not be written; the previous checkpoint is kept.
         """
+        from .io.atomic import on_rank0
         from .io.checkpoint import save
+        # the bodies' per-step rows go to their record files first: the checkpoint counts
+        # them there instead of carrying them
+        on_rank0(self.grid.comm.tompi4py(), self.flush_body_records, out)
         save(Path(out) / "checkpoint.h5", self.grid, self._components(), to_toml(self.scene))
 
     def restore(self, path):
         """Continue from a checkpoint written by :meth:`save_checkpoint` (collective).
+
+        The bodies' per-step rows are read back from their record files beside the
+        checkpoint (which counts them there); the first write of those files into that
+        folder cuts them back to the checkpoint's rows.
 
         Returns
         -------
@@ -225,10 +235,12 @@ class Simulation:
         ------
         CheckpointError
             On every rank alike, for a checkpoint that is unreadable, foreign, corrupted,
-            impossible or incomplete for this scene; the state is then unusable.
+            impossible or incomplete for this scene, or whose record files beside it do
+            not hold the rows it counts; the state is then unusable.
         """
         from .io.atomic import agree
         from .io.checkpoint import CheckpointError, load
+        from .io.rowfile import RowFileError
         scene_text, comps = load(path, self.grid)
         error = None
         try:
@@ -237,6 +249,7 @@ class Simulation:
                 if body.name not in comps:
                     raise KeyError(f"{body.name} (the scene has one, the checkpoint not)")
                 body.set_state(comps[body.name])
+                body.restore_records(Path(path).parent)
             coupling = {}
             for key, v in comps.get("coupling", {}).items():
                 name, k = key.split(":", 1)
@@ -245,6 +258,8 @@ class Simulation:
                 if body.name not in coupling and "N_at" in comps[body.name]:
                     coupling[body.name] = {"N_at": comps[body.name]["N_at"]}
             self.integrator.set_state(coupling)
+        except RowFileError as exc:
+            error = str(exc)
         except (KeyError, ValueError, TypeError, IndexError, AttributeError) as exc:
             text = str(exc).strip("'\"") or type(exc).__name__
             error = f"{path} does not fit this scene or is incomplete: {text}"
@@ -406,6 +421,11 @@ class Simulation:
         """Each body's own result files (rank 0)."""
         for b in self.bodies:
             b.write_records(out)
+
+    def flush_body_records(self, out):
+        """Each body's per-step record files brought up to the steps so far (rank 0)."""
+        for b in self.bodies:
+            b.flush_records(out)
 
     def write(self, path):
         st = self.stepper

@@ -589,6 +589,12 @@ class ClotModel(Body):
                 "bonds": n.bonds, "bond_alive": n.alive, "bond_rest_length": n.L0,
                 **self.records.arrays()}
 
+    def flush_records(self, out):
+        self.records.flush(out)
+
+    def restore_records(self, folder):
+        self.records.restore(folder)
+
     def write_records(self, out):
         self.records.write(out)
 

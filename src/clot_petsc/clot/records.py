@@ -1,12 +1,21 @@
 """The clot's journal: its event log and its per-step diagnostics, and what a run
-reports of them (summary.json, events.json, diagnostics.csv)."""
+reports of them (summary.json, events.json, diagnostics.csv).
+
+The diagnostics grow by a row a step; a checkpoint counts them in diagnostics.csv instead
+of carrying them (:mod:`clot_petsc.io.rowfile`), so that its size does not grow with the
+run.
+"""
 from __future__ import annotations
 
 import json
 
 import numpy as np
 
-from ..io.atomic import write_csv, write_text
+from ..io.atomic import write_text
+from ..io.rowfile import RowFile
+
+#: the file of the diagnostics in the results folder
+DIAGNOSTICS = "diagnostics.csv"
 
 
 class ClotRecords:
@@ -26,7 +35,10 @@ class ClotRecords:
         ``fragment``, ``debris``, ``embolus_exit``, ``debris_exit``, ``lysed``,
         ``snap_through``) and its data.
     history : list of dict
-        One dict of diagnostics per step.
+        One dict of diagnostics per step, every step of the run (those before a restart
+        read back from diagnostics.csv).
+    table : clot_petsc.io.rowfile.RowFile
+        The diagnostics and diagnostics.csv, which keeps them.
     emboli_exited, debris_exited : int
         Free pieces that left through the outflow, of at least the embolus size and
         smaller (by their size as they left).
@@ -36,9 +48,16 @@ class ClotRecords:
 
     def __init__(self, scales, labels):
         self.scales = scales
-        self.events, self.history = [], []
+        self.events = []
+        self.table = RowFile(DIAGNOSTICS)
         self.emboli_exited = self.debris_exited = 0
         self.labels_prev = labels
+        self._pending = None   # (set_state's count of rows in diagnostics.csv)
+
+    @property
+    def history(self):
+        """The diagnostics, one dict a step (the rows of :attr:`table`)."""
+        return self.table.rows
 
     def event(self, step, t, kind, **data):
         self.events.append(dict(step=int(step), t=float(t),
@@ -115,10 +134,15 @@ class ClotRecords:
                          "t_phys_s": hits[0]["t_phys"]} if hits else None)
         return out
 
+    def flush(self, out):
+        """Append the diagnostics since the last flush to diagnostics.csv in ``out``
+        (rank 0; before a checkpoint, which counts them there)."""
+        self.table.flush(out)
+
     def write(self, out):
-        """diagnostics.csv (one row a step) and events.json, each written then renamed."""
-        if self.history:
-            write_csv(out / "diagnostics.csv", self.history)
+        """diagnostics.csv (one row a step: the rows since the last flush appended) and
+        events.json (written then renamed)."""
+        self.table.flush(out)
         write_text(out / "events.json", json.dumps(self.events, indent=1) + "\n")
 
     def arrays(self):
@@ -134,13 +158,35 @@ class ClotRecords:
         return extra
 
     def state(self):
-        return {"events": self.events, "history": self.history,
+        """The events, the counts and where the diagnostics stand in diagnostics.csv
+        (``diagnostics``: :meth:`clot_petsc.io.rowfile.RowFile.state`; the rows are in
+        the file once :meth:`flush` put them there)."""
+        return {"events": self.events, "diagnostics": self.table.state(),
                 "emboli_exited": self.emboli_exited, "debris_exited": self.debris_exited,
                 "labels_prev": self.labels_prev}
 
     def set_state(self, st):
-        self.events, self.history = list(st["events"]), list(st["history"])
+        """Continue from :meth:`state`'s dict; the diagnostics follow with
+        :meth:`restore` (from the file).  A checkpoint that carried its diagnostics
+        itself (``history``) gives them here, and the next flush writes diagnostics.csv
+        whole."""
+        self.events = list(st["events"])
+        self._pending = st.get("diagnostics")
+        self.table.set_rows(st["history"] if self._pending is None else [])
         self.emboli_exited = int(st["emboli_exited"])
         # (a checkpoint without the count holds no debris exits)
         self.debris_exited = int(st.get("debris_exited", 0))
         self.labels_prev = np.array(st["labels_prev"], dtype=np.int64)
+
+    def restore(self, folder):
+        """Read back the diagnostics that the state given to :meth:`set_state` counts in
+        ``folder``'s diagnostics.csv (every rank; nothing written).
+
+        Raises
+        ------
+        clot_petsc.io.rowfile.RowFileError
+            Where the file does not hold them (one line).
+        """
+        if self._pending is not None:
+            self.table.restore(folder, self._pending)
+            self._pending = None

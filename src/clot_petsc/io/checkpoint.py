@@ -1,12 +1,15 @@
 """Checkpoints: everything a run needs to continue bit-for-bit where it stopped.
 
-One HDF5 file, ``checkpoint.h5`` in the results directory, written as
+One HDF5 file, ``checkpoint.h5`` in the results directory, with the bodies' per-step
+record files beside it (diagnostics.csv, obstacle.csv): those grow by a row a step, so
+the checkpoint keeps only how many rows they held when it was written
+(:mod:`clot_petsc.io.rowfile`), and its size does not grow with the run.  It is written as
 ``checkpoint.h5.tmp`` and renamed when complete (a kill at any moment leaves the previous
 checkpoint intact; a failed write, e.g. on a full disk, removes the temporary file and
 stops every rank alike with :class:`clot_petsc.io.atomic.OutputError`).  Grid arrays are
 gathered to rank 0 (natural ``[j, i]`` order, so a checkpoint can be read back on any
-number of ranks); replicated state (the clot, an obstacle) is stored once; lists of
-records are stored as JSON text.
+number of ranks); replicated state (the clot, an obstacle) is stored once; the event
+log and other lists are stored as JSON text.
 
 The file says what it is (attribute ``format``) and every array carries a CRC-32 of its
 bytes (attribute ``crc32``): :func:`load` refuses a file that is not a checkpoint, that
@@ -28,8 +31,10 @@ import numpy as np
 from ..errors import SceneError
 from .atomic import agree, describe, on_rank0, write_hdf5
 
-#: the ``format`` attribute of a checkpoint file
-FORMAT = "clot_petsc checkpoint 1"
+#: the ``format`` attribute of a checkpoint file: 2 counts the per-step records in the
+#: record files beside it, 1 carried them itself (still read)
+FORMAT = "clot_petsc checkpoint 2"
+FORMATS = ("clot_petsc checkpoint 1", FORMAT)
 
 
 class CheckpointError(SceneError):
@@ -105,7 +110,7 @@ def _read(path, grid):
         with f:
             fmt = f.attrs.get("format")
             if "scene" not in f.attrs or "fluid" not in f or (fmt is not None
-                                                                and fmt != FORMAT):
+                                                                and fmt not in FORMATS):
                 raise CheckpointError(f"{path} is not a clot_petsc checkpoint "
                                       f"(format {fmt!r}, groups {sorted(f.keys())[:4]})")
             scene = f.attrs["scene"]
