@@ -280,3 +280,36 @@ def test_krylov_sparse_block_preconditioner_equals_dense(monkeypatch):
     assert not kry.clot.response.K.dense_known
     for a, b in zip(cu_d, cu_k):
         assert np.abs(a - b).max() <= 1e-7 * np.abs(a).max()
+
+
+def _gmres_cycle(cyc, A, M, target):
+    """Run one flexible GMRES cycle on A x = r0 with the preconditioner M; the solution."""
+    while True:
+        p = M @ cyc.basis
+        est, hn = cyc.add(p, p, A @ p)
+        if est <= target or hn == 0.0 or cyc.full:
+            return cyc.solution()
+
+
+def test_arnoldi_restart_gives_the_numbers_of_a_new_cycle():
+    """A GMRES cycle begun in the arrays of an earlier one (of another length) is the
+    same, bit for bit, as one in new arrays."""
+    from clot_petsc.ib.implicit import FlexibleArnoldi
+    rng = np.random.default_rng(3)
+    n2, m = 60, 25
+    A = np.eye(n2) + 0.3 * rng.standard_normal((n2, n2)) / np.sqrt(n2)
+    M = np.eye(n2) + 0.01 * rng.standard_normal((n2, n2))
+    r0, r1 = rng.standard_normal(n2), rng.standard_normal(n2)
+    used = FlexibleArnoldi(r0, m)
+    _gmres_cycle(used, A, M, 1e-3)                  # stops part way
+    assert 0 < used.k < m
+    again = _gmres_cycle(used.restart(r1), A, M, 0.0)  # runs to the full m
+    fresh = _gmres_cycle(FlexibleArnoldi(r1, m), A, M, 0.0)
+    for a, b in zip(again, fresh):
+        assert np.array_equal(a, b)
+    used.restart(r0)
+    short = _gmres_cycle(used, A, M, 1e-3)
+    ref = _gmres_cycle(FlexibleArnoldi(r0, m), A, M, 1e-3)
+    for a, b in zip(short, ref):
+        assert np.array_equal(a, b)
+    assert used.fits(n2, m) and not used.fits(n2, m + 1) and not used.fits(n2 + 2, m)

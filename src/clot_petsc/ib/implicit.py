@@ -124,6 +124,9 @@ class FlexibleArnoldi:
     and the estimate of the residual norm, min_y ||r0 - W y||, which is exact up to
     round-off.
 
+    A cycle's arrays take (3 m + 1) 2n numbers (in Krylov mode m = min(400, 2n)):
+    :meth:`restart` begins the next cycle, of this step or a later one, in them.
+
     Parameters
     ----------
     r0 : (2n,) array
@@ -134,15 +137,42 @@ class FlexibleArnoldi:
 
     def __init__(self, r0, m):
         n2 = len(r0)
-        self.res0 = float(np.linalg.norm(r0))
         self.V = np.empty((m + 1, n2))
-        self.V[0] = r0 / self.res0
         self.P, self.CP = np.empty((m, n2)), np.empty((m, n2))
         self.H = np.zeros((m + 1, m))
         self.cs, self.sn = np.zeros(m), np.zeros(m)
         self.g = np.zeros(m + 1)
-        self.g[0] = self.res0
         self.m, self.k = m, 0
+        self._begin(r0)
+
+    def _begin(self, r0):
+        self.res0 = float(np.linalg.norm(r0))
+        self.V[0] = r0 / self.res0
+        self.g[0] = self.res0
+
+    def fits(self, n2, m):
+        """Whether a cycle of ``m`` directions in 2n = ``n2`` unknowns fits these arrays."""
+        return self.m == m and self.V.shape[1] == n2
+
+    def restart(self, r0):
+        """Begin a new cycle from ``r0`` (nonzero, of this cycle's size) in this cycle's
+        arrays, with the same numbers as a new cycle: H, the rotations and g accumulate
+        from zero, so the parts the last cycle wrote are zeroed again; the rows of V, P
+        and CP are written before they are read.
+
+        Returns
+        -------
+        FlexibleArnoldi
+            This cycle.
+        """
+        k = self.k
+        self.H[:k + 1, :k] = 0.0
+        self.cs[:k] = 0.0
+        self.sn[:k] = 0.0
+        self.g[:k + 1] = 0.0
+        self.k = 0
+        self._begin(r0)
+        return self
 
     @property
     def basis(self):
@@ -260,6 +290,7 @@ class ImplicitForce:
         self.rebuilds = 0
         self.mode = self.N = None
         self._its_ref = None    # Krylov mode: iterations of the first solve after a rebuild
+        self._cycle = None      # the last FlexibleArnoldi, whose arrays the next reuses
         self._rows = self._maps = None
         self._sum_root = None   # the one rank that holds all of J's columns (or None)
         self.iterations, self.residual = 0, 0.0
@@ -500,6 +531,16 @@ class ImplicitForce:
         per = 3 * 8 * max(1, self._du.getLocalSize())
         return int(min(CYCLE, max(2, STORE_BYTES // per)))
 
+    def _arnoldi(self, r, m):
+        """A GMRES cycle of ``m`` directions from the residual ``r``: in the arrays of the
+        last cycle where they fit (so that a step does not allocate, fault in and zero
+        (3 m + 1) 2n numbers again), else in new ones."""
+        cyc = self._cycle
+        if cyc is not None and cyc.fits(len(r), m):
+            return cyc.restart(r)
+        self._cycle = FlexibleArnoldi(r, m)
+        return self._cycle
+
     def _probe_store(self, k):
         """The k-th direction's grid vectors (du, dv, phi), made once and reused."""
         while len(self._store) <= k:
@@ -584,7 +625,7 @@ class ImplicitForce:
         self.lag_residual = 0.0
         guess = self._first_direction(z)
         while True:
-            cyc = FlexibleArnoldi(r, self._cycle_length())
+            cyc = self._arnoldi(r, self._cycle_length())
             rebuild = False
             while True:
                 # the first direction of a step from the last steps' solutions
@@ -720,7 +761,7 @@ class ImplicitForce:
         r, res, its = z, bnorm, 0
         guess = self._first_direction(z)
         while True:
-            cyc = FlexibleArnoldi(r, m)
+            cyc = self._arnoldi(r, m)
             while True:
                 # the first direction from the last steps' solutions (as in the dense
                 # mode: flexible GMRES), the others the preconditioner's
