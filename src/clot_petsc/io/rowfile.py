@@ -74,9 +74,15 @@ def _write_rows(f, columns, rows, with_header):
 
 
 def _value(text):
-    """A CSV cell as the number it was written from (an int, a float, a bool)."""
-    with contextlib.suppress(ValueError):
-        return int(text)
+    """A CSV cell as the number it was written from (an int, a float, a bool).
+
+    ``str`` of an int has only digits and a sign, ``repr`` of a float never so (it has
+    a point, an exponent, ``nan`` or ``inf``): the test keeps the two apart without an
+    exception for every float.
+    """
+    if text.lstrip("-").isdigit():
+        with contextlib.suppress(ValueError):
+            return int(text)
     with contextlib.suppress(ValueError):
         return float(text)
     return {"True": True, "False": False}.get(text, text)
@@ -235,15 +241,24 @@ class RowFile:
                                f"{', '.join(head[:3])}, ... against {', '.join(cols[:3])}, "
                                "...): the file is of another run; restore it, or start the "
                                "run again")
-        size, rows = len(line), []
-        for _ in range(n):
-            line = f.readline()
-            cells = next(csv.reader([line.decode(errors="replace")]), [])
-            if not line.endswith(b"\n") or len(cells) != len(head):
-                raise RowFileError(
-                    f"{path} holds {len(rows)} complete rows, fewer than the {n} its "
-                    "checkpoint counts (the rows of the steps in between are lost): "
-                    "restore the file, or start the run again")
-            size += len(line)
+        size, rows, ends = len(line), [], []
+
+        def lines():
+            """The next n lines, each whole (ending in a newline), their sizes kept."""
+            for _ in range(n):
+                line = f.readline()
+                if not line.endswith(b"\n"):
+                    return
+                ends.append(len(line))
+                yield line.decode(errors="replace")
+        # (numbers hold no newline, so each row is one line of the file)
+        for cells in csv.reader(lines()):
+            if len(cells) != len(head):
+                break
             rows.append({k: _value(v) for k, v in zip(head, cells) if v != ""})
-        return rows, size, head
+        if len(rows) < n:
+            raise RowFileError(
+                f"{path} holds {len(rows)} complete rows, fewer than the {n} its "
+                "checkpoint counts (the rows of the steps in between are lost): "
+                "restore the file, or start the run again")
+        return rows, size + sum(ends), head
