@@ -11,10 +11,10 @@ clot, Re 346): one semi-ellipse network (``clot.n_boundary`` boundary beads, the
 interior) built from the [clot] section alone, so the same beads and bonds at the same
 places on every grid.  Its immersed-boundary markers lie along the boundary edges at most
 min(``clot.marker_spacing`` h, bead spacing / ``clot.markers_per_edge``) apart, so they
-resolve both the grid and the network's edges.  Each run goes until its first embolus (a
-free piece of at least ``clot.embolus_min_area``) or ``--max-time``, and records on the
-way the first snap (the bonds, their end beads), the first debris and the first embolus
-(its beads).
+resolve both the grid and the network's edges.  Each run goes until half the clot has broken
+away (free pieces hold half its rest area: 'half shed') or ``--max-time``, and records on
+the way the first snap (the bonds, their end beads), the first debris and the first
+embolus (a free piece of at least ``clot.embolus_min_area``, its beads).
 
 Studies (each a table of docs/benchmarks/snap_convergence.md, one row per run), all at
 ``--spacing`` cells and ``--per-edge`` markers per edge unless they vary them:
@@ -57,6 +57,8 @@ OUT = ROOT / "docs" / "benchmarks"
 SCENE = "thesis_re346_f1e5"
 STUDIES = ("grid", "markers", "dt", "scheme", "ranks", "network")
 MAX_TIME = 15.0   # default end of a run without an embolus (dimensionless time)
+#: the share of the clot's rest area that must have broken away for 'half shed'
+SHED = 0.5
 N_BOUNDARY = 100  # the scene's clot.n_boundary
 
 
@@ -95,6 +97,15 @@ def _piece(model, event):
     return np.flatnonzero((fr.labels == best) & model.active).tolist()
 
 
+def shed_fraction(model):
+    """The share of the clot's rest area in free pieces, those still in the channel and
+    those gone: how much of the clot has broken away, whatever the pieces' sizes."""
+    fr, area = model._frags, model.bead_area
+    gone = ~model.active
+    free = model.active & fr.free[fr.labels]
+    return float((area[gone].sum() + area[free].sum()) / area.sum())
+
+
 def run_case(key, max_time, save=None, every=1000):
     """Run one case until its first embolus or ``max_time``; a dict of what happened.
 
@@ -115,12 +126,13 @@ def run_case(key, max_time, save=None, every=1000):
     X0, kind0 = net.X.copy(), net.kind.copy()
     digest = hashlib.sha256(X0.tobytes() + net.bonds.tobytes() + kind0.tobytes()).hexdigest()
     max_steps = int(round(max_time / c["dt"]))
-    snap = emb = deb = None
+    snap = emb = deb = half = None
     seen, markers = 0, None
+    total = float(model.bead_area.sum())
 
     def result(complete):
         return _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, digest,
-                       snap, deb, emb, complete)
+                       snap, deb, emb, half, complete)
 
     for _ in range(max_steps):
         sim.step()
@@ -146,7 +158,13 @@ def run_case(key, max_time, save=None, every=1000):
                            area=e["area"], members=_piece(model, e),
                            centroid=e["centroid"],
                            snapped=np.flatnonzero(~net.alive).tolist())
-        if emb is not None:
+        if new and half is None:   # (the shed area changes only with an event)
+            f = shed_fraction(model)
+            if f >= SHED:
+                e = new[-1]
+                half = dict(step=e["step"], t=e["t"], t_phys=e["t_phys"], fraction=f,
+                            area=f * total)
+        if half is not None and emb is not None:
             break
         if save is not None and ((snap, deb) != before or len(model.history) % every == 0):
             save(result(False))
@@ -154,7 +172,7 @@ def run_case(key, max_time, save=None, every=1000):
 
 
 def _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, digest, snap, deb,
-            emb, complete):
+            emb, half, complete):
     from petsc4py import PETSc
     from clot_petsc import scene as sc
     model, net, g = sim.clot, sim.clot.net, sim.grid
@@ -172,7 +190,7 @@ def _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, digest, 
                              boundary_spacing=float(sc.boundary_spacing(scene["clot"])),
                              sha256=digest),
                 max_stretch=max(r["max_stretch"] for r in h),
-                first_snap=snap, first_debris=deb, first_embolus=emb,
+                first_snap=snap, first_debris=deb, first_embolus=emb, half_shed=half,
                 commit=provenance.commit(), date=f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC")
 
 
@@ -194,7 +212,7 @@ def ensure(key, a):
     data = load(a.cache)
     r = data.get(key)
     if (r is not None and r.get("complete", True) and not a.fresh
-            and (r["first_embolus"] or r["max_time"] >= a.max_time)):
+            and "half_shed" in r and (r["half_shed"] or r["max_time"] >= a.max_time)):
         return r
     c = parse_key(key)
     print(f"running {key} ...", flush=True)
@@ -280,7 +298,7 @@ def _orders(values, ratios):
 
 
 EVENTS = (("first_snap", "first snap"), ("first_embolus", "first embolus"),
-          ("first_debris", "first debris"))
+          ("half_shed", "half shed"), ("first_debris", "first debris"))
 
 
 def series_table(rows, label, col):
@@ -288,16 +306,17 @@ def series_table(rows, label, col):
     the last row that has the event, and to the row before."""
     def last(name):
         return next((r for r in reversed(rows) if r[name]), None)
-    ref_s, ref_e = last("first_snap"), last("first_embolus")
+    ref_s, ref_e, ref_h = last("first_snap"), last("first_embolus"), last("half_shed")
     L = [f"| {col} | steps run | first snap t (step) | snapped bond (ends, rest x, y) | "
          "first debris t (step, beads) | first embolus t (step) | embolus beads / area | "
          "bonds snapped by then | "
-         "embolus bead overlap with the last | snap t vs the last | embolus t vs the last | "
-         "snap t vs previous | embolus t vs previous | wall s |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "embolus bead overlap with the last | half shed t (step) | "
+         "snap t vs the last | embolus t vs the last | half shed t vs the last | "
+         "snap t vs previous | embolus t vs previous | half shed t vs previous | wall s |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     prev = None
     for r in rows:
-        s, e, d = r["first_snap"], r["first_embolus"], r["first_debris"]
+        s, e, d, hs = r["first_snap"], r["first_embolus"], r["first_debris"], r.get("half_shed")
         ov = _jaccard(e["members"] if e else None,
                       ref_e["first_embolus"]["members"] if ref_e else None)
         L.append(
@@ -310,17 +329,17 @@ def series_table(rows, label, col):
             + (f"{e['beads']} / {e['area']:.4f} | {len(e['snapped'])}" if e else "- | -")
             + " | "
             + ("-" if ov is None else f"{ov:.2f}") + " | "
+            + (f"{hs['t']:.4f} ({hs['step']})" if hs else "none") + " | "
             + _pct(_rel(_t(r, "first_snap"), _t(ref_s, "first_snap"))) + " | "
             + _pct(_rel(_t(r, "first_embolus"), _t(ref_e, "first_embolus"))) + " | "
-            + (_pct(_rel(_t(r, "first_snap"), _t(prev, "first_snap"))) if prev else "-")
-            + " | "
-            + (_pct(_rel(_t(r, "first_embolus"), _t(prev, "first_embolus"))) if prev
-               else "-") + " | "
+            + _pct(_rel(_t(r, "half_shed"), _t(ref_h, "half_shed"))) + " | "
+            + " | ".join(_pct(_rel(_t(r, n), _t(prev, n))) if prev else "-"
+                         for n in ("first_snap", "first_embolus", "half_shed")) + " | "
             + f"{r['wall_s']:.0f} |")
         prev = r
     L.append("")
     labs = [label(r) for r in rows]
-    for name, text in EVENTS[:2]:
+    for name, text in EVENTS[:3]:
         for line in _orders([_t(r, name) for r in rows], labs):
             L.append(f"- {text} over {line}")
     first = [tuple(b["bond"] for b in r["first_snap"]["bonds"]) if r["first_snap"] else None
@@ -395,10 +414,12 @@ def report(a):
               "grid (the report checks it by a hash of positions, bonds and kinds).  The "
               "immersed-boundary markers lie along the boundary edges, the edges from the "
               "clot's feet to the wall included, at most s = min(`clot.marker_spacing` h, "
-              "bead spacing / `clot.markers_per_edge`) apart.  Each run goes until its "
-              f"first embolus or t = {MAX_TIME:g} (dimensionless; steps = t / dt; a table "
-              "whose command has --max-time stopped its runs without an embolus there).",
-              "",
+              "bead spacing / `clot.markers_per_edge`) apart.  Each run goes until half "
+              "the clot has broken away (*half shed*: free pieces, in the channel or gone, "
+              f"hold {SHED:.0%} of its rest area; a measure that does not hang on the "
+              "embolus size threshold or on how the clot breaks) or t = "
+              f"{MAX_TIME:g} (dimensionless; steps = t / dt; a table whose command has "
+              "--max-time stopped its runs earlier).", "",
               "Times t are dimensionless (physical seconds = t x "
               f"{some['T_s']:.5g} s); a snapped bond is given by its index, the kinds of its "
               "ends at the build (a anchor, b boundary, i interior) and its rest midpoint; "
@@ -480,10 +501,12 @@ def report(a):
                   "| event | 1 rank: step, t | 2 ranks: step, t | same bonds / beads |",
                   "|---|---|---|---|"]
             for name, text in EVENTS:
-                e1, e2 = one[name], two[name]
+                e1, e2 = one.get(name), two.get(name)
                 if name == "first_snap":
                     same = (e1 and e2 and [b["bond"] for b in e1["bonds"]]
                             == [b["bond"] for b in e2["bonds"]])
+                elif name == "half_shed":
+                    same = e1 and e2 and e1["step"] == e2["step"]
                 else:
                     same = e1 and e2 and e1["members"] == e2["members"]
                 L.append(f"| {text} | " + (f"{e1['step']}, {e1['t']:.4f}" if e1 else "none")
@@ -513,7 +536,7 @@ def report(a):
                                  "dt", "scheme", "ranks", "steps", "wall_s", "max_stretch",
                                  "markers", "commit", "date")}
         for name, _ in EVENTS:
-            e = r[name]
+            e = r.get(name)
             row[f"{name}_step"] = e["step"] if e else None
             row[f"{name}_t"] = e["t"] if e else None
             row[f"{name}_s"] = e["t_phys"] if e else None

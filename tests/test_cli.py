@@ -134,7 +134,8 @@ def test_clot_straddling_ranks_same_on_two_ranks_as_one(tmp_path):
     (["clot.cx=0.1"], "inflow"),
     (["clot.cx=4.9"], "outflow"),
     (["clot.b=0.99"], "upper wall"),
-    (["clot.n_boundary=10", "clot.marker_spacing=0"], "n_boundary"),
+    (["clot.n_boundary=10", "clot.marker_spacing=0", "clot.markers_per_edge=1"],
+     "n_boundary"),
     (["clot.kernel=gauss"], "clot.kernel"),
     (["clot.coupling=semi"], "clot.coupling"),
 ])

@@ -41,7 +41,8 @@ def test_record_matches_direct_recomputation():
     # (the beads are the markers: the spacing is the boundary edges' longest; with
     # markers along the edges, tests/test_surface.py checks it)
     scene = sc.resolve("clot_quick", ["clot.snap_ratio=1.00003", "clot.stiffness_factor=1",
-                                      "clot.n_boundary=40", "clot.marker_spacing=0"])
+                                      "clot.n_boundary=40", "clot.marker_spacing=0",
+                                      "clot.markers_per_edge=1"])
     sim = Simulation(scene)
     clot = sim.clot
     # the sizes' bead shares: those of the network as built (its rest state)

@@ -109,10 +109,11 @@ def test_embolus_size_keys_are_validated_and_derived():
 
 
 #: a clot_quick run that sheds single beads (debris) from step 133 and pieces of 2 to 30
-#: beads (emboli, at the default size) from step 188 (a few seconds on one rank)
+#: beads (emboli, at the default size) from step 188 (a few seconds on one rank; the
+#: boundary beads as the markers, the discretisation the scenario was found with)
 SHEDS = ["domain.nx=50", "domain.ny=10", "clot.n_boundary=30", "time.dt=5e-3",
          "flow.inflow=poiseuille", "output.progress=0", "clot.stiffness_factor=1e-2",
-         "output.plots=false", "--quiet"]
+         "clot.marker_spacing=0", "clot.markers_per_edge=1", "output.plots=false", "--quiet"]
 
 
 def test_summary_events_and_sweep_row_report_emboli_and_debris(tmp_path):

@@ -22,8 +22,8 @@ CASES = [
     # eta* grows like 1/Re: at Re 1 even factor 1e2 is far past the explicit limit
     ("clot_quick", ["clot.stiffness_factor=1e2", "flow.Re=1", "clot.coupling=explicit",
                     "flow.inflow=poiseuille"], 100, {"stopped"}),
-    ("clot_quick", ["clot.n_boundary=12", "clot.marker_spacing=0"], 100,
-     {"refused"}),                                                   # sparse markers
+    ("clot_quick", ["clot.n_boundary=12", "clot.marker_spacing=0",
+                    "clot.markers_per_edge=1"], 100, {"refused"}),                                                   # sparse markers
     ("clot_quick", ["clot.n_boundary=12", "clot.marker_spacing=0.5"], 100,
      {"clean"}),                                       # sparse beads, dense markers
     ("clot_quick", ["clot.n_boundary=240", "flow.Re=100"], 100, {"clean"}),  # dense

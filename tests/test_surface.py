@@ -122,8 +122,9 @@ def test_the_clot_surface_reaches_the_wall_at_its_feet():
 
 
 def clot_sim(*extra):
-    return Simulation(sc.resolve("clot_quick", ["clot.n_boundary=24",
-                                                "clot.marker_spacing=0.5", *extra]))
+    # (one interval per edge at least: the cell bound alone, unless a test sets it)
+    return Simulation(sc.resolve("clot_quick", ["clot.n_boundary=24", "clot.marker_spacing=0.5",
+                                                "clot.markers_per_edge=1", *extra]))
 
 
 def test_the_coupling_spreads_and_interpolates_through_the_layout_adjointly():
@@ -182,7 +183,8 @@ def test_markers_per_edge_bounds_the_spacing_by_the_network_as_well_as_the_grid(
 
 def test_a_coarse_network_is_refused_without_markers_and_runs_with_them():
     with pytest.raises(sc.SceneError, match="marker_spacing"):
-        Simulation(sc.resolve("clot_quick", ["clot.n_boundary=12", "clot.marker_spacing=0"]))
+        Simulation(sc.resolve("clot_quick", ["clot.n_boundary=12", "clot.marker_spacing=0",
+                                             "clot.markers_per_edge=1"]))
     sim = clot_sim("clot.n_boundary=12", "flow.inflow=poiseuille")
     for _ in range(30):
         sim.step()

@@ -214,12 +214,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                 "one step and the directions it wasted have paid for "
                                 "the rebuild (dense marker solve); sets the cost, not "
                                 "the answer (the solve iterates to clot.implicit_rtol)"),
-        "marker_spacing": Key(float, 0.0, "a number in [0, 2]", lambda v: 0 <= v <= 2,
+        "marker_spacing": Key(float, 0.5, "a number in [0, 2]", lambda v: 0 <= v <= 2,
                               "immersed-boundary markers along the clot's boundary "
                               "edges at most this many grid cells apart, tied to the "
                               "beads, so that the network keeps its resolution on any "
-                              "grid (0: the boundary beads are the markers)"),
-        "markers_per_edge": Key(int, 1, "an integer in [1, 64]", lambda v: 1 <= v <= 64,
+                              "grid (0 with markers_per_edge 1: the boundary beads are "
+                              "the markers; the default and markers_per_edge's are the "
+                              "settings at which the detachment times converged)"),
+        "markers_per_edge": Key(int, 4, "an integer in [1, 64]", lambda v: 1 <= v <= 64,
                                 "at least this many marker intervals along a boundary "
                                 "edge of the rest network: the markers are at most "
                                 "min(marker_spacing h, boundary bead spacing / "
