@@ -27,8 +27,9 @@ Studies (each a table of docs/benchmarks/snap_convergence.md, one row per run), 
 * ``dt``: ``--dts`` on ``--dt-grids``.
 * ``scheme``: ``time.scheme = 'ab2cn'`` on ``--scheme-grids``, beside chorin.
 * ``ranks``: ``--ranks-grid`` on 2 ranks (``run/mpiexec``) beside the 1-rank run.
-* ``network``: ``clot.n_boundary`` over ``--boundaries`` on ``--network-grid`` (the
-  network refined at a fixed grid; each network its own seeded interior).
+* ``network``: ``clot.n_boundary`` over ``--boundaries`` and ``clot.seed`` over
+  ``--seeds`` on ``--network-grid`` (the network refined at a fixed grid; each network its
+  own seeded interior, so the seeds give the spread of one resolution).
 
 Every finished run is stored in ``--cache`` (JSON) at once, and a run found there is not
 repeated (``--fresh`` repeats it), so an interrupted study goes on where it stopped and
@@ -63,23 +64,26 @@ N_BOUNDARY = 100  # the scene's clot.n_boundary
 
 
 # ----------------------------------------------------------------------------- one run
-def case_key(grid, spacing, per_edge, dt, scheme="chorin", ranks=1, n_boundary=N_BOUNDARY):
-    """The cache key of one run."""
+def case_key(grid, spacing, per_edge, dt, scheme="chorin", ranks=1, n_boundary=N_BOUNDARY,
+             seed=0):
+    """The cache key of one run (``seed``: clot.seed, the interior's; named where not 0)."""
     return (f"{grid}|ms={spacing:g}|k={per_edge}|nb={n_boundary}|dt={dt:g}|{scheme}"
-            f"|ranks={ranks}")
+            f"|ranks={ranks}" + (f"|seed={seed}" if seed else ""))
 
 
 def parse_key(key):
-    grid, ms, k, nb, dt, scheme, ranks = key.split("|")
+    grid, ms, k, nb, dt, scheme, ranks, *seed = key.split("|")
     return dict(grid=grid, spacing=float(ms[3:]), per_edge=int(k[2:]), n_boundary=int(nb[3:]),
-                dt=float(dt[3:]), scheme=scheme, ranks=int(ranks[6:]))
+                dt=float(dt[3:]), scheme=scheme, ranks=int(ranks[6:]),
+                seed=int(seed[0][5:]) if seed else 0)
 
 
 def _overrides(c):
     nx, ny = (int(v) for v in c["grid"].split("x"))
     return [f"domain.nx={nx}", f"domain.ny={ny}", "clot.stiffness_factor=1",
             f"clot.marker_spacing={c['spacing']:g}", f"clot.markers_per_edge={c['per_edge']}",
-            f"clot.n_boundary={c['n_boundary']}", f"time.dt={c['dt']:g}",
+            f"clot.n_boundary={c['n_boundary']}", f"clot.seed={c['seed']}",
+            f"time.dt={c['dt']:g}",
             f"time.scheme={c['scheme']}"]
 
 
@@ -515,26 +519,46 @@ def report(a):
             L += ["", f"Largest stretch over the run: {one['max_stretch']:.6f} (1 rank), "
                   f"{two['max_stretch']:.6f} (2 ranks).", ""]
     if "network" in a.study_list or a.tabulate:
-        rows = got([key(a.network_grid, n_boundary=nb) for nb in a.boundary_list])
-        if len(rows) > 1:
+        rows = got([key(a.network_grid, n_boundary=nb, seed=sd) for nb in a.boundary_list
+                    for sd in a.seed_list])
+        if len({r["n_boundary"] for r in rows}) > 1:
             L += [f"## The network refined at a fixed grid, {a.network_grid} "
                   "(chorin, dt = 1e-3)", "",
                   f"`python bench/snap_convergence.py --study network --network-grid "
                   f"{a.network_grid} --boundaries "
-                  f"{','.join(str(r['n_boundary']) for r in rows)} {settings}{_cap(rows)}`; "
-                  f"{_provenance(rows)}.  Each row its own network (`clot.n_boundary` "
-                  "boundary beads, the interior seeded at the scene's "
-                  "`clot.interior_spacing` times their spacing):", ""]
-            L += [f"- n_boundary {r['n_boundary']}: {_network_text(r['network'])}; "
-                  f"markers {r['markers']}, s = {r['marker_length']:.4g}" for r in rows]
-            L += [""] + series_table(rows, lambda r: str(r["n_boundary"]), "n_boundary") + [""]
+                  f"{','.join(dict.fromkeys(str(r['n_boundary']) for r in rows))} --seeds "
+                  f"{','.join(dict.fromkeys(str(r['seed']) for r in rows))} "
+                  f"{settings}{_cap(rows)}`; {_provenance(rows)}.  Each row its own network: "
+                  "`clot.n_boundary` boundary beads, the interior seeded (`clot.seed`) at "
+                  "the scene's `clot.interior_spacing` times their spacing, so the networks "
+                  "of one n_boundary differ in their interiors only.", ""]
+            L += [f"- n_boundary {r['n_boundary']}, seed {r['seed']}: "
+                  f"{_network_text(r['network'])}; markers {r['markers']}, "
+                  f"s = {r['marker_length']:.4g}" for r in rows]
+            L += [""] + series_table(rows, lambda r: f"{r['n_boundary']} / {r['seed']}",
+                                     "n_boundary / seed") + [""]
+            L += ["By n_boundary, over the seeds (mean, and the range min .. max):", "",
+                  "| n_boundary | runs | first snap t | first embolus t | embolus beads | "
+                  "half shed t |", "|---|---|---|---|---|---|"]
+            for nb in dict.fromkeys(r["n_boundary"] for r in rows):
+                sub = [r for r in rows if r["n_boundary"] == nb]
+                cells = []
+                for name in ("first_snap", "first_embolus", "embolus_beads", "half_shed"):
+                    if name == "embolus_beads":
+                        v = [r["first_embolus"]["beads"] for r in sub if r["first_embolus"]]
+                    else:
+                        v = [_t(r, name) for r in sub if r.get(name)]
+                    cells.append("-" if not v else
+                                 f"{np.mean(v):.4g} ({min(v):.4g} .. {max(v):.4g})")
+                L.append(f"| {nb} | {len(sub)} | " + " | ".join(cells) + " |")
+            L.append("")
     from clot_petsc.io.atomic import write_csv, write_text
     write_text(OUT / "snap_convergence.md", "\n".join(L).rstrip() + "\n")
     rows = []
     for r in sorted(data.values(), key=lambda r: r["key"]):
-        row = {k: r[k] for k in ("grid", "spacing", "per_edge", "n_boundary", "marker_length",
-                                 "dt", "scheme", "ranks", "steps", "wall_s", "max_stretch",
-                                 "markers", "commit", "date")}
+        row = {k: r.get(k, 0) for k in (
+            "grid", "spacing", "per_edge", "n_boundary", "seed", "marker_length", "dt",
+            "scheme", "ranks", "steps", "wall_s", "max_stretch", "markers", "commit", "date")}
         for name, _ in EVENTS:
             e = r.get(name)
             row[f"{name}_step"] = e["step"] if e else None
@@ -582,8 +606,10 @@ def main(argv=None):
                     help="grid of the 1-rank against 2-rank comparison")
     ap.add_argument("--boundaries", default="50,100,200",
                     help="clot.n_boundary values of the network study")
-    ap.add_argument("--network-grid", default="1000x200",
+    ap.add_argument("--network-grid", default="500x100",
                     help="grid of the network study")
+    ap.add_argument("--seeds", default="0,1,2",
+                    help="clot.seed values (the interior) of the network study")
     ap.add_argument("--max-time", type=float, default=MAX_TIME,
                     help="dimensionless time at which a run without an embolus stops")
     ap.add_argument("--cache", type=Path, default=OUT / "snap_convergence.json",
@@ -602,6 +628,7 @@ def main(argv=None):
     a.grid_list = [g for g in a.grids.split(",") if g]
     a.per_edge_list = [int(v) for v in a.per_edges.split(",") if v]
     a.boundary_list = [int(v) for v in a.boundaries.split(",") if v]
+    a.seed_list = [int(v) for v in a.seeds.split(",") if v]
     if a.case:
         from petsc4py import PETSc
         rank0 = PETSc.COMM_WORLD.getRank() == 0
@@ -626,7 +653,8 @@ def main(argv=None):
         if "ranks" in a.study_list:
             keys += [key(a.ranks_grid, ranks=r) for r in (1, 2)]
         if "network" in a.study_list:
-            keys += [key(a.network_grid, n_boundary=nb) for nb in a.boundary_list]
+            keys += [key(a.network_grid, n_boundary=nb, seed=sd) for nb in a.boundary_list
+                     for sd in a.seed_list]
         for k in dict.fromkeys(keys):
             ensure(k, a)
     report(a)
