@@ -194,11 +194,7 @@ def test_beads_outside_the_channel_refused_before_anything_is_written(tmp_path, 
     refused(p, needle)
 
 
-def test_markers_per_edge_refused_for_a_points_file_and_out_of_range(tmp_path):
-    np.save(tmp_path / "b.npy", _beads())
-    p = cli(["check", "clot_quick", "clot.shape=points", f"clot.points_file={tmp_path}/b.npy",
-             "clot.markers_per_edge=4"])
-    refused(p, "clot.markers_per_edge needs a semi_ellipse or polygon clot")
+def test_markers_per_edge_out_of_range_refused():
     for bad in ("0", "65", "2.5"):
         p = cli(["check", "clot_quick", f"clot.markers_per_edge={bad}"])
         refused(p, "clot.markers_per_edge")

@@ -4,7 +4,7 @@ import pytest
 from petsc4py import PETSc
 
 from clot_petsc import scene as sc
-from clot_petsc.clot import surface
+from clot_petsc.clot import surface, topology
 from clot_petsc.simulation import Simulation
 
 
@@ -179,6 +179,10 @@ def test_markers_per_edge_bounds_the_spacing_by_the_network_as_well_as_the_grid(
         assert lay.counts[lay.edges[:, 1] < len(X)].min() >= k   # (every rest edge ~ ds)
         assert len(moving)
     assert marker_length(dict(c, marker_spacing=0.0, markers_per_edge=1), h) == 0.0
+    # a clot from a points file: its network's median boundary edge is the spacing
+    pts = dict(c, shape="points", marker_spacing=0.0, markers_per_edge=4)
+    L0 = sim.clot.net.L0[topology.boundary_edges(sim.clot.net)]
+    assert marker_length(pts, h, sim.clot.net) == pytest.approx(np.median(L0) / 4)
 
 
 def test_a_coarse_network_is_refused_without_markers_and_runs_with_them():

@@ -731,10 +731,6 @@ def _validate_bodies(scene):
         if c["centers"]:
             raise SceneError("clot.centers: several clots need the semi_ellipse or polygon "
                              "shape, not points (put every clot's beads in the one file)")
-        if c["markers_per_edge"] > 1:
-            raise SceneError("clot.markers_per_edge needs a semi_ellipse or polygon clot (a "
-                             "points file's bead spacing is not known): use "
-                             "clot.marker_spacing")
         return
     margin = 4 * h  # the delta kernel's support plus a cell, clear of inflow and outflow
     if c["centers"]:

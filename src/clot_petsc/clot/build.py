@@ -7,6 +7,7 @@ from ..errors import SceneError
 from ..scene import boundary_spacing
 from ..units import Scales
 from . import network as nw
+from . import topology
 from .model import ClotModel
 
 
@@ -50,14 +51,21 @@ def darcy_number(clot, scales):
     return float(clot["permeability_um2"]) * 1e-12 / scales.L ** 2
 
 
-def marker_length(clot, h):
+def marker_length(clot, h, network=None):
     """The largest distance between the clot's immersed-boundary markers along its
     boundary edges: ``marker_spacing`` cells and the rest boundary spacing over
-    ``markers_per_edge``, whichever is smaller (0: the boundary beads are the markers)."""
+    ``markers_per_edge``, whichever is smaller (0: the boundary beads are the markers).
+
+    The boundary spacing is the shape's (:func:`clot_petsc.scene.boundary_spacing`); a
+    clot read from a points file has none, and its ``network``'s median boundary edge
+    stands for it."""
     bounds = []
     if clot["marker_spacing"] > 0:
         bounds.append(clot["marker_spacing"] * h)
     ds = boundary_spacing(clot)
+    if ds is None and network is not None:
+        edges = topology.boundary_edges(network)
+        ds = float(np.median(network.L0[edges])) if edges.any() else None
     if clot["markers_per_edge"] > 1 and ds is not None:
         bounds.append(ds / clot["markers_per_edge"])
     return min(bounds, default=0.0)
@@ -80,12 +88,13 @@ def build_clot(scene, grid, exit_x=None):
             raise SceneError("clot.surface = 'porous' works only with clot.coupling = "
                              "'implicit'")
         slip = Re * darcy_number(c, scales)   # gamma* (clot/porous_surface.py)
-    model = ClotModel(build_network(c), grid, scales.kappa_star(f), scales.eta_star(f),
+    network = build_network(c)
+    model = ClotModel(network, grid, scales.kappa_star(f), scales.eta_star(f),
                       scene["time"]["dt"], scales, coupling=c["coupling"],
                       tension_only=c["tension_only"], snap_ratio=c["snap_ratio"],
                       jacobian_lag=c["jacobian_lag"], exit_x=exit_x,
                       balance_tol=c["balance_tol"], embolus_min_area=c["embolus_min_area"],
-                      marker_spacing=marker_length(c, min(grid.hx, grid.hy)),
+                      marker_spacing=marker_length(c, min(grid.hx, grid.hy), network),
                       surface_slip=slip)
     ly = scene["lysis"]
     if ly["enabled"]:
