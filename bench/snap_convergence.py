@@ -65,17 +65,20 @@ N_BOUNDARY = 100  # the scene's clot.n_boundary
 
 # ----------------------------------------------------------------------------- one run
 def case_key(grid, spacing, per_edge, dt, scheme="chorin", ranks=1, n_boundary=N_BOUNDARY,
-             seed=0):
-    """The cache key of one run (``seed``: clot.seed, the interior's; named where not 0)."""
+             seed=0, snap_length=0.0):
+    """The cache key of one run (``seed``: clot.seed, the interior's; ``snap_length``:
+    clot.snap_length; each named where not 0)."""
     return (f"{grid}|ms={spacing:g}|k={per_edge}|nb={n_boundary}|dt={dt:g}|{scheme}"
-            f"|ranks={ranks}" + (f"|seed={seed}" if seed else ""))
+            f"|ranks={ranks}" + (f"|seed={seed}" if seed else "")
+            + (f"|ell={snap_length:g}" if snap_length else ""))
 
 
 def parse_key(key):
-    grid, ms, k, nb, dt, scheme, ranks, *seed = key.split("|")
+    grid, ms, k, nb, dt, scheme, ranks, *rest = key.split("|")
+    opt = dict(f.split("=") for f in rest)
     return dict(grid=grid, spacing=float(ms[3:]), per_edge=int(k[2:]), n_boundary=int(nb[3:]),
                 dt=float(dt[3:]), scheme=scheme, ranks=int(ranks[6:]),
-                seed=int(seed[0][5:]) if seed else 0)
+                seed=int(opt.get("seed", 0)), snap_length=float(opt.get("ell", 0.0)))
 
 
 def _overrides(c):
@@ -83,6 +86,7 @@ def _overrides(c):
     return [f"domain.nx={nx}", f"domain.ny={ny}", "clot.stiffness_factor=1",
             f"clot.marker_spacing={c['spacing']:g}", f"clot.markers_per_edge={c['per_edge']}",
             f"clot.n_boundary={c['n_boundary']}", f"clot.seed={c['seed']}",
+            f"clot.snap_length={c['snap_length']:g}",
             f"time.dt={c['dt']:g}",
             f"time.scheme={c['scheme']}"]
 
@@ -195,7 +199,8 @@ def _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, digest, 
                              sha256=digest),
                 max_stretch=max(r["max_stretch"] for r in h),
                 first_snap=snap, first_debris=deb, first_embolus=emb, half_shed=half,
-                commit=provenance.commit(), date=f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC")
+                commit=provenance.commit(),
+                date=f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC")
 
 
 # ----------------------------------------------------------------------------- the cache
@@ -519,39 +524,43 @@ def report(a):
             L += ["", f"Largest stretch over the run: {one['max_stretch']:.6f} (1 rank), "
                   f"{two['max_stretch']:.6f} (2 ranks).", ""]
     if "network" in a.study_list or a.tabulate:
-        rows = got([key(a.network_grid, n_boundary=nb, seed=sd) for nb in a.boundary_list
-                    for sd in a.seed_list])
-        if len({r["n_boundary"] for r in rows}) > 1:
-            L += [f"## The network refined at a fixed grid, {a.network_grid} "
-                  "(chorin, dt = 1e-3)", "",
-                  f"`python bench/snap_convergence.py --study network --network-grid "
-                  f"{a.network_grid} --boundaries "
-                  f"{','.join(dict.fromkeys(str(r['n_boundary']) for r in rows))} --seeds "
-                  f"{','.join(dict.fromkeys(str(r['seed']) for r in rows))} "
-                  f"{settings}{_cap(rows)}`; {_provenance(rows)}.  Each row its own network: "
-                  "`clot.n_boundary` boundary beads, the interior seeded (`clot.seed`) at "
-                  "the scene's `clot.interior_spacing` times their spacing, so the networks "
-                  "of one n_boundary differ in their interiors only.", ""]
-            L += [f"- n_boundary {r['n_boundary']}, seed {r['seed']}: "
-                  f"{_network_text(r['network'])}; markers {r['markers']}, "
-                  f"s = {r['marker_length']:.4g}" for r in rows]
-            L += [""] + series_table(rows, lambda r: f"{r['n_boundary']} / {r['seed']}",
-                                     "n_boundary / seed") + [""]
-            L += ["By n_boundary, over the seeds (mean, and the range min .. max):", "",
-                  "| n_boundary | runs | first snap t | first embolus t | embolus beads | "
-                  "half shed t |", "|---|---|---|---|---|---|"]
-            for nb in dict.fromkeys(r["n_boundary"] for r in rows):
-                sub = [r for r in rows if r["n_boundary"] == nb]
-                cells = []
-                for name in ("first_snap", "first_embolus", "embolus_beads", "half_shed"):
-                    if name == "embolus_beads":
-                        v = [r["first_embolus"]["beads"] for r in sub if r["first_embolus"]]
-                    else:
-                        v = [_t(r, name) for r in sub if r.get(name)]
-                    cells.append("-" if not v else
-                                 f"{np.mean(v):.4g} ({min(v):.4g} .. {max(v):.4g})")
-                L.append(f"| {nb} | {len(sub)} | " + " | ".join(cells) + " |")
-            L.append("")
+        for ell in a.snap_length_list:
+            rows = got([key(a.network_grid, n_boundary=nb, seed=sd, snap_length=ell)
+                        for nb in a.boundary_list for sd in a.seed_list])
+            if len({r["n_boundary"] for r in rows}) > 1:
+                rule = ("each bond's own stretch (clot.snap_length = 0)" if not ell else
+                        f"the stretch averaged over clot.snap_length = {ell:g}")
+                L += [f"## The network refined at a fixed grid, {a.network_grid}, rupture at "
+                      f"{rule} (chorin, dt = 1e-3)", "",
+                      f"`python bench/snap_convergence.py --study network --network-grid "
+                      f"{a.network_grid} --boundaries "
+                      f"{','.join(dict.fromkeys(str(r['n_boundary']) for r in rows))} --seeds "
+                      f"{','.join(dict.fromkeys(str(r['seed']) for r in rows))} "
+                      f"--snap-lengths {ell:g} "
+                      f"{settings}{_cap(rows)}`; {_provenance(rows)}.  Each row its own network: "
+                      "`clot.n_boundary` boundary beads, the interior seeded (`clot.seed`) at "
+                      "the scene's `clot.interior_spacing` times their spacing, so the networks "
+                      "of one n_boundary differ in their interiors only.", ""]
+                L += [f"- n_boundary {r['n_boundary']}, seed {r['seed']}: "
+                      f"{_network_text(r['network'])}; markers {r['markers']}, "
+                      f"s = {r['marker_length']:.4g}" for r in rows]
+                L += [""] + series_table(rows, lambda r: f"{r['n_boundary']} / {r['seed']}",
+                                         "n_boundary / seed") + [""]
+                L += ["By n_boundary, over the seeds (mean, and the range min .. max):", "",
+                      "| n_boundary | runs | first snap t | first embolus t | embolus beads | "
+                      "half shed t |", "|---|---|---|---|---|---|"]
+                for nb in dict.fromkeys(r["n_boundary"] for r in rows):
+                    sub = [r for r in rows if r["n_boundary"] == nb]
+                    cells = []
+                    for name in ("first_snap", "first_embolus", "embolus_beads", "half_shed"):
+                        if name == "embolus_beads":
+                            v = [r["first_embolus"]["beads"] for r in sub if r["first_embolus"]]
+                        else:
+                            v = [_t(r, name) for r in sub if r.get(name)]
+                        cells.append("-" if not v else
+                                     f"{np.mean(v):.4g} ({min(v):.4g} .. {max(v):.4g})")
+                    L.append(f"| {nb} | {len(sub)} | " + " | ".join(cells) + " |")
+                L.append("")
     from clot_petsc.io.atomic import write_csv, write_text
     write_text(OUT / "snap_convergence.md", "\n".join(L).rstrip() + "\n")
     rows = []
@@ -610,6 +619,8 @@ def main(argv=None):
                     help="grid of the network study")
     ap.add_argument("--seeds", default="0,1,2",
                     help="clot.seed values (the interior) of the network study")
+    ap.add_argument("--snap-lengths", default="0",
+                    help="clot.snap_length values of the network study")
     ap.add_argument("--max-time", type=float, default=MAX_TIME,
                     help="dimensionless time at which a run without an embolus stops")
     ap.add_argument("--cache", type=Path, default=OUT / "snap_convergence.json",
@@ -629,6 +640,7 @@ def main(argv=None):
     a.per_edge_list = [int(v) for v in a.per_edges.split(",") if v]
     a.boundary_list = [int(v) for v in a.boundaries.split(",") if v]
     a.seed_list = [int(v) for v in a.seeds.split(",") if v]
+    a.snap_length_list = _floats(a.snap_lengths)
     if a.case:
         from petsc4py import PETSc
         rank0 = PETSc.COMM_WORLD.getRank() == 0
@@ -653,7 +665,8 @@ def main(argv=None):
         if "ranks" in a.study_list:
             keys += [key(a.ranks_grid, ranks=r) for r in (1, 2)]
         if "network" in a.study_list:
-            keys += [key(a.network_grid, n_boundary=nb, seed=sd) for nb in a.boundary_list
+            keys += [key(a.network_grid, n_boundary=nb, seed=sd, snap_length=ell)
+                     for ell in a.snap_length_list for nb in a.boundary_list
                      for sd in a.seed_list]
         for k in dict.fromkeys(keys):
             ensure(k, a)

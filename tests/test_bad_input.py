@@ -198,6 +198,9 @@ def test_markers_per_edge_out_of_range_refused():
     for bad in ("0", "65", "2.5"):
         p = cli(["check", "clot_quick", f"clot.markers_per_edge={bad}"])
         refused(p, "clot.markers_per_edge")
+    for bad in ("-0.01", "inf"):
+        p = cli(["check", "clot_quick", f"clot.snap_length={bad}"])
+        refused(p, "clot.snap_length")
 
 
 def test_bad_point_files(tmp_path):

@@ -271,3 +271,74 @@ def test_snap_with_forces_equals_snap_then_spring_forces(tension_only, scaled):
     assert not complete and np.array_equal(snapped, law4.snap())
     with pytest.raises(ValueError, match=f"bond {b} has zero length"):
         law3.spring_forces()
+
+
+def _staggered_lattice(d):
+    """A triangulated unit square of spacing d (rows shifted by d/2)."""
+    from clot_petsc.clot.network import from_points
+    n = int(round(1 / d))
+    g = np.linspace(0.0, 1.0, n + 1)
+    X, Y = np.meshgrid(g, g)
+    P = np.stack([X.ravel(), Y.ravel()], axis=1)
+    P[:, 0] += 0.5 * d * (np.round(P[:, 1] / d) % 2) * (P[:, 0] < 1 - 1e-9)
+    return from_points(P, np.zeros(len(P), dtype=int))
+
+
+def test_the_mean_stretch_over_a_length_is_the_stretch_where_it_is_uniform():
+    net = _staggered_lattice(1 / 8)
+    law = BondLaw(net, kappa=1.0, eta=0.0, dt=1.0, snap_ratio=3.0, snap_length=0.3)
+    X0 = net.X.copy()
+    net.X[:] = 2.5 * X0                             # every bond at stretch 2.5
+    np.testing.assert_allclose(law.mean_stretch(), 2.5, rtol=1e-12)
+    assert law.snap().size == 0
+    # a bond whose neighbours have all snapped is tested on its own stretch again
+    net.alive[1:] = False
+    net.X[:] = X0
+    i, j = net.bonds[0]
+    net.X[j] = X0[i] + 3.01 * (X0[j] - X0[i])
+    assert law.mean_stretch()[0] == pytest.approx(3.01, rel=1e-12)
+    np.testing.assert_array_equal(law.snap(), [0])
+    with pytest.raises(SceneError, match="snap_length"):
+        BondLaw(net, kappa=1.0, eta=0.0, dt=1.0, snap_length=-0.1)
+
+
+def test_the_mean_stretch_converges_where_the_bond_stretch_is_singular():
+    # a radial displacement c r^0.6 from a corner: strain ~ r^-0.4, singular there.  The
+    # stretch of the bond at the corner grows without bound as the lattice is refined
+    # (by 2^0.4 a halving); its mean over a fixed length converges
+    local, mean = [], []
+    for d in (1 / 8, 1 / 16, 1 / 32, 1 / 64):
+        net = _staggered_lattice(d)
+        law = BondLaw(net, kappa=1.0, eta=0.0, dt=1.0, snap_length=0.25)
+        X0 = net.X.copy()
+        r = np.hypot(X0[:, 0], X0[:, 1])
+        u = 0.05 * np.power(r, 0.6 - 1.0, where=r > 0, out=np.zeros_like(r))[:, None] * X0
+        net.X[:] = X0 + u
+        lam = law.stretch()
+        local.append(lam.max())
+        mean.append(law.mean_stretch()[np.argmax(lam)])
+    excess = np.array(local) - 1.0
+    assert np.all(excess[1:] / excess[:-1] > 1.25)            # the local test diverges
+    diff = np.abs(np.diff(mean))
+    assert np.all(diff[1:] < 0.6 * diff[:-1])                 # the mean converges
+    assert diff[-1] < 0.002 * mean[-1]
+
+
+def test_a_scene_snap_length_reaches_the_bond_law_and_a_clot_breaks_later_with_it():
+    # the mean over a length never exceeds the largest stretch within it, so with the
+    # same motion up to the first snap, the averaged test snaps no earlier than the local
+    from clot_petsc import scene as sc
+    from clot_petsc.simulation import Simulation
+    first = {}
+    for ell in (0.0, 0.05):
+        sim = Simulation(sc.resolve("clot_quick", [
+            "domain.nx=50", "domain.ny=10", "clot.n_boundary=30", "time.dt=5e-3",
+            "flow.inflow=poiseuille", "clot.stiffness_factor=1e-2",
+            f"clot.snap_length={ell}"]))
+        assert sim.clot.law.snap_length == ell
+        for _ in range(200):
+            sim.step()
+        snaps = [e["step"] for e in sim.clot.events if e["event"] == "snap"]
+        assert snaps                                   # the soft clot breaks either way
+        first[ell] = snaps[0]
+    assert first[0.05] > first[0.0]

@@ -172,6 +172,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                 "multiplies kappa* and eta* (thesis: 1e4 or 1e5)"),
         "snap_ratio": Key(float, 3.0, "a number > 1", lambda v: v > 1 and math.isfinite(v),
                           "a bond snaps for good at this stretch l / L0"),
+        "snap_length": Key(float, 0.0, "a number >= 0 (a length in units of L)",
+                           lambda v: v >= 0 and math.isfinite(v),
+                           "0: a bond snaps at its own stretch; > 0: at the stretch "
+                           "averaged over the bonds within this distance (rupture that "
+                           "converges as the network is refined)"),
         "tension_only": Key(bool, False, "true or false", doc="bonds resist only stretch"),
         "kernel": _choice("peskin4", "cosine4", "roma3", "hat2", "peskin6",
                           doc="immersed-boundary delta kernel"),

@@ -6,12 +6,27 @@ positive in tension; the force on bead i of bond (i, j) is T (X_j - X_i) / l.
 
 Rupture is irreversible: :meth:`BondLaw.snap` only ever clears ``network.alive``; nothing
 in clot_petsc sets a flag back, so a snapped bond never re-forms.
+
+Rupture over a length.  The thesis's rule snaps a bond when its own stretch l / L0 reaches
+the ratio: a strength criterion at the scale of one bond.  Where the strain is singular
+-- the corner where the clot's free surface meets the wall it is bonded to, a crack's
+tip -- the stretch of the bond at the singularity grows as the network is refined, so
+the first snap moves with the network's resolution (lattice models of fracture are known
+to).  With a snap length ell > 0 the test reads instead the stretch averaged over the
+alive bonds whose rest midpoints lie within ell of the bond's (weights L0 (1 - r^2 /
+ell^2)^2: each bond counts by its length, the nearer more), the integral-type nonlocal
+regularisation of damage models (Pijaudier-Cabot and Bazant 1987, J. Eng. Mech.
+113:1512): a singular stretch field has a finite mean over a disc of radius ell, so the
+test converges as the network is refined at a fixed ell.  A bond whose neighbours have
+all snapped is averaged with itself alone and snaps at the ratio again.
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
 
 from .. import _bonds
 from ..errors import SceneError
@@ -40,9 +55,14 @@ class BondLaw:
         bracket, spring and dashpot, is clipped at 0); default: the law both ways.
     snap_ratio : float
         A bond snaps for good when l / L0 >= snap_ratio (> 1).
+    snap_length : float
+        0: the stretch of the bond itself is tested; > 0: the stretch averaged over the
+        alive bonds within this distance (module docstring), their rest midpoints those
+        of the network as given (its rest state).
     """
 
-    def __init__(self, network, kappa, eta, dt, *, tension_only=False, snap_ratio=3.0):
+    def __init__(self, network, kappa, eta, dt, *, tension_only=False, snap_ratio=3.0,
+                 snap_length=0.0):
         for name, value, low in (("kappa", kappa, 0.0), ("eta", eta, 0.0)):
             if not (math.isfinite(value) and value >= low):
                 raise SceneError(f"bonds: {name} must be finite and >= 0, got {value!r}")
@@ -50,12 +70,18 @@ class BondLaw:
             raise SceneError(f"bonds: dt must be positive, got {dt!r}")
         if not (math.isfinite(snap_ratio) and snap_ratio > 1):
             raise SceneError(f"bonds: snap_ratio must be > 1, got {snap_ratio!r}")
+        if not (math.isfinite(snap_length) and snap_length >= 0):
+            raise SceneError(f"bonds: snap_length must be >= 0, got {snap_length!r}")
         self.network = network
         self.kappa = float(kappa)
         self.eta = float(eta)
         self.dt = float(dt)
         self.tension_only = bool(tension_only)
         self.snap_ratio = float(snap_ratio)
+        self.snap_length = float(snap_length)
+        #: the averaging weights of the snap test over ell (None: each bond alone)
+        self._mean = None if self.snap_length == 0 else averaging_weights(network,
+                                                                        self.snap_length)
         #: per-bond factor on kappa and eta (1 = intact); lysis lowers it; None = all 1
         self.scale = None
         self._snapped = None   # snap()'s work array
@@ -154,8 +180,20 @@ class BondLaw:
                              self.tension_only, K, self.scale)
         return K
 
+    def mean_stretch(self, X=None):
+        """The stretch the snap test reads (m,): each bond's own l / L0, or with a snap
+        length its mean over the alive bonds within it (NaN for dead bonds)."""
+        lam = self.stretch(X)
+        if self._mean is None:
+            return np.where(self.network.alive, lam, np.nan)
+        a = self.network.alive.astype(np.float64)
+        den = self._mean @ a
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.network.alive, (self._mean @ (a * lam)) / den, np.nan)
+
     def snap(self, X=None, forces_out=None):
-        """Kill, for good, every alive bond with l / L0 >= snap_ratio.
+        """Kill, for good, every alive bond whose tested stretch (:meth:`mean_stretch`)
+        is >= snap_ratio.
 
         ``forces_out``: arrays (n, 2) and (m,) that receive, from the same pass over the
         bonds, :meth:`spring_forces` at these positions after the snap (the next
@@ -170,6 +208,12 @@ class BondLaw:
             :meth:`spring_forces` reports it).
         """
         net = self.network
+        if self._mean is not None:
+            hit = np.flatnonzero(net.alive & (self.mean_stretch(X) >= self.snap_ratio))
+            net.alive[hit] = False
+            snapped = hit if hit.size else _NONE
+            # (the next step's forces are made afresh: False says they are not here)
+            return snapped if forces_out is None else (snapped, False)
         if self._snapped is None or self._snapped.shape[0] != net.n_bonds:
             self._snapped = np.empty(net.n_bonds, dtype=np.int64)   # (kept: every step)
         if forces_out is None:
@@ -182,3 +226,19 @@ class BondLaw:
                 self.scale)
         snapped = self._snapped[:k].copy() if k else _NONE
         return snapped if forces_out is None else (snapped, bad < 0)
+
+
+def averaging_weights(network, ell):
+    """The snap test's averaging weights (m, m) CSR over a distance ``ell``: entry (b, c)
+    = L0_c (1 - r^2 / ell^2)^2 for rest midpoints r < ell apart (b itself included)."""
+    X, bonds = network.X, network.bonds
+    mid = 0.5 * (X[bonds[:, 0]] + X[bonds[:, 1]])
+    D = cKDTree(mid).sparse_distance_matrix(cKDTree(mid), ell, output_type="coo_matrix")
+    r2 = (D.data / ell) ** 2
+    m = network.n_bonds
+    rows = np.concatenate([D.row, np.arange(m)])   # (the distance-0 pairs: b itself)
+    cols = np.concatenate([D.col, np.arange(m)])
+    w = np.concatenate([(1.0 - r2) ** 2, np.ones(m)]) * network.L0[cols]
+    keep = rows != cols
+    keep[len(D.row):] = True
+    return sp.csr_matrix((w[keep], (rows[keep], cols[keep])), shape=(m, m))
