@@ -6,7 +6,8 @@ copies the run's summary numbers, snapshots.png, clot.gif, wall_shear_stress.png
 adhesion.png, bonds_emboli.png and stress.png into docs/figures/ (default_*), so that every number
 README.md quotes is in a committed file.
 
-    .venv/bin/python bench/default_run.py
+    .venv/bin/python bench/default_run.py              # the default run only
+    .venv/bin/python bench/default_run.py --refined    # and the scene at twice the grid
 """
 import csv
 import json
@@ -34,10 +35,45 @@ def timed(cmd):
     return time.perf_counter() - t0
 
 
+def refined(nx=750, ny=100):
+    """The default scene at twice the grid (2 ranks, until its first embolus): its
+    summary's clot part, and the wall seconds."""
+    out = ROOT / "results" / f"{DEFAULT_SCENE}_{nx}x{ny}"
+    t = timed([str(ROOT / "run/mpiexec"), "-n", "2", PY, "-m", "clot_petsc", "run",
+               DEFAULT_SCENE, f"domain.nx={nx}", f"domain.ny={ny}", "output.plots=false",
+               "--out", str(out), "--overwrite", "--quiet"])
+    return json.loads((out / "summary.json").read_text())["clot"], t, f"{nx} x {ny}"
+
+
+REFINED = None   # (clot summary, wall s, grid) of the refined run, when asked for
+
+
+def refined_lines(c):
+    """The lines comparing the default grid's events with the refined run's."""
+    if REFINED is None:
+        return ["Times of the first snap and embolus are for this grid (375 x 50, "
+                "h = 0.12 mm); `bench/default_run.py --refined` measures them at twice "
+                "the resolution.", ""]
+    r, t, grid = REFINED
+    def rel(name):
+        a, b = c[name], r[name]
+        if not (a and b):
+            return "-"
+        d = 100 * (a["t_phys_s"] - b["t_phys_s"]) / b["t_phys_s"]
+        return f"{b['t_phys_s'] * 1e3:.1f} ms ({d:+.1f} % here)"
+    beads = ", ".join(str(b) for b in r["emboli_beads"]) or "-"
+    return [f"The same scene at {grid} (h = 0.06 mm, 2 ranks, {t:.0f} s), the 'refined' "
+            f"run: first snap {rel('first_snap')}, first embolus {rel('first_embolus')} "
+            f"({beads} beads), {r['debris_formed']} debris before it.", ""]
+
+
 def main():
     run = [str(ROOT / "run/mpiexec"), "-n", "2", PY, "-m", "clot_petsc", "run",
            DEFAULT_SCENE, "output.plots=false", "--out", str(OUT), "--overwrite", "--quiet"]
     plot = [PY, "-m", "clot_petsc", "plot", str(OUT), "--gif"]
+    global REFINED
+    if "--refined" in sys.argv[1:]:
+        REFINED = refined()
     t_run = timed(run)
     t_plot = timed(plot)
     s = json.loads((OUT / "summary.json").read_text())
@@ -111,53 +147,41 @@ def main():
         f"| the clot's largest triangle stress (von Mises, any step), largest bond strain | "
         f"{c['max_stress_von_mises_Pa']:.3g} Pa, {c['max_bond_strain']:.3g} |",
         "",
-        "Times of the first snap and embolus are for this grid (375 x 50, h = 0.12 mm, the "
-        "thesis's 250 x 50 cell size on a 1.5x longer vessel); they are not grid-converged "
-        "(docs/verification.md): a 375 x 50 answer, not a converged one.",
-        "",
+        *refined_lines(c),
         "## Why this scene",
         "",
         "A 6 mm vessel (common-carotid size), 45 mm long, blood (1060 kg/m^3, 3.5 mPa s) "
-        "at a steady mean velocity of 0.4 m/s entering as a parabola (Re 727; the top of the "
-        "carotid's cycle-mean range, below its systolic peak of about 1 m/s), and a "
-        "semi-elliptic clot 3 mm long and 1.5 mm high of E = 50 Pa, eta_E = 1 Pa s (a very "
-        "soft, fresh fibrin-rich clot, below the 0.1-1 kPa of fibrin gels at physiological "
-        "fibrinogen; retardation time 20 ms) whose bonds break at a stretch of 2.5 "
-        "(crosslinked fibrin fibres rupture at 2.5 times their length, uncrosslinked ones at "
-        "3.3: Liu et al. 2010, J Thromb Haemost 8:1030).  An embolus is a free piece of at "
-        "least the physical default 0.0314 mm^2 (a 0.2 mm disc, docs/scenes.md 'Emboli and "
-        "debris'): several beads, never a single one on this network.",
+        "at a steady mean velocity of 0.25 m/s entering as a parabola (Re 454; within the "
+        "carotid's cycle-mean range of 0.2-0.4 m/s), and a semi-elliptic clot 3 mm long and "
+        "1.5 mm high of E = 12 Pa, eta_E = 0.24 Pa s (retardation time 20 ms) whose bonds "
+        "break at a stretch of 2.5 (crosslinked fibrin fibres rupture at 2.5 times their "
+        "length, uncrosslinked ones at 3.3: Liu et al. 2010, J Thromb Haemost 8:1030).  The "
+        "modulus is at the very soft end, below the 0.1-1 kPa of fibrin gels at "
+        "physiological fibrinogen: chosen so that the run shows a piece breaking away within "
+        "a laptop minute.  An embolus is a free piece of at least the physical default "
+        "0.0314 mm^2 (a 0.2 mm disc, docs/scenes.md 'Emboli and debris'): several beads, "
+        "never a single one on this network.",
         "",
-        "How the parameters were searched (1 rank, 250 x 50 unless said, this shared 2-core "
-        "machine under a load of 4-6, so wall times are up to 2x what an idle machine takes; "
-        "each run ends at its first embolus): "
-        "E 100 Pa / eta_E 2 Pa s, 0.25 m/s, stretch 3, 30 mm vessel (the earlier default): "
-        "10 bonds snapped, no embolus and no debris in 0.1 s (14 s); "
-        "the same with a taller, narrower clot (base 2 mm, height 2.4 mm): it lies down on "
-        "the wall, 15 snaps, 1 debris bead, no embolus in 0.2 s (82 s); "
-        "0.4 m/s: 39 snaps, 5 single-bead debris, then the run blew up at the outflow at "
-        "68 ms as the clot's wake reached it (34 s); "
-        "stretch 2.5 at 0.25 m/s: 22 snaps, 2 debris, no embolus in 0.15 s (61 s); "
-        "0.4 m/s and stretch 2.5: 77 snaps, 3 debris, blew up at the outflow at 67 ms (35 s); "
-        "the same in a 45 mm vessel (375 x 50): no blow-up, 92 snaps, 3 debris, no embolus "
-        "in 0.1 s (57 s); with tension-only bonds: 70 snaps, 5 debris, none in 0.1 s (69 s); "
-        "E 50 Pa / eta_E 1 Pa s: an embolus of 8 beads, 0.047 mm^2, at 92.7 ms, after 7 "
-        "debris beads (60 s): this scene.  Erosion of single surface beads (debris) comes "
-        "first in every run; a piece of clot needs a crack through the damaged head of the "
-        "clot, and that needed the softer clot and the faster flow together.",
+        "The clot's immersed-boundary markers are the converged settings of the detachment "
+        "study (docs/benchmarks/snap_convergence.md): at most half a cell apart and at least "
+        "four to a boundary edge, the edges from the clot's feet to the wall included "
+        "(`clot.marker_spacing = 0.5`, `clot.markers_per_edge = 4`, the defaults).  How the "
+        "parameters were searched (1 rank, 375 x 50, each run to its first embolus, then the "
+        "candidate at 750 x 100): E 50 Pa, eta_E 1 Pa s at 0.4 m/s sheds debris but no "
+        "embolus within 0.14 s, and its wake then reaches the outflow and the run blows up; "
+        "at 0.5 m/s an embolus of 19 beads leaves at 71 ms on 375 x 50, but on 750 x 100 no "
+        "embolus within 0.15 s; E 20 Pa at 0.3 m/s: the bulk of the clot (208 beads) at "
+        "117 ms on 375 x 50, no embolus within 0.18 s on 750 x 100; E 12 Pa at 0.25 m/s "
+        "(this scene): the comparison above.  At these Reynolds numbers the coarse grid "
+        "erodes the clot faster than the fine one; the lower the Reynolds number, the closer "
+        "the two.",
         "",
         "The steady mean velocity, not the carotid waveform, because the waveform's systolic "
         "peak (3.3 x the mean) would cut the step 3.3-fold.  `time.scheme = ab2cn` because "
         "the Chorin scheme blew up in the clot's wake at these Re.  The vessel is 45 mm, not "
-        "30, so that the wake does not reach the outflow within the run (at 30 mm the runs "
-        "at 0.4 m/s blew up there at 67 ms).  `clot.stop_at_emboli = 1` ends the run at the "
-        "first embolus to keep `make run` within a minute.",
-        "",
-        "The grid keeps the thesis's cell, h = 0.12 mm (boundary bead spacing 0.39 h at the "
-        "start).  It is not a converged choice: a detachment study's converged settings do "
-        "not exist yet, and the first snap and embolus are known not to converge with the "
-        "grid (docs/verification.md).  The stretched clot's boundary beads end up several "
-        "cells apart (the run warns when fluid can leak through).",
+        "30, so that the wake does not reach the outflow within the run.  "
+        "`clot.stop_at_emboli = 1` ends the run at the first embolus to keep `make run` "
+        "within a minute.",
         "",
         "![snapshots](figures/default_snapshots.png)",
         "",

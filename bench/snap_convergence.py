@@ -604,12 +604,12 @@ def main(argv=None):
                          "2 ranks)")
     ap.add_argument("--per-edges", default="1,2,4,8",
                     help="clot.markers_per_edge values of the markers study")
-    ap.add_argument("--marker-grids", default="500x100,1000x200",
+    ap.add_argument("--marker-grids", default="500x100",
                     help="grids of the markers study")
     ap.add_argument("--dts", default="1e-3,5e-4,2.5e-4", help="time steps of the dt study")
-    ap.add_argument("--dt-grids", default="500x100,1000x200",
+    ap.add_argument("--dt-grids", default="500x100",
                     help="grids of the dt study")
-    ap.add_argument("--scheme-grids", default="125x25,250x50,500x100,1000x200",
+    ap.add_argument("--scheme-grids", default="250x50,500x100",
                     help="grids of the ab2cn runs")
     ap.add_argument("--ranks-grid", default="250x50",
                     help="grid of the 1-rank against 2-rank comparison")
@@ -619,10 +619,11 @@ def main(argv=None):
                     help="grid of the network study")
     ap.add_argument("--seeds", default="0,1,2",
                     help="clot.seed values (the interior) of the network study")
-    ap.add_argument("--snap-lengths", default="0",
+    ap.add_argument("--snap-lengths", default="0,0.03",
                     help="clot.snap_length values of the network study")
     ap.add_argument("--max-time", type=float, default=MAX_TIME,
-                    help="dimensionless time at which a run without an embolus stops")
+                    help="dimensionless time at which a run that has not shed half the "
+                         "clot stops")
     ap.add_argument("--cache", type=Path, default=OUT / "snap_convergence.json",
                     help="JSON file of finished runs (read, and added to run by run)")
     ap.add_argument("--fresh", action="store_true",
