@@ -114,7 +114,8 @@ def clot_trade(runs, spacing=0.5, per_edge=4):
     of the study's network against the finest grid at the study's marker settings
     (``spacing`` cells, ``per_edge`` markers per edge), the converged reference."""
     pick = [r for r in runs.values() if r["ranks"] == 1 and r["scheme"] == "chorin"
-            and r["dt"] == 1e-3 and r["n_boundary"] == 100 and r["first_snap"]]
+            and r["dt"] == 1e-3 and r["n_boundary"] == 100 and not r.get("seed")
+            and not r.get("snap_length") and r["first_snap"]]
     main = [r for r in pick if r["spacing"] == spacing and r["per_edge"] == per_edge]
     if not main:
         return []
@@ -125,8 +126,9 @@ def clot_trade(runs, spacing=0.5, per_edge=4):
             continue
         setting = (f"{r['grid']}, markers {r['spacing']:g} h / {r['per_edge']} per edge"
                    f" (s = {r['marker_length']:.3g})")
-        for name, text in (("first_snap", "first-snap"), ("first_embolus", "first-embolus")):
-            if r[name] and ref[name]:
+        for name, text in (("first_snap", "first-snap"), ("first_embolus", "first-embolus"),
+                           ("half_shed", "half-shed")):
+            if r.get(name) and ref.get(name):
                 out.append(dict(setting=setting, wall_s=r["wall_s"],
                                 error=abs(r[name]["t"] - ref[name]["t"]) / ref[name]["t"],
                                 quantity=f"rel. error of the {text} time against "
