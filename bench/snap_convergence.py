@@ -535,16 +535,16 @@ def report(a):
                       f"`python bench/snap_convergence.py --study network --network-grid "
                       f"{a.network_grid} --boundaries "
                       f"{','.join(dict.fromkeys(str(r['n_boundary']) for r in rows))} --seeds "
-                      f"{','.join(dict.fromkeys(str(r['seed']) for r in rows))} "
+                      f"{','.join(dict.fromkeys(str(r.get('seed', 0)) for r in rows))} "
                       f"--snap-lengths {ell:g} "
                       f"{settings}{_cap(rows)}`; {_provenance(rows)}.  Each row its own network: "
                       "`clot.n_boundary` boundary beads, the interior seeded (`clot.seed`) at "
                       "the scene's `clot.interior_spacing` times their spacing, so the networks "
                       "of one n_boundary differ in their interiors only.", ""]
-                L += [f"- n_boundary {r['n_boundary']}, seed {r['seed']}: "
+                L += [f"- n_boundary {r['n_boundary']}, seed {r.get('seed', 0)}: "
                       f"{_network_text(r['network'])}; markers {r['markers']}, "
                       f"s = {r['marker_length']:.4g}" for r in rows]
-                L += [""] + series_table(rows, lambda r: f"{r['n_boundary']} / {r['seed']}",
+                L += [""] + series_table(rows, lambda r: f"{r['n_boundary']} / {r.get('seed', 0)}",
                                          "n_boundary / seed") + [""]
                 L += ["By n_boundary, over the seeds (mean, and the range min .. max):", "",
                       "| n_boundary | runs | first snap t | first embolus t | embolus beads | "
@@ -599,7 +599,7 @@ def main(argv=None):
                     help="clot.marker_spacing (cells) of every study")
     ap.add_argument("--per-edge", type=int, default=4,
                     help="clot.markers_per_edge of every study but markers")
-    ap.add_argument("--grids", default="125x25,250x50,500x100,1000x200",
+    ap.add_argument("--grids", default="125x25,250x50,500x100,1000x200,2000x400@2",
                     help="grids of the grid study, coarse to fine (NXxNY, or NXxNY@2 for "
                          "2 ranks)")
     ap.add_argument("--per-edges", default="1,2,4,8",

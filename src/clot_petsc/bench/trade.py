@@ -112,17 +112,17 @@ def clot_trade(runs, spacing=0.5, per_edge=4):
     """Rows (setting, wall_s, error, quantity) of the soft clot's event times from the
     convergence study's ``runs`` (its JSON cache): every one-rank chorin run at dt 1e-3
     of the study's network against the finest grid at the study's marker settings
-    (``spacing`` cells, ``per_edge`` markers per edge), the converged reference."""
-    pick = [r for r in runs.values() if r["ranks"] == 1 and r["scheme"] == "chorin"
-            and r["dt"] == 1e-3 and r["n_boundary"] == 100 and not r.get("seed")
-            and not r.get("snap_length") and r["first_snap"]]
+    (``spacing`` cells, ``per_edge`` markers per edge), the reference."""
+    pick = [r for r in runs.values() if r["scheme"] == "chorin" and r["dt"] == 1e-3
+            and r["n_boundary"] == 100 and not r.get("seed") and not r.get("snap_length")
+            and r["first_snap"]]
     main = [r for r in pick if r["spacing"] == spacing and r["per_edge"] == per_edge]
     if not main:
         return []
-    ref = min(main, key=lambda r: r["h"])
+    ref = min(main, key=lambda r: r["h"])   # (the finest grid, on whatever ranks)
     out = []
     for r in sorted(pick, key=lambda r: (-r["h"], -r["marker_length"])):
-        if r is ref:
+        if r is ref or r["ranks"] != 1:   # (a 2-rank run repeats its 1-rank twin)
             continue
         setting = (f"{r['grid']}, markers {r['spacing']:g} h / {r['per_edge']} per edge"
                    f" (s = {r['marker_length']:.3g})")
