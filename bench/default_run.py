@@ -45,16 +45,14 @@ def refined(nx=750, ny=100):
     return json.loads((out / "summary.json").read_text())["clot"], t, f"{nx} x {ny}"
 
 
-REFINED = None   # (clot summary, wall s, grid) of the refined run, when asked for
-
-
-def refined_lines(c):
-    """The lines comparing the default grid's events with the refined run's."""
-    if REFINED is None:
+def refined_lines(c, ref):
+    """The lines comparing the default grid's events (``c``, the summary's clot part)
+    with the refined run's (``ref``: :func:`refined`'s result, or None)."""
+    if ref is None:
         return ["Times of the first snap and embolus are for this grid (375 x 50, "
                 "h = 0.12 mm); `bench/default_run.py --refined` measures them at twice "
                 "the resolution.", ""]
-    r, t, grid = REFINED
+    r, t, grid = ref
     def rel(name):
         a, b = c[name], r[name]
         if not (a and b):
@@ -71,9 +69,7 @@ def main():
     run = [str(ROOT / "run/mpiexec"), "-n", "2", PY, "-m", "clot_petsc", "run",
            DEFAULT_SCENE, "output.plots=false", "--out", str(OUT), "--overwrite", "--quiet"]
     plot = [PY, "-m", "clot_petsc", "plot", str(OUT), "--gif"]
-    global REFINED
-    if "--refined" in sys.argv[1:]:
-        REFINED = refined()
+    ref = refined() if "--refined" in sys.argv[1:] else None
     t_run = timed(run)
     t_plot = timed(plot)
     s = json.loads((OUT / "summary.json").read_text())
@@ -147,7 +143,7 @@ def main():
         f"| the clot's largest triangle stress (von Mises, any step), largest bond strain | "
         f"{c['max_stress_von_mises_Pa']:.3g} Pa, {c['max_bond_strain']:.3g} |",
         "",
-        *refined_lines(c),
+        *refined_lines(c, ref),
         "## Why this scene",
         "",
         "A 6 mm vessel (common-carotid size), 45 mm long, blood (1060 kg/m^3, 3.5 mPa s) "
@@ -166,15 +162,13 @@ def main():
         "study (docs/benchmarks/snap_convergence.md): at most half a cell apart and at least "
         "four to a boundary edge, the edges from the clot's feet to the wall included "
         "(`clot.marker_spacing = 0.5`, `clot.markers_per_edge = 4`, the defaults).  How the "
-        "parameters were searched (1 rank, 375 x 50, each run to its first embolus, then the "
-        "candidate at 750 x 100): E 50 Pa, eta_E 1 Pa s at 0.4 m/s sheds debris but no "
-        "embolus within 0.14 s, and its wake then reaches the outflow and the run blows up; "
-        "at 0.5 m/s an embolus of 19 beads leaves at 71 ms on 375 x 50, but on 750 x 100 no "
-        "embolus within 0.15 s; E 20 Pa at 0.3 m/s: the bulk of the clot (208 beads) at "
-        "117 ms on 375 x 50, no embolus within 0.18 s on 750 x 100; E 12 Pa at 0.25 m/s "
-        "(this scene): the comparison above.  At these Reynolds numbers the coarse grid "
-        "erodes the clot faster than the fine one; the lower the Reynolds number, the closer "
-        "the two.",
+        "parameters were searched (1 rank, each candidate to its first embolus on 375 x 50, "
+        "then on 750 x 100): the earlier default, E 50 Pa and eta_E 1 Pa s at 0.4 m/s, sheds "
+        "debris but no embolus before its wake reaches the outflow and the run blows up; "
+        "at 0.5 m/s, and with E 20 Pa at 0.3 m/s, it sheds an embolus on 375 x 50 but none "
+        "within the run on 750 x 100; E 12 Pa at 0.25 m/s (this scene) sheds one on both "
+        "(the comparison above).  At these Reynolds numbers the coarse grid erodes the clot "
+        "faster than the fine one; at 0.25 m/s the two agree better than at 0.3 and 0.5 m/s.",
         "",
         "The steady mean velocity, not the carotid waveform, because the waveform's systolic "
         "peak (3.3 x the mean) would cut the step 3.3-fold.  `time.scheme = ab2cn` because "

@@ -231,14 +231,10 @@ class BondLaw:
 def averaging_weights(network, ell):
     """The snap test's averaging weights (m, m) CSR over a distance ``ell``: entry (b, c)
     = L0_c (1 - r^2 / ell^2)^2 for rest midpoints r < ell apart (b itself included)."""
-    X, bonds = network.X, network.bonds
+    X, bonds, m = network.X, network.bonds, network.n_bonds
     mid = 0.5 * (X[bonds[:, 0]] + X[bonds[:, 1]])
     D = cKDTree(mid).sparse_distance_matrix(cKDTree(mid), ell, output_type="coo_matrix")
-    r2 = (D.data / ell) ** 2
-    m = network.n_bonds
-    rows = np.concatenate([D.row, np.arange(m)])   # (the distance-0 pairs: b itself)
-    cols = np.concatenate([D.col, np.arange(m)])
-    w = np.concatenate([(1.0 - r2) ** 2, np.ones(m)]) * network.L0[cols]
-    keep = rows != cols
-    keep[len(D.row):] = True
-    return sp.csr_matrix((w[keep], (rows[keep], cols[keep])), shape=(m, m))
+    off = D.row != D.col   # (b itself, at distance 0, is the identity below)
+    w = (1.0 - (D.data[off] / ell) ** 2) ** 2
+    near = sp.coo_matrix((w, (D.row[off], D.col[off])), shape=(m, m)) + sp.identity(m)
+    return sp.csr_matrix(near @ sp.diags(network.L0))

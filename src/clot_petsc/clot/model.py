@@ -224,9 +224,13 @@ class ClotModel(Body):
         e[flip] = e[flip, ::-1]
         return np.ascontiguousarray(e)
 
+    def _anchor_points(self):
+        """The anchors' positions (they never move), the fixed ends of marker edges."""
+        return self._cached("anchor_points", lambda: self.net.X[self._anchors()])
+
     def _edge_points(self, X):
         """The points the marker edges index: the moving beads at X, then the anchors."""
-        return np.vstack([X, self.net.X[self._anchors()]])
+        return np.vstack([X, self._anchor_points()])
 
     def _marker_gap(self, X1):
         """The largest distance between neighbouring markers along the boundary edges,
@@ -253,8 +257,7 @@ class ClotModel(Body):
         if last is not None and last.edges is edges and np.array_equal(
                 surface.points_per_edge(P, edges, self.marker_spacing), last.counts):
             return last   # (E and W depend on the edges and their points only)
-        lay = surface.layout(X, edges, self.marker_spacing,
-                             fixed=self.net.X[self._anchors()])
+        lay = surface.layout(X, edges, self.marker_spacing, fixed=self._anchor_points())
         if now:
             self._layout = lay
         return lay
