@@ -35,7 +35,8 @@ def mpi():
 
 def same_on_one_and_two_ranks(tmp_path, args):
     """Run ``python -m clot_petsc ARGS`` on 1 and on 2 ranks; check that the final beads,
-    bonds and fields agree (beads to 1e-11, fields to 1e-9 of their size); return the two
+    bonds and fields agree (beads to 1e-11, velocities to 1e-9 and pressure to 1e-8 of
+    their size); return the two
     fields_final.h5 files as dicts of arrays for further checks."""
     import h5py
     import numpy as np
@@ -49,8 +50,10 @@ def same_on_one_and_two_ranks(tmp_path, args):
     a, b = out
     assert np.allclose(a["beads"], b["beads"], rtol=0, atol=1e-11)
     assert np.array_equal(a["bond_alive"], b["bond_alive"])
-    for k in ("u", "v", "p"):
-        assert np.allclose(a[k], b[k], rtol=0, atol=1e-9 * np.abs(a[k]).max()), k
+    # (p to 1e-8: a clot's force corrections carry its interior's equilibrium, solved to
+    # the SNES's absolute tolerance, into the force and the pressure increments)
+    for k, tol in (("u", 1e-9), ("v", 1e-9), ("p", 1e-8)):
+        assert np.allclose(a[k], b[k], rtol=0, atol=tol * np.abs(a[k]).max()), k
     return a, b
 
 

@@ -122,8 +122,10 @@ def test_clot_straddling_ranks_same_on_two_ranks_as_one(tmp_path):
     cols = [c.decode() for c in b["diagnostics_columns"]]
     assert b["diagnostics"].shape == (25, len(cols)) and cols[0] == "step"
     keep = [k for k, c in enumerate(cols) if c != "snes_residual"]  # below tolerance: noise
-    assert np.allclose(a["diagnostics"][:, keep], b["diagnostics"][:, keep], rtol=1e-8,
-                       atol=1e-12)
+    # each column to 1e-8 of its size (a component near zero, e.g. force_y, carries the
+    # interior equilibrium's SNES tolerance through the force corrections)
+    da, db = a["diagnostics"][:, keep], b["diagnostics"][:, keep]
+    assert np.all(np.abs(da - db) <= 1e-8 * np.abs(da).max(axis=0) + 1e-12)
     assert bytes(b["events_json"]).decode().startswith("[")
     d1 = (tmp_path / "one" / "diagnostics.csv").read_text().splitlines()
     d2 = (tmp_path / "two" / "diagnostics.csv").read_text().splitlines()

@@ -16,6 +16,11 @@ from clot_petsc.clot.network import ANCHOR
 def reference(clot, X0, X1, rest_area):
     net = clot.net
     F = clot.law.forces(net.X, clot.lprev)
+    # the adhesion over the step: with the bonds to an anchor that snapped at its end
+    alive = net.alive.copy()
+    net.alive[clot._snapped_anchor] = True
+    Fs = clot.law.forces(net.X, clot.lprev)
+    net.alive[...] = alive
     L = np.linalg.norm(net.X[net.bonds[:, 1]] - net.X[net.bonds[:, 0]], axis=1)
     frags = topology.fragments(net, bead_area=rest_area, min_area=clot.embolus_min_area)
     present = np.bincount(frags.labels[clot.active], minlength=frags.n) > 0
@@ -30,7 +35,7 @@ def reference(clot, X0, X1, rest_area):
         emboli=np.count_nonzero(present & frags.embolus),
         debris=np.count_nonzero(present & frags.debris),
         max_stretch=(L / net.L0)[net.alive].max(),
-        adhesion_x=F[net.kind == ANCHOR, 0].sum(), adhesion_y=F[net.kind == ANCHOR, 1].sum(),
+        adhesion_x=Fs[net.kind == ANCHOR, 0].sum(), adhesion_y=Fs[net.kind == ANCHOR, 1].sum(),
         area=topology.triangle_areas(net)[tri][anchored].sum(),
         spacing_ratio=L[e].max() / min(g.hx, g.hy))
 

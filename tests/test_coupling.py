@@ -89,6 +89,37 @@ def test_adhesion_balances_force_on_fluid():
     assert r["adhesion_y"] == pytest.approx(-r["force_y"], rel=5e-2, abs=1e-3)
 
 
+def balance_errors(history):
+    """|force on the fluid + adhesion| / |force on the fluid| of every step."""
+    f = np.array([[r["force_x"], r["force_y"]] for r in history])
+    a = np.array([[r["adhesion_x"], r["adhesion_y"]] for r in history])
+    return np.hypot(*(f + a).T) / np.hypot(*f.T)
+
+
+def test_force_balance_holds_on_every_step_of_a_fast_deforming_clot():
+    """The default scene's clot (E 12 Pa, eta/dt ~ 250 kappa) deforms a few % a step:
+    its linearised end-of-step force misses the bonds' by up to tens of % once K_eff is
+    a few steps old.  The chord corrections bring the force the fluid receives to the
+    anchors' adhesion within clot.balance_tol on every step -- the step where the first
+    bond to an anchor snaps (at its end, having held its force over it) included."""
+    def run(*extra):
+        sim = Simulation(sc.resolve("carotid_soft_clot", ["time.steps=75", *extra]))
+        for _ in range(75):
+            sim.step()
+        return sim
+    sim = run()
+    err = balance_errors(sim.clot.history)
+    snaps = [e["step"] for e in sim.clot.events if e["event"] == "snap"]
+    assert snaps, "the foot's anchor bond snaps within the 75 steps"
+    tol = sim.clot.balance_tol
+    assert err.max() <= tol + 1e-6, (err.max(), int(err.argmax()))
+    assert err[snaps[0] - 1] <= tol + 1e-6
+    assert sum(r["force_corrections"] for r in sim.clot.history) > 0
+    # without the corrections (clot.balance_tol = 0) the same steps miss by far more
+    bare = balance_errors(run("clot.balance_tol=0").clot.history)
+    assert bare.max() > 10 * tol, bare.max()
+
+
 @pytest.mark.parametrize("factor", [1e2])
 def test_explicit_and_implicit_agree_where_both_stable(factor):
     """At eta* ~ 1 both couplings are stable and must give the same clot motion."""
@@ -170,17 +201,20 @@ def test_rebuild_setting_changes_the_cost_not_the_answer():
                                                    "clot.implicit_rtol=1e-9",
                                                    f"clot.implicit_rebuild={rebuild}"]))
         X0 = sim.clot.net.X.copy()
-        its = 0
+        its = solves = 0
         for _ in range(200):
             sim.step()
-            its += sim.integrator.coupling("clot").marker_solve.iterations
+            coupling = sim.integrator.coupling("clot")
+            # (a step's directions: its solve and those of its force corrections)
+            its += coupling.marker_solve.iterations
+            solves += 1 + coupling.corrections
         solve = sim.integrator.coupling("clot").marker_solve
-        runs[rebuild] = (solve.rebuilds, its, sim.clot.net.X.copy())
+        runs[rebuild] = (solve.rebuilds, its, sim.clot.net.X.copy(), solves)
     assert runs[0.3][0] < runs[1e-5][0]        # fewer rebuilds ...
     assert runs[0.3][1] >= runs[1e-5][1]       # ... not fewer directions ...
     # ... but few all the same: a step's first direction comes from the last steps'
     # solutions, so a stale inverse acts only on what their extrapolation missed
-    assert runs[0.3][1] <= 3 * 200, runs
+    assert runs[0.3][1] <= 2 * runs[0.3][3], runs
     moved = np.abs(runs[1e-5][2] - X0).max()
     diff = np.abs(runs[0.3][2] - runs[1e-5][2]).max()
     assert moved > 0.5 * sim.grid.hx          # the beads went far enough to matter

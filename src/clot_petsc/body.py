@@ -113,6 +113,15 @@ class Body:
     def relax(self, rec, step, t):
         """Bring what is not a marker to its state at the end of the step."""
 
+    def force_defect(self, rec):
+        """Implicit coupling: the force the markers exert at the end of the step (after
+        :meth:`move` and :meth:`relax`) minus ``rec.F_applied``, the linearised force the
+        fluid received, as an (n, 2) array -- or None where the two agree within the
+        body's tolerance (the default: a body whose force is linear in its markers'
+        motion, exact as applied).  The integrator then corrects the step's force by it
+        and moves the body again (a chord iteration)."""
+        return None
+
     def update_topology(self, step, t):
         """Apply the step's irreversible changes (bonds snapping)."""
 

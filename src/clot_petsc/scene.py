@@ -246,10 +246,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             "Da = k / L^2 of the clot (clot.surface = 'porous'); 0: from "
                             "clot.permeability_um2 and the length unit L"),
         "balance_tol": Key(float, 0.005, "a number in [0, 1)", lambda v: 0 <= v < 1,
-                           "rebuild the condensed stiffness once the force on the fluid "
-                           "and the anchors' adhesion differ by more than this fraction "
-                           "of the force (implicit coupling; 0: only with the mobility; "
-                           "docs/benchmarks/force_balance.md)"),
+                           "correct the step's force until the force the fluid receives "
+                           "and the clot's own force at the end of the step (minus the "
+                           "anchors' adhesion) agree to this fraction (implicit coupling, "
+                           "sealed surface; 0: no corrections, the linearised force alone; "
+                           "docs/model.md, the coupling)"),
     },
     "obstacle": {
         "enabled": Key(bool, False, "true or false",

@@ -44,11 +44,6 @@ from .records import ClotRecords
 from .stiffness import BoundaryResponse
 
 COUPLINGS = ("implicit", "explicit")
-#: K_eff (built at the bond directions of its last build) is rebuilt when the force
-#: balance's error exceeds ``balance_tol`` (ClotModel), but at most once in this many
-#: steps (an error the rebuild cannot remove, e.g. a fast-moving clot's nonlinearity,
-#: must not rebuild it every step)
-BALANCE_MIN_STEPS = 10
 log = logging.getLogger("clot_petsc")
 
 
@@ -77,12 +72,13 @@ class ClotModel(Body):
         (default: three cells before the outflow, where a 4-point kernel's support
         reaches it).
     balance_tol : float
-        Implicit coupling: K_eff is rebuilt when the last step's force on the fluid and
-        the anchors' adhesion differ by more than this fraction of the force.  For a
-        massless clot the two balance; what they miss is the linearisation's error,
-        which a lagged K_eff dominates (docs/benchmarks/force_balance.md: the balance
-        error then stays within about this on every step).  0: K_eff is rebuilt only
-        with the marker mobility (cheaper, a few % off).
+        Implicit coupling: the end-of-step force is corrected (:meth:`force_defect`)
+        until the force the fluid received and the boundary beads' force at the end of
+        the step differ by at most this fraction, bead by bead and summed.  For a
+        massless clot the latter is minus the anchors' adhesion, so the force balance
+        the diagnostics report holds to this.  K_eff is rebuilt when a step needed more
+        than one correction.  0: no corrections (the linearised force alone: a lagged
+        K_eff then leaves errors of a few % to tens of % in a fast-deforming clot).
     embolus_min_area : float
         A free piece whose size (its beads' shares of the rest area,
         :func:`topology.bead_areas`) is at least this is an embolus, a smaller one is
@@ -140,6 +136,10 @@ class ClotModel(Body):
         self._next_forces = None
         self._cache = {}   # per-topology: the diagnostics' bond sets
         self._moving = (None, None)   # (topology version, the moving beads)
+        self._F_random = None   # the step's random forces (brownian), or None
+        #: the bonds to an anchor that snapped at the end of the last step: they held
+        #: their force over it (the step's adhesion)
+        self._snapped_anchor = np.zeros(0, dtype=np.int64)
         self._warned_spacing = False
         self.marker_spacing = float(marker_spacing)
         if surface_slip and coupling != "implicit":
@@ -265,13 +265,12 @@ class ClotModel(Body):
     def stiffness_changed(self):
         if self._stale_K:
             return True
-        if self.balance_tol > 0 and self._K_age >= BALANCE_MIN_STEPS and self.history \
-                and self.coupling == "implicit":
-            h = self.history[-1]
-            f = np.hypot(h["force_x"], h["force_y"])
-            if np.hypot(h["force_x"] + h["adhesion_x"],
-                        h["force_y"] + h["adhesion_y"]) > self.balance_tol * f:
-                return True
+        # a K_eff with which the last step's force needed more than one correction
+        # (IntegratorCoupled.converge_forces) has become a poor linearisation: a fresh
+        # one needs at most one
+        if self.coupling == "implicit" and self._K_age >= 1 and self.history \
+                and self.history[-1].get("force_corrections", 0) > 1:
+            return True
         # lysis weakens bonds continuously: rebuild once one lost 5 % since the last build
         built = None if self._K_built is None else self._K_built[4]
         return built is not None and float(np.abs(self.law.scale - built).max()) > 0.05
@@ -328,8 +327,10 @@ class ClotModel(Body):
         else:   # the thesis: the full force, its dashpot from the last step's lengths
             lengths = net.lengths()
             F = self.law.forces(net.X, self.lprev)[mv]
+        self._F_random = None
         if self.brownian is not None:
-            F = F + self.brownian.sample(len(mv))
+            self._F_random = self.brownian.sample(len(mv))
+            F = F + self._F_random
         if self.surface_slip > 0:
             # the porous surface: the sealed coupling with K' and A^T F0 (porous_surface)
             self._F0_sealed = np.array(F)
@@ -372,6 +373,30 @@ class ClotModel(Body):
             self.records.event(step, t, "snap_through", drag=eq.snap_through)
         self.lprev = rec.lengths
 
+    def force_defect(self, rec):
+        """The boundary beads' force at the end of the step, with the interior in its
+        equilibrium there (the force a massless clot exerts on the fluid: minus the
+        anchors' adhesion, summed), minus the linearised force the fluid received; None
+        where it is within ``balance_tol`` of that force, bead by bead (2-norm) and
+        summed (the force balance the diagnostics report).
+
+        The implicit coupling linearises the force about the bond directions of the
+        last K_eff; a soft clot deforming fast leaves a defect of a few % a step, which
+        the integrator's chord iteration removes.  A porous surface (whose coupling
+        folds the slip into K' and F0') and the explicit coupling have none.
+        """
+        if self.coupling != "implicit" or self.surface_slip > 0 or self.balance_tol <= 0:
+            return None
+        F = self.law.forces(self.net.X, self.lprev)[self.moving()]
+        if self._F_random is not None:
+            F = F + self._F_random
+        d = F - rec.F_applied
+        tol = self.balance_tol
+        if (np.linalg.norm(d) <= tol * np.linalg.norm(F)
+                and np.hypot(*d.sum(axis=0)) <= tol * np.hypot(*F.sum(axis=0))):
+            return None
+        return d
+
     def update_topology(self, step, t):
         """Snap, re-detect the boundary, label fragments, drop exited emboli."""
         net = self.net
@@ -395,6 +420,9 @@ class ClotModel(Body):
             if lysed.size:
                 self.records.event(step, t, "lysed", bonds=lysed.tolist())
                 snapped = np.union1d(snapped, lysed)   # both remove bonds for good
+        # (kinds before update_kinds: an anchor stays an anchor)
+        ends = net.kind[net.bonds[snapped]] == ANCHOR
+        self._snapped_anchor = np.asarray(snapped[ends.any(axis=1)], dtype=np.int64)
         if snapped.size:
             self._stale_K = True
             topology.update_kinds(net)
@@ -465,8 +493,11 @@ class ClotModel(Body):
         self._K_age += 1
         net, g, law = self.net, self.grid, self.law
         c = self._cached("record", self._record_sets)
+        # the adhesion over the step: with the anchors' bonds that snapped at its end
+        held = (c["anchor_bonds"] if not self._snapped_anchor.size else
+                np.concatenate([c["anchor_bonds"], self._snapped_anchor]))
         stretch, edge, ax, ay, speed, fx, fy = _bonds.network_diagnostics(
-            net.X, net.bonds, net.L0, self.lprev, c["stretch_bonds"], c["anchor_bonds"],
+            net.X, net.bonds, net.L0, self.lprev, c["stretch_bonds"], held,
             c["is_anchor"], c["edges"], law.kappa, law.eta, law.dt, law.tension_only,
             law.scale, rec.X, rec.X1, np.ascontiguousarray(rec.F_applied))
         area = _bonds.triangle_area_sum(net.X, c["triangles"])

@@ -14,8 +14,11 @@ coupling).  For every body, with its coupling scheme (:mod:`.schemes`):
 4. **implicit correction** -- the stiffness part of the force on the projected
    velocity (implicit coupling), so that the markers' velocity U is the velocity the
    force assumed;
-5. **boundary move** X^{n+1} = X^n + dt U; **interior equilibrium**; **topology**
-   (bonds snap, pieces break off); **diagnostics**.
+5. **boundary move** X^{n+1} = X^n + dt U; **interior equilibrium**;
+6. **force convergence** (implicit coupling) -- where the body's force at X^{n+1}
+   differs from the linearised force the fluid received, the difference is added to
+   the step's force with its implicit response, and 5 is repeated (a chord iteration);
+7. **topology** (bonds snap, pieces break off); **diagnostics**.
 
 The integrator owns the step's record of each body (:class:`clot_petsc.body.StepRecord`)
 and nothing else: the fluid, the schemes and the bodies keep their own state, and talk
@@ -24,8 +27,13 @@ only through their public operations.  Every phase is a PETSc log stage named
 """
 from __future__ import annotations
 
+import numpy as np
+
 from ..timing import phases
 
+#: chord corrections of a body's end-of-step force in one step (converge_forces); a
+#: defect left after them stays in the step's diagnostics (the force balance)
+MAX_FORCE_CORRECTIONS = 8
 #: the phases of each body, in the order of the step
 PHASES = ("forces", "spread", "implicit", "equilibrium", "topology", "diagnostics")
 
@@ -80,6 +88,7 @@ class CoupledIntegrator:
         self.implicit_correction()
         self.fluid.end_step()
         self.move_and_relax()
+        self.converge_forces()
         self.update_topology()
         self.record_diagnostics()
 
@@ -126,6 +135,36 @@ class CoupledIntegrator:
                 rec.U = scheme.velocity(rec.X, fluid)
                 body.move(rec, fluid.step_count)
                 body.relax(rec, fluid.step_count, fluid.t)
+
+    def converge_forces(self):
+        """The implicit coupling's end-of-step force made the body's own, not only its
+        linearisation: while a body reports a force defect (:meth:`Body.force_defect`:
+        its force at X^{n+1} against the force the fluid received), that defect is added
+        to the step's force, with its implicit response (the same marker solve and
+        lagged stiffness), and the body moved and relaxed again -- a chord iteration on
+        the backward-Euler force, at most ``MAX_FORCE_CORRECTIONS`` a step, and only while
+        each defect is at most half the one before (what no longer halves is the solves'
+        round-off, or a linearisation the body rebuilds for the next step)."""
+        fluid = self.fluid
+        for k, (body, scheme) in enumerate(self.pairs):
+            if scheme.kind != "implicit":
+                continue
+            rec, ph = self.records[k], self._ph[k]
+            last = np.inf
+            for _ in range(MAX_FORCE_CORRECTIONS):
+                rec.F_applied = scheme.applied_force(rec.F)
+                dF = body.force_defect(rec)
+                # (a defect that no longer halves is the round-off of the solves)
+                size = np.inf if dF is None else float(np.linalg.norm(dF))
+                if not scheme.agree(dF is not None and size <= 0.5 * last):
+                    break
+                last = size
+                with ph["implicit"]:
+                    scheme.correct_defect(fluid, dF)
+                    rec.U = scheme.velocity(rec.X, fluid)
+                with ph["equilibrium"]:
+                    body.move(rec, fluid.step_count)
+                    body.relax(rec, fluid.step_count, fluid.t)
 
     def update_topology(self):
         for body, _, _, ph in self._each("topology"):

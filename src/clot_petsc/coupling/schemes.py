@@ -19,6 +19,8 @@ diagnostics).
 """
 from __future__ import annotations
 
+import numpy as np
+
 from ..errors import SimulationError
 from ..grid.mac import STENCIL_WIDTH
 from ..ib.implicit import ImplicitForce
@@ -71,6 +73,11 @@ class _Scheme:
 
     def correct(self, fluid):
         pass
+
+    def agree(self, flag):
+        """Rank 0's ``flag`` on every rank (a decision that starts collective work)."""
+        comm = self.grid.comm.tompi4py()
+        return comm.bcast(flag, root=0) if comm.Get_size() > 1 else flag
 
     def applied_force(self, F):
         return F
@@ -158,6 +165,8 @@ class ImplicitCoupling(_Scheme):
                                           rtol=rtol)
         self.timers = self.marker_solve.timers
         self._U = None
+        self._dF = None   # the step's force corrections (correct_defect), summed
+        self.corrections = 0   # how many the last step took
 
     def stale(self, X, layout=None, ids=None):
         """Whether the marker-space solve's lagged inverse must be made (none yet, a
@@ -172,7 +181,7 @@ class ImplicitCoupling(_Scheme):
     def begin(self, X, fluid, layout=None):
         """J at this step's markers (the one operator of the step's spreading, solve and
         interpolation)."""
-        self._lay = layout
+        self._lay, self._dF, self.corrections = layout, None, 0
         bad, first, which = self.marker_solve.follow(X, STENCIL_WIDTH, layout)
         if bad:
             try:
@@ -190,22 +199,35 @@ class ImplicitCoupling(_Scheme):
         velocity J u^{n+1}."""
         self._U = self.marker_solve.correct(fluid)
 
+    def correct_defect(self, fluid, dF):
+        """Add the force ``dF`` (n, 2) to this step's and its implicit response
+        (:meth:`clot_petsc.ib.implicit.ImplicitForce.correct_defect`): the markers'
+        velocity becomes J u^{n+1} of the corrected flow."""
+        self._dF = np.array(dF, dtype=float) if self._dF is None else self._dF + dF
+        self.corrections += 1
+        g = self.grid
+        self._U = self.marker_solve.correct_defect(fluid, dF * (self.dt / (g.hx * g.hy)))
+
     def velocity(self, X, fluid):
         return self._U
 
     def applied_force(self, F):
-        """F0 - dt K U: with C = dt^2 K / (hx hy), dt K U = C U hx hy / dt."""
+        """F0 + dF - dt K U (dF: the step's corrections): with C = dt^2 K / (hx hy),
+        dt K U = C U hx hy / dt."""
         if not len(F):
             return F
         g = self.grid
+        if self._dF is not None:
+            F = F + self._dF
         return F - (g.hx * g.hy / self.dt) * self.marker_solve.CU.reshape(-1, 2)
 
     def solve_stats(self):
-        """Projections of the last marker solve, the lagged inverses built so far, and
-        the solve's relative residual."""
+        """Projections of the last marker solve, the lagged inverses built so far, the
+        solve's relative residual, and the step's force corrections."""
         ms = self.marker_solve
         return {"marker_projections": int(ms.iterations), "marker_rebuilds": int(ms.rebuilds),
-                "marker_residual": float(ms.residual)}
+                "marker_residual": float(ms.residual),
+                "force_corrections": int(self.corrections)}
 
     def state(self):
         return self.marker_solve.state()

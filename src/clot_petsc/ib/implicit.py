@@ -282,6 +282,7 @@ class ImplicitForce:
         #: extrapolated from (0: a zero start; keys of EXTRAPOLATION)
         self.extrapolation = 2
         self._X = None          # the markers J is built at (this step's)
+        self._step = None       # the flow's step of the last correction
         self._N_at = self._K_at = None
         #: this step's layout; Krylov mode: the edges its preconditioner was built with
         self._lay = self._N_lay = None
@@ -433,9 +434,10 @@ class ImplicitForce:
             self._its_ref = its_ref
 
     # ---------------------------------------------------------------- dense mode
-    def _build_N(self, fluid, X, ids=None):
+    def _build_N(self, fluid, X, ids=None, step=None):
         """N = J P J^T at markers X (J built there), one projection per marker
-        component; ``ids``: the markers' identities (kept with N).
+        component; ``ids``: the markers' identities (kept with N); ``step``: the flow's
+        step these markers are of (default: its step count now).
 
         A loop over marker components, each iteration a full distributed pressure solve:
         the Python overhead is negligible beside the solve.
@@ -443,7 +445,7 @@ class ImplicitForce:
         N = self._probe_columns(np.arange(2 * self.n), fluid)
         self.N = 0.5 * (N + N.T)
         self._N_at = X.copy()
-        self._N_step = fluid.step_count
+        self._N_step = fluid.step_count if step is None else step
         self._spent = 0
         if ids is not None:
             self._N_ids = np.array(ids, dtype=np.int64)
@@ -592,9 +594,13 @@ class ImplicitForce:
         CUe = self.C @ Ue if self.C is not None else self.c * (self._Ks @ Ue)
         return Ue + d, CUe + Cd
 
-    def _dense_solve(self, z, fluid):
+    def _dense_solve(self, z, fluid, step, base=None):
         """(I + N C) U = z for this step's J: GMRES right-preconditioned with the lagged
-        inverse (I + N_lag C)^{-1}; (U, C U, J u^{n+1}).
+        inverse (I + N_lag C)^{-1}; (U, C U, J u^{n+1}).  ``step``: the flow's step this
+        solve belongs to.  ``base``: None for the step's solve (which starts from the
+        last steps' solutions and is kept for the next steps'), else the solution the
+        flow already received, for a further correction U of it within the step
+        (:meth:`correct_defect`: then J u^{n+1} - base - U is the residual).
 
         Each direction p_k costs one projection, a probe P J^T C p_k that is kept, so
         that the flow gets the solution's correction at the end of a cycle as a sum of
@@ -617,13 +623,21 @@ class ImplicitForce:
         U, CU = np.zeros(n2), np.zeros(n2)
         if bnorm == 0.0:                # markers at rest in u_p: no force, no correction
             self.iterations, self.residual, self.lag_residual = 0, 0.0, 0.0
-            self._remember(U, z, fluid.step_count)
-            return U, CU, z.copy()
-        target = self.rtol * bnorm
+            if base is None:
+                self._remember(U, z, step)
+                return U, CU, z.copy()
+            return U, CU, base + z
+        # (a correction within the step: to the step's accuracy, not its own, which may
+        # lie below the round-off of the flow it corrects)
+        target = self.rtol * (bnorm if base is None
+                              else max(bnorm, float(np.linalg.norm(base))))
+        if base is not None and self._converged(bnorm <= target):
+            self.iterations, self.residual, self.lag_residual = 0, bnorm / target * self.rtol, 0.0
+            return U, CU, base + z
         r, res, its, last = z, bnorm, 0, np.inf
         floor, lag_seen = False, False
         self.lag_residual = 0.0
-        guess = self._first_direction(z)
+        guess = self._first_direction(z) if base is None else None
         while True:
             cyc = self._arnoldi(r, self._cycle_length())
             rebuild = False
@@ -643,7 +657,7 @@ class ImplicitForce:
                 done = est <= target or hn == 0.0
                 floor = rebuild = False
                 if not trial:
-                    fresh = self._N_step == fluid.step_count
+                    fresh = self._N_step == step
                     ratio = est / min(before, bnorm)
                     first = not lag_seen
                     if first:           # how much the lagged inverse's first step left
@@ -672,21 +686,22 @@ class ImplicitForce:
             U += dU
             CU += dCU
             Ue = self._commit(y, fluid)
-            r = Ue - U
+            r = Ue - U if base is None else Ue - base - U
             res = float(np.linalg.norm(r))
             if rebuild:
-                self._build_N(fluid, self._X)
+                self._build_N(fluid, self._X, step=step)
                 self._make_CA()
             # the flow's own residual decides (it carries the round-off of the sums)
             done = self._converged(res <= target)
             if done or floor or its >= MAX_DENSE_ITERATIONS or res == 0.0:
                 break
-        self.iterations, self.residual = its, (res / bnorm if bnorm > 0 else 0.0)
-        self._spent += its - 1
-        self._remember(U, z, fluid.step_count)
+        self.iterations, self.residual = its, res / target * self.rtol
+        self._spent += max(its - 1, 0)
+        if base is None:
+            self._remember(U, z, step)
         if res > target and not floor:
             raise SimulationError(
-                f"step {fluid.step_count}: implicit marker solve stopped after {its} "
+                f"step {step}: implicit marker solve stopped after {its} "
                 f"iterations at relative residual {self.residual:.2e} > "
                 f"clot.implicit_rtol = {self.rtol:g}")
         return U, CU, Ue
@@ -743,8 +758,12 @@ class ImplicitForce:
             flags = self._mpi.bcast(flags, root=0)
         return flags
 
-    def _gmres(self, z, fluid):
-        """(U, C U) with (I + N C) U = z: right-preconditioned restarted GMRES.
+    def _gmres(self, z, fluid, step, extrapolate=True, scale=0.0):
+        """(U, C U) with (I + N C) U = z: right-preconditioned restarted GMRES
+        (``step``: the flow's step this solve belongs to; ``extrapolate``: start from the
+        last steps' solutions and keep this one, False for a further correction within
+        the step, :meth:`correct_defect`, which solves to ``rtol`` times ``scale``, the
+        step's solution, where that is larger than its own right-hand side).
 
         The preconditioned directions p_k and their C p_k are kept, so U and C U come out
         of the iteration without a further solve; the true residual is recomputed (one
@@ -756,10 +775,14 @@ class ImplicitForce:
         self.iterations, self.residual = 0, 0.0
         if bnorm == 0.0:
             return U, CU
-        target = self.rtol * bnorm
+        target = self.rtol * max(bnorm, scale)
+        if not extrapolate and self._converged(bnorm <= target):
+            # (a correction below the step's accuracy)
+            self.residual = bnorm / target * self.rtol
+            return U, CU
         m = min(RESTART, n2)
         r, res, its = z, bnorm, 0
-        guess = self._first_direction(z)
+        guess = self._first_direction(z) if extrapolate else None
         while True:
             cyc = self._arnoldi(r, m)
             while True:
@@ -784,12 +807,13 @@ class ImplicitForce:
             res = float(np.linalg.norm(r))
             if its >= MAX_ITERATIONS or res <= target:
                 break
-        self.iterations, self.residual = its, res / bnorm
-        self._remember(U, z, fluid.step_count)
+        self.iterations, self.residual = its, res / target * self.rtol
+        if extrapolate:
+            self._remember(U, z, step)
         if res > target:
             raise SimulationError(
-                f"step {fluid.step_count}: implicit marker solve (GMRES) stopped after "
-                f"{its} iterations at relative residual {res / bnorm:.2e} > "
+                f"step {step}: implicit marker solve (GMRES) stopped after "
+                f"{its} iterations at relative residual {self.residual:.2e} > "
                 f"clot.implicit_rtol = {self.rtol:g}; try clot.implicit_solver = 'dense'")
         return U, CU
 
@@ -850,10 +874,11 @@ class ImplicitForce:
         if self.n == 0:
             return np.zeros((0, 2))
         z = self.interpolate(fluid.u, fluid.v)
+        self._step = step = fluid.step_count
         if self.mode == "dense":
-            self.U, self.CU, Ue = self._dense_solve(z, fluid)
+            self.U, self.CU, Ue = self._dense_solve(z, fluid, step)
             return Ue.reshape(-1, 2)
-        self.U, self.CU = self._gmres(z, fluid)
+        self.U, self.CU = self._gmres(z, fluid, step)
         Ue = self._apply_correction(self.CU, fluid)
         if self._its_ref is None:
             self._its_ref = self.iterations
@@ -862,6 +887,47 @@ class ImplicitForce:
             self._build_preconditioner(self._Ks, *self._all_columns(self._X), fluid,
                                        self._X)
             self._its_ref = None
+        return Ue.reshape(-1, 2)
+
+    def correct_defect(self, fluid, G):
+        """One more correction of this step's force: the force increment ``G`` (bead
+        space, (2n,), scaled as C U is: a force dF enters as dF dt / (hx hy)) and its
+        implicit response, so that the step's force becomes F0 + dF - dt K (U + dU).
+
+        For the chord iteration of a nonlinear end-of-step force (ClotModel's
+        ``force_defect``): G, made divergence-free, is added to u^{n+1}; then
+        (I + N C) dU = J u^{n+1} - U, the markers' velocity the last force did not
+        assume, is solved with this step's J and lagged inverse and -P J^T C dU added, as
+        in :meth:`correct`.  ``U``, ``CU`` and the step's kept solution become the
+        totals, so that the next step's first direction extrapolates from them ((I + N C)
+        U = z holds for the sums).
+
+        Returns
+        -------
+        U : (n, 2)
+            J u^{n+1} after the correction.
+        """
+        if self.n == 0:
+            return np.zeros((0, 2))
+        self._spread_into(np.ascontiguousarray(G, dtype=float).reshape(-1),
+                          self._du, self._dv)
+        with self._ph["ib projection"]:
+            fluid.project_increment(self._du, self._dv)
+            fluid.u.axpy(1.0, self._du)
+            fluid.v.axpy(1.0, self._dv)
+        z = self.interpolate(fluid.u, fluid.v) - self.U
+        step, its = self._step, self.iterations
+        if self.mode == "dense":
+            dU, dCU, Ue = self._dense_solve(z, fluid, step, base=self.U)
+        else:
+            dU, dCU = self._gmres(z, fluid, step, extrapolate=False,
+                                  scale=float(np.linalg.norm(self.U)))
+            Ue = self._apply_correction(dCU, fluid)
+        self.U, self.CU = self.U + dU, self.CU + dCU
+        self.iterations += its   # (the step's projections, all its solves)
+        hist = self._history
+        if hist and hist[-1][0] == step:
+            hist[-1] = (step, self.U.copy(), hist[-1][2] + z)
         return Ue.reshape(-1, 2)
 
     def state(self):
