@@ -161,14 +161,10 @@ def main():
         "The clot's immersed-boundary markers are the converged settings of the detachment "
         "study (docs/benchmarks/snap_convergence.md): at most half a cell apart and at least "
         "four to a boundary edge, the edges from the clot's feet to the wall included "
-        "(`clot.marker_spacing = 0.5`, `clot.markers_per_edge = 4`, the defaults).  How the "
-        "parameters were searched (1 rank, each candidate to its first embolus on 375 x 50, "
-        "then on 750 x 100): the earlier default, E 50 Pa and eta_E 1 Pa s at 0.4 m/s, sheds "
-        "debris but no embolus before its wake reaches the outflow and the run blows up; "
-        "at 0.5 m/s, and with E 20 Pa at 0.3 m/s, it sheds an embolus on 375 x 50 but none "
-        "within the run on 750 x 100; E 12 Pa at 0.25 m/s (this scene) sheds one on both "
-        "(the comparison above).  At these Reynolds numbers the coarse grid erodes the clot "
-        "faster than the fine one; at 0.25 m/s the two agree better than at 0.3 and 0.5 m/s.",
+        "(`clot.marker_spacing = 0.5`, `clot.markers_per_edge = 4`, the defaults).  The "
+        "grid is the thesis's cell, for looking: the comparison above with twice the "
+        "resolution says how far its event times are from converged (the coarse grid "
+        "erodes this clot faster at these Reynolds numbers).",
         "",
         "The steady mean velocity, not the carotid waveform, because the waveform's systolic "
         "peak (3.3 x the mean) would cut the step 3.3-fold.  `time.scheme = ab2cn` because "

@@ -28,8 +28,10 @@ Studies (each a table of docs/benchmarks/snap_convergence.md, one row per run), 
 * ``scheme``: ``time.scheme = 'ab2cn'`` on ``--scheme-grids``, beside chorin.
 * ``ranks``: ``--ranks-grid`` on 2 ranks (``run/mpiexec``) beside the 1-rank run.
 * ``network``: ``clot.n_boundary`` over ``--boundaries`` and ``clot.seed`` over
-  ``--seeds`` on ``--network-grid`` (the network refined at a fixed grid; each network its
-  own seeded interior, so the seeds give the spread of one resolution).
+  ``--seeds`` on each of ``--network-grids`` (the network refined at a fixed grid; each
+  network its own seeded interior, so the seeds give the spread of one resolution), for
+  each rupture rule: ``--snap-lengths`` (a fixed ratio) and ``--snap-references`` (the
+  ratio scaled to one fracture energy).
 
 Every finished run is stored in ``--cache`` (JSON) at once, and a run found there is not
 repeated (``--fresh`` repeats it), so an interrupted study goes on where it stopped and
@@ -65,12 +67,14 @@ N_BOUNDARY = 100  # the scene's clot.n_boundary
 
 # ----------------------------------------------------------------------------- one run
 def case_key(grid, spacing, per_edge, dt, scheme="chorin", ranks=1, n_boundary=N_BOUNDARY,
-             seed=0, snap_length=0.0):
+             seed=0, snap_length=0.0, snap_reference=0.0):
     """The cache key of one run (``seed``: clot.seed, the interior's; ``snap_length``:
-    clot.snap_length; each named where not 0)."""
+    clot.snap_length; ``snap_reference``: clot.snap_reference_length; each named where
+    not 0)."""
     return (f"{grid}|ms={spacing:g}|k={per_edge}|nb={n_boundary}|dt={dt:g}|{scheme}"
             f"|ranks={ranks}" + (f"|seed={seed}" if seed else "")
-            + (f"|ell={snap_length:g}" if snap_length else ""))
+            + (f"|ell={snap_length:g}" if snap_length else "")
+            + (f"|lG={snap_reference:g}" if snap_reference else ""))
 
 
 def parse_key(key):
@@ -78,7 +82,8 @@ def parse_key(key):
     opt = dict(f.split("=") for f in rest)
     return dict(grid=grid, spacing=float(ms[3:]), per_edge=int(k[2:]), n_boundary=int(nb[3:]),
                 dt=float(dt[3:]), scheme=scheme, ranks=int(ranks[6:]),
-                seed=int(opt.get("seed", 0)), snap_length=float(opt.get("ell", 0.0)))
+                seed=int(opt.get("seed", 0)), snap_length=float(opt.get("ell", 0.0)),
+                snap_reference=float(opt.get("lG", 0.0)))
 
 
 def _overrides(c):
@@ -87,6 +92,7 @@ def _overrides(c):
             f"clot.marker_spacing={c['spacing']:g}", f"clot.markers_per_edge={c['per_edge']}",
             f"clot.n_boundary={c['n_boundary']}", f"clot.seed={c['seed']}",
             f"clot.snap_length={c['snap_length']:g}",
+            f"clot.snap_reference_length={c['snap_reference']:g}",
             f"time.dt={c['dt']:g}",
             f"time.scheme={c['scheme']}"]
 
@@ -524,19 +530,25 @@ def report(a):
             L += ["", f"Largest stretch over the run: {one['max_stretch']:.6f} (1 rank), "
                   f"{two['max_stretch']:.6f} (2 ranks).", ""]
     if "network" in a.study_list or a.tabulate:
-        for ell in a.snap_length_list:
-            rows = got([key(a.network_grid, n_boundary=nb, seed=sd, snap_length=ell)
+        for ng, ell, lG in ((g, e, r) for g in a.network_grids.split(",")
+                            for e, r in a.rules):
+            rows = got([key(ng, n_boundary=nb, seed=sd, snap_length=ell,
+                            snap_reference=lG)
                         for nb in a.boundary_list for sd in a.seed_list])
             if len({r["n_boundary"] for r in rows}) > 1:
-                rule = ("each bond's own stretch (clot.snap_length = 0)" if not ell else
+                rule = ("each bond's own stretch" if not ell else
                         f"the stretch averaged over clot.snap_length = {ell:g}")
-                L += [f"## The network refined at a fixed grid, {a.network_grid}, rupture at "
+                rule += (" and one snap ratio (clot.snap_length = 0)" if not (ell or lG)
+                         else "" if not lG else
+                         f", each bond's snap ratio scaled to one fracture energy "
+                         f"(clot.snap_reference_length = {lG:g})")
+                L += [f"## The network refined at a fixed grid, {ng}, rupture at "
                       f"{rule} (chorin, dt = 1e-3)", "",
-                      f"`python bench/snap_convergence.py --study network --network-grid "
-                      f"{a.network_grid} --boundaries "
+                      f"`python bench/snap_convergence.py --study network --network-grids "
+                      f"{ng} --boundaries "
                       f"{','.join(dict.fromkeys(str(r['n_boundary']) for r in rows))} --seeds "
                       f"{','.join(dict.fromkeys(str(r.get('seed', 0)) for r in rows))} "
-                      f"--snap-lengths {ell:g} "
+                      f"--snap-lengths {ell:g} --snap-references {lG:g} "
                       f"{settings}{_cap(rows)}`; {_provenance(rows)}.  Each row its own network: "
                       "`clot.n_boundary` boundary beads, the interior seeded (`clot.seed`) at "
                       "the scene's `clot.interior_spacing` times their spacing, so the networks "
@@ -615,12 +627,16 @@ def main(argv=None):
                     help="grid of the 1-rank against 2-rank comparison")
     ap.add_argument("--boundaries", default="50,100,200",
                     help="clot.n_boundary values of the network study")
-    ap.add_argument("--network-grid", default="500x100",
-                    help="grid of the network study")
+    ap.add_argument("--network-grids", default="500x100,1000x200",
+                    help="grids of the network study")
     ap.add_argument("--seeds", default="0,1,2",
                     help="clot.seed values (the interior) of the network study")
     ap.add_argument("--snap-lengths", default="0,0.03",
                     help="clot.snap_length values of the network study")
+    ap.add_argument("--snap-references", default="0,0.0208",
+                    help="clot.snap_reference_length values of the network study (each "
+                         "with the bond's own stretch; 0.0208: the median rest length of "
+                         "the 100-bead network)")
     ap.add_argument("--max-time", type=float, default=MAX_TIME,
                     help="dimensionless time at which a run that has not shed half the "
                          "clot stops")
@@ -642,6 +658,11 @@ def main(argv=None):
     a.boundary_list = [int(v) for v in a.boundaries.split(",") if v]
     a.seed_list = [int(v) for v in a.seeds.split(",") if v]
     a.snap_length_list = _floats(a.snap_lengths)
+    a.snap_reference_list = _floats(a.snap_references)
+    # the rupture rules of the network study: each snap length with a fixed ratio, and
+    # each reference length with the bond's own stretch
+    a.rules = ([(ell, 0.0) for ell in a.snap_length_list]
+               + [(0.0, lG) for lG in a.snap_reference_list if lG])
     if a.case:
         from petsc4py import PETSc
         rank0 = PETSc.COMM_WORLD.getRank() == 0
@@ -666,8 +687,10 @@ def main(argv=None):
         if "ranks" in a.study_list:
             keys += [key(a.ranks_grid, ranks=r) for r in (1, 2)]
         if "network" in a.study_list:
-            keys += [key(a.network_grid, n_boundary=nb, seed=sd, snap_length=ell)
-                     for ell in a.snap_length_list for nb in a.boundary_list
+            keys += [key(ng, n_boundary=nb, seed=sd, snap_length=ell,
+                         snap_reference=lG)
+                     for ng in a.network_grids.split(",")
+                     for ell, lG in a.rules for nb in a.boundary_list
                      for sd in a.seed_list]
         for k in dict.fromkeys(keys):
             ensure(k, a)

@@ -342,3 +342,51 @@ def test_a_scene_snap_length_reaches_the_bond_law_and_a_clot_breaks_later_with_i
         assert snaps                                   # the soft clot breaks either way
         first[ell] = snaps[0]
     assert first[0.05] > first[0.0]
+
+
+def test_a_reference_length_scales_the_snap_ratio_to_the_same_fracture_energy():
+    # three bonds of rest lengths 1, 1/4, 4 with reference length 1 and ratio 3: they
+    # snap at 1 + 2 sqrt(1 / L0) = 3, 5, 2, i.e. at the same energy per unit length of
+    # crack, kappa (lambda_c - 1)^2 L0 / 2 = 2 kappa
+    L0 = np.array([1.0, 0.25, 4.0])
+    X = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+    net = Network(X, [2, 1, 1, 1], [[0, 1], [0, 2], [0, 3]], L0, np.zeros((0, 3)),
+                  np.zeros((0, 3)))
+    law = BondLaw(net, kappa=1.0, eta=0.0, dt=1.0, snap_ratio=3.0, snap_reference=1.0)
+    np.testing.assert_allclose(law.snap_ratios, [3.0, 5.0, 2.0], rtol=1e-14)
+    np.testing.assert_allclose((law.snap_ratios - 1) ** 2 * L0 / 2, 2.0, rtol=1e-14)
+    # each just below its ratio: nothing snaps; each at it: all three
+    for k, (direction, ratio) in enumerate(zip(([1, 0], [0, 1], [-1, 0]), (3.0, 5.0, 2.0))):
+        net.X[k + 1] = np.array(direction) * L0[k] * ratio * (1 - 1e-9)
+    assert law.snap().size == 0
+    for k, (direction, ratio) in enumerate(zip(([1, 0], [0, 1], [-1, 0]), (3.0, 5.0, 2.0))):
+        net.X[k + 1] = np.array(direction) * L0[k] * ratio
+    np.testing.assert_array_equal(law.snap(), [0, 1, 2])
+    # without a reference length the thesis's rule: one ratio for all
+    assert np.all(BondLaw(net, kappa=1.0, eta=0.0, dt=1.0).snap_ratios == 3.0)
+    with pytest.raises(SceneError, match="snap_reference"):
+        BondLaw(net, kappa=1.0, eta=0.0, dt=1.0, snap_reference=-1.0)
+
+
+def test_the_energy_scaled_snap_load_converges_at_a_crack_tip():
+    # a crack tip's displacement c r^(1/2) (radial, from the corner): strain ~ r^(-1/2).
+    # The load c at which the first bond snaps falls like L0^(1/2) under the thesis's
+    # rule (lattices weaker the finer they are); with the snap ratio scaled by the rest
+    # length to one fracture energy it converges (small strain: lambda - 1 ~ c)
+    loads = {0.0: [], 1 / 16: []}
+    for d in (1 / 8, 1 / 16, 1 / 32, 1 / 64):
+        net = _staggered_lattice(d)
+        X0 = net.X.copy()
+        r = np.hypot(X0[:, 0], X0[:, 1])
+        c = 1e-6
+        u = c * np.power(r, 0.5 - 1.0, where=r > 0, out=np.zeros_like(r))[:, None] * X0
+        net.X[:] = X0 + u
+        for ref in loads:
+            law = BondLaw(net, kappa=1.0, eta=0.0, dt=1.0, snap_ratio=1.5,
+                          snap_reference=ref)
+            excess = law.stretch() - 1.0
+            loads[ref].append(c * np.min((law.snap_ratios - 1.0)[excess > 0]
+                                         / excess[excess > 0]))
+    local, energy = np.array(loads[0.0]), np.array(loads[1 / 16])
+    np.testing.assert_allclose(local[1:] / local[:-1], 2 ** -0.5, rtol=0.05)
+    np.testing.assert_allclose(energy, energy[0], rtol=1e-3)

@@ -177,6 +177,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "0: a bond snaps at its own stretch; > 0: at the stretch "
                            "averaged over the bonds within this distance (rupture that "
                            "converges as the network is refined)"),
+        "snap_reference_length": Key(float, 0.0, "a number >= 0 (a length in units of L)",
+                                     lambda v: v >= 0 and math.isfinite(v),
+                                     "0: every bond snaps at snap_ratio; > 0: a bond of "
+                                     "rest length L0 at 1 + (snap_ratio - 1) sqrt(this / "
+                                     "L0), the same fracture energy for any bead spacing"),
         "tension_only": Key(bool, False, "true or false", doc="bonds resist only stretch"),
         "kernel": _choice("peskin4", "cosine4", "roma3", "hat2", "peskin6",
                           doc="immersed-boundary delta kernel"),

@@ -19,6 +19,22 @@ regularisation of damage models (Pijaudier-Cabot and Bazant 1987, J. Eng. Mech.
 113:1512): a singular stretch field has a finite mean over a disc of radius ell, so the
 test converges as the network is refined at a fixed ell.  A bond whose neighbours have
 all snapped is averaged with itself alone and snaps at the ratio again.
+
+Rupture at a fracture energy.  A crack runs when the elastic energy released per unit
+length of new crack reaches the material's fracture energy G (Griffith); in a lattice a
+crack of unit length cuts about 1 / L0 bonds, each holding kappa (lambda_c - 1)^2 L0^2 / 2
+at its snap (the bracket kappa (l - L0) makes the lattice's modulus independent of its
+spacing), so G = kappa (lambda_c - 1)^2 L0 / 2 up to the lattice's geometry.  A fixed
+snap ratio therefore makes finer networks weaker (G ~ L0); with a reference length
+l_G > 0 each bond snaps instead at
+
+    lambda_c = 1 + (snap_ratio - 1) sqrt(l_G / L0),
+
+the snap ratio of a bond of rest length l_G, and the same G for every bead spacing.  At a
+crack's tip, where the strain grows like r^(-1/2), the bond at the tip is stretched by
+(lambda - 1) ~ L0^(-1/2) at a given load: the two scalings cancel, so the load at which
+the tip bond snaps no longer depends on the network's resolution (the lattice models'
+energy regularisation; e.g. Jirasek and Bazant 1995, J. Eng. Mech. 121:1016).
 """
 from __future__ import annotations
 
@@ -59,10 +75,14 @@ class BondLaw:
         0: the stretch of the bond itself is tested; > 0: the stretch averaged over the
         alive bonds within this distance (module docstring), their rest midpoints those
         of the network as given (its rest state).
+    snap_reference : float
+        0: every bond snaps at ``snap_ratio``; > 0: a bond of rest length L0 snaps at
+        1 + (snap_ratio - 1) sqrt(snap_reference / L0), the same fracture energy for any
+        bead spacing (module docstring).
     """
 
     def __init__(self, network, kappa, eta, dt, *, tension_only=False, snap_ratio=3.0,
-                 snap_length=0.0):
+                 snap_length=0.0, snap_reference=0.0):
         for name, value, low in (("kappa", kappa, 0.0), ("eta", eta, 0.0)):
             if not (math.isfinite(value) and value >= low):
                 raise SceneError(f"bonds: {name} must be finite and >= 0, got {value!r}")
@@ -72,6 +92,8 @@ class BondLaw:
             raise SceneError(f"bonds: snap_ratio must be > 1, got {snap_ratio!r}")
         if not (math.isfinite(snap_length) and snap_length >= 0):
             raise SceneError(f"bonds: snap_length must be >= 0, got {snap_length!r}")
+        if not (math.isfinite(snap_reference) and snap_reference >= 0):
+            raise SceneError(f"bonds: snap_reference must be >= 0, got {snap_reference!r}")
         self.network = network
         self.kappa = float(kappa)
         self.eta = float(eta)
@@ -79,6 +101,10 @@ class BondLaw:
         self.tension_only = bool(tension_only)
         self.snap_ratio = float(snap_ratio)
         self.snap_length = float(snap_length)
+        self.snap_reference = float(snap_reference)
+        #: each bond's snap ratio where it depends on the rest length (None: snap_ratio)
+        self._ratios = None if self.snap_reference == 0 else \
+            1.0 + (self.snap_ratio - 1.0) * np.sqrt(self.snap_reference / network.L0)
         #: the averaging weights of the snap test over ell (None: each bond alone)
         self._mean = None if self.snap_length == 0 else averaging_weights(network,
                                                                         self.snap_length)
@@ -98,6 +124,14 @@ class BondLaw:
     def __repr__(self):
         return (f"BondLaw(kappa={self.kappa:g}, eta={self.eta:g}, dt={self.dt:g}, "
                 f"tension_only={self.tension_only}, snap_ratio={self.snap_ratio:g})")
+
+    @property
+    def snap_ratios(self):
+        """The stretch at which each bond snaps (m,) (the tested stretch: its own, or its
+        mean over ``snap_length``)."""
+        if self._ratios is None:
+            return np.full(self.network.n_bonds, self.snap_ratio)
+        return self._ratios
 
     @property
     def stiffness(self):
@@ -193,7 +227,7 @@ class BondLaw:
 
     def snap(self, X=None, forces_out=None):
         """Kill, for good, every alive bond whose tested stretch (:meth:`mean_stretch`)
-        is >= snap_ratio.
+        is >= its snap ratio (:attr:`snap_ratios`).
 
         ``forces_out``: arrays (n, 2) and (m,) that receive, from the same pass over the
         bonds, :meth:`spring_forces` at these positions after the snap (the next
@@ -208,8 +242,9 @@ class BondLaw:
             :meth:`spring_forces` reports it).
         """
         net = self.network
-        if self._mean is not None:
-            hit = np.flatnonzero(net.alive & (self.mean_stretch(X) >= self.snap_ratio))
+        if self._mean is not None or self._ratios is not None:
+            with np.errstate(invalid="ignore"):   # (NaN: the dead bonds)
+                hit = np.flatnonzero(net.alive & (self.mean_stretch(X) >= self.snap_ratios))
             net.alive[hit] = False
             snapped = hit if hit.size else _NONE
             # (the next step's forces are made afresh: False says they are not here)

@@ -93,6 +93,7 @@ def build_clot(scene, grid, exit_x=None):
                       scene["time"]["dt"], scales, coupling=c["coupling"],
                       tension_only=c["tension_only"], snap_ratio=c["snap_ratio"],
                       snap_length=c["snap_length"],
+                      snap_reference=c["snap_reference_length"],
                       jacobian_lag=c["jacobian_lag"], exit_x=exit_x,
                       balance_tol=c["balance_tol"], embolus_min_area=c["embolus_min_area"],
                       marker_spacing=marker_length(c, min(grid.hx, grid.hy), network),

@@ -63,7 +63,7 @@ class ClotModel(Body):
         For physical time in events and diagnostics.
     coupling : {'implicit', 'explicit'}
     tension_only : bool
-    snap_ratio, snap_length : float
+    snap_ratio, snap_length, snap_reference : float
         The rupture test (:class:`clot_petsc.clot.bonds.BondLaw`).
     jacobian_lag : int
         Newton iterations a Jacobian of the interior equilibrium is kept for.
@@ -95,7 +95,8 @@ class ClotModel(Body):
     name = "clot"
 
     def __init__(self, network, grid, kappa, eta, dt, scales, coupling="implicit",
-                 tension_only=False, snap_ratio=3.0, snap_length=0.0, jacobian_lag=1,
+                 tension_only=False, snap_ratio=3.0, snap_length=0.0, snap_reference=0.0,
+                 jacobian_lag=1,
                  exit_x=None,
                  balance_tol=0.005, embolus_min_area=0.0, marker_spacing=0.0,
                  surface_slip=0.0):
@@ -105,7 +106,8 @@ class ClotModel(Body):
         self.coupling, self.balance_tol = coupling, float(balance_tol)
         self.exit_x = grid.lx - 3.0 * grid.hx if exit_x is None else float(exit_x)
         self.law = BondLaw(network, kappa, eta, dt, tension_only=tension_only,
-                           snap_ratio=snap_ratio, snap_length=snap_length)
+                           snap_ratio=snap_ratio, snap_length=snap_length,
+                           snap_reference=snap_reference)
         self.equilibrium = Equilibrium(self.law, lag=jacobian_lag)
         self.response = BoundaryResponse(network, self.law.stiffness)
         self.lysis = None     # optional bond degradation (clot_petsc.clot.lysis)
