@@ -50,6 +50,24 @@ def test_krylov_equals_dense_on_the_thesis_clot():
         assert np.abs(a - b).max() <= 1e-8 * np.abs(a).max()
 
 
+def test_krylov_equals_dense_with_force_corrections():
+    """A soft clot whose every step needs a force correction (the chord step of the
+    end-of-step force): both marker solves correct it alike, to their tolerance."""
+    out = {}
+    for solver in ("dense", "krylov"):
+        sim, _ = run("clot_quick", 40, "clot.stiffness_factor=1",
+                     f"clot.implicit_solver={solver}", "clot.implicit_rtol=1e-9")
+        h = sim.clot.history
+        assert sum(r["force_corrections"] for r in h) >= 30
+        err = [np.hypot(r["force_x"] + r["adhesion_x"], r["force_y"] + r["adhesion_y"])
+               / np.hypot(r["force_x"], r["force_y"]) for r in h]
+        assert max(err) <= sim.clot.balance_tol + 1e-9
+        out[solver] = sim.clot.net.X.copy()
+    start = Simulation(sc.resolve("clot_quick")).clot.net.X
+    moved = np.abs(out["dense"] - start).max()
+    assert np.abs(out["dense"] - out["krylov"]).max() <= 1e-7 * moved
+
+
 def test_krylov_stable_at_factor_1e5():
     """200 steps of the thesis clot at its stiffness: bounded energy, no creeping growth."""
     sim = Simulation(sc.resolve("thesis_re346_f1e5", ["flow.inflow=poiseuille",

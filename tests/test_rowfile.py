@@ -162,3 +162,15 @@ def test_no_rows_no_file(tmp_path):
     assert not (tmp_path / "d.csv").exists()
     f.restore(tmp_path, f.state())
     assert f.rows == []
+
+
+def test_the_plots_read_a_column_a_restart_added_as_nan(tmp_path):
+    # a restart from an older version's checkpoint appends rows with a column its
+    # earlier rows lack: their cells stay empty, and the figures read them as NaN
+    import numpy as np
+    from clot_petsc.io.plots import _read_csv
+    p = tmp_path / "diagnostics.csv"
+    p.write_text("step,force_x,force_corrections\n1,0.5\n2,0.25,\n3,0.125,1\n")
+    d = _read_csv(p)
+    np.testing.assert_array_equal(d["step"], [1, 2, 3])
+    assert np.isnan(d["force_corrections"][:2]).all() and d["force_corrections"][2] == 1

@@ -37,9 +37,12 @@ from .fields import read_fields  # noqa: E402
 
 
 def _read_csv(path):
+    """The columns of a diagnostics file as float arrays; a cell left empty (a column
+    that a restart from an older version's checkpoint added) reads as NaN."""
     with open(path) as f:
         rows = list(csv.DictReader(f))
-    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]} if rows else {}
+    cols = list(dict.fromkeys(k for r in rows for k in r))
+    return {k: np.array([float(r.get(k) or "nan") for r in rows]) for k in cols}
 
 
 def _free_beads(d, min_area=0.0):
