@@ -570,9 +570,12 @@ def report(a):
                         else:
                             v = [_t(r, name) for r in sub if r.get(name)]
                         cells.append("-" if not v else
-                                     f"{np.mean(v):.4g} ({min(v):.4g} .. {max(v):.4g})")
+                                     f"{np.mean(v):.4g} ({min(v):.4g} .. {max(v):.4g})"
+                                     + (f", sd {np.std(v, ddof=1):.2g}" if len(v) > 1
+                                        else ""))
                     L.append(f"| {nb} | {len(sub)} | " + " | ".join(cells) + " |")
                 L.append("")
+                L += _ensemble_lines(rows)
     from clot_petsc.io.atomic import write_csv, write_text
     write_text(OUT / "snap_convergence.md", "\n".join(L).rstrip() + "\n")
     rows = []
@@ -597,6 +600,31 @@ def report(a):
 
 
 # ----------------------------------------------------------------------------- main
+def _ensemble_lines(rows):
+    """Whether the events' means over the interiors move with n_boundary by more than
+    the interiors' own scatter: for each pair of successive n_boundary, the difference of
+    the means against its standard error (Welch), for the first snap and half shed."""
+    by = {}
+    for r in rows:
+        by.setdefault(r["n_boundary"], []).append(r)
+    nbs = sorted(by)
+    out = []
+    for name, text in (("first_snap", "first snap"), ("half_shed", "half shed")):
+        parts = []
+        for a, b in zip(nbs, nbs[1:]):
+            va = [_t(r, name) for r in by[a] if r.get(name)]
+            vb = [_t(r, name) for r in by[b] if r.get(name)]
+            if len(va) < 2 or len(vb) < 2:
+                continue
+            d = np.mean(vb) - np.mean(va)
+            se = math.sqrt(np.var(va, ddof=1) / len(va) + np.var(vb, ddof=1) / len(vb))
+            parts.append(f"{a} -> {b}: {d:+.3f} ({d / np.mean(va):+.1%}), "
+                         f"{abs(d) / se:.1f} standard errors")
+        if parts:
+            out.append(f"- {text}, change of the mean over the interiors: " + "; ".join(parts))
+    return out + [""] if out else []
+
+
 def _floats(text):
     return [float(v) for v in text.split(",") if v]
 
