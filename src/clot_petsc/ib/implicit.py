@@ -632,7 +632,8 @@ class ImplicitForce:
         target = self.rtol * (bnorm if base is None
                               else max(bnorm, float(np.linalg.norm(base))))
         if base is not None and self._converged(bnorm <= target):
-            self.iterations, self.residual, self.lag_residual = 0, bnorm / target * self.rtol, 0.0
+            self.iterations, self.lag_residual = 0, 0.0
+            self.residual = bnorm / target * self.rtol
             return U, CU, base + z
         r, res, its, last = z, bnorm, 0, np.inf
         floor, lag_seen = False, False
@@ -758,12 +759,9 @@ class ImplicitForce:
             flags = self._mpi.bcast(flags, root=0)
         return flags
 
-    def _gmres(self, z, fluid, step, extrapolate=True, scale=0.0):
+    def _gmres(self, z, fluid, step, base=None):
         """(U, C U) with (I + N C) U = z: right-preconditioned restarted GMRES
-        (``step``: the flow's step this solve belongs to; ``extrapolate``: start from the
-        last steps' solutions and keep this one, False for a further correction within
-        the step, :meth:`correct_defect`, which solves to ``rtol`` times ``scale``, the
-        step's solution, where that is larger than its own right-hand side).
+        (``step``, ``base``: as in :meth:`_dense_solve`).
 
         The preconditioned directions p_k and their C p_k are kept, so U and C U come out
         of the iteration without a further solve; the true residual is recomputed (one
@@ -775,14 +773,15 @@ class ImplicitForce:
         self.iterations, self.residual = 0, 0.0
         if bnorm == 0.0:
             return U, CU
-        target = self.rtol * max(bnorm, scale)
-        if not extrapolate and self._converged(bnorm <= target):
-            # (a correction below the step's accuracy)
+        # (a correction within the step: to the step's accuracy, as in the dense mode)
+        target = self.rtol * (bnorm if base is None
+                              else max(bnorm, float(np.linalg.norm(base))))
+        if base is not None and self._converged(bnorm <= target):
             self.residual = bnorm / target * self.rtol
             return U, CU
         m = min(RESTART, n2)
         r, res, its = z, bnorm, 0
-        guess = self._first_direction(z) if extrapolate else None
+        guess = self._first_direction(z) if base is None else None
         while True:
             cyc = self._arnoldi(r, m)
             while True:
@@ -808,7 +807,7 @@ class ImplicitForce:
             if its >= MAX_ITERATIONS or res <= target:
                 break
         self.iterations, self.residual = its, res / target * self.rtol
-        if extrapolate:
+        if base is None:
             self._remember(U, z, step)
         if res > target:
             raise SimulationError(
@@ -920,8 +919,7 @@ class ImplicitForce:
         if self.mode == "dense":
             dU, dCU, Ue = self._dense_solve(z, fluid, step, base=self.U)
         else:
-            dU, dCU = self._gmres(z, fluid, step, extrapolate=False,
-                                  scale=float(np.linalg.norm(self.U)))
+            dU, dCU = self._gmres(z, fluid, step, base=self.U)
             Ue = self._apply_correction(dCU, fluid)
         self.U, self.CU = self.U + dU, self.CU + dCU
         self.iterations += its   # (the step's projections, all its solves)
