@@ -74,7 +74,7 @@ class ClotModel(Body):
     balance_tol : float
         Implicit coupling: the end-of-step force is corrected (:meth:`force_defect`)
         until the force the fluid received and the boundary beads' force at the end of
-        the step differ by at most this fraction, bead by bead and summed.  For a
+        the step, summed, differ by at most this fraction.  For a
         massless clot the latter is minus the anchors' adhesion, so the force balance
         the diagnostics report holds to this.  K_eff is rebuilt when a step needed more
         than one correction.  0: no corrections (the linearised force alone: a lagged
@@ -379,8 +379,8 @@ class ClotModel(Body):
         """The boundary beads' force at the end of the step, with the interior in its
         equilibrium there (the force a massless clot exerts on the fluid: minus the
         anchors' adhesion, summed), minus the linearised force the fluid received; None
-        where it is within ``balance_tol`` of that force, bead by bead (2-norm) and
-        summed (the force balance the diagnostics report).
+        where their sums agree within ``balance_tol`` (the force balance the diagnostics
+        report).
 
         The implicit coupling linearises the force about the bond directions of the
         last K_eff; a soft clot deforming fast leaves a defect of a few % a step, which
@@ -393,9 +393,11 @@ class ClotModel(Body):
         if self._F_random is not None:
             F = F + self._F_random
         d = F - rec.F_applied
-        tol = self.balance_tol
-        if (np.linalg.norm(d) <= tol * np.linalg.norm(F)
-                and np.hypot(*d.sum(axis=0)) <= tol * np.hypot(*F.sum(axis=0))):
+        # the summed defect: the momentum the fluid and the clot exchange (bead by bead,
+        # the linearisation's error of a stiff clot in developed flow is about this
+        # tolerance on most steps, where correcting it would cost 4x the coupling's
+        # projections: docs/model.md)
+        if np.hypot(*d.sum(axis=0)) <= self.balance_tol * np.hypot(*F.sum(axis=0)):
             return None
         return d
 
