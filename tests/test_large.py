@@ -51,14 +51,14 @@ def test_krylov_equals_dense_on_the_thesis_clot():
 
 
 def test_krylov_equals_dense_with_force_corrections():
-    """A soft clot whose every step needs a force correction (the chord step of the
+    """A soft clot whose steps often need a force correction (the chord step of the
     end-of-step force): both marker solves correct it alike, to their tolerance."""
     out = {}
     for solver in ("dense", "krylov"):
         sim, _ = run("clot_quick", 40, "clot.stiffness_factor=1",
                      f"clot.implicit_solver={solver}", "clot.implicit_rtol=1e-9")
         h = sim.clot.history
-        assert sum(r["force_corrections"] for r in h) >= 30
+        assert sum(r["force_corrections"] for r in h) >= 10
         err = [np.hypot(r["force_x"] + r["adhesion_x"], r["force_y"] + r["adhesion_y"])
                / np.hypot(r["force_x"], r["force_y"]) for r in h]
         assert max(err) <= sim.clot.balance_tol + 1e-9

@@ -44,6 +44,9 @@ from .records import ClotRecords
 from .stiffness import BoundaryResponse
 
 COUPLINGS = ("implicit", "explicit")
+#: the implicit coupling's K_eff is rebuilt when a step needed a force correction and it
+#: is at least this many steps old (ClotModel.stiffness_changed)
+REBUILD_AGE = 2
 log = logging.getLogger("clot_petsc")
 
 
@@ -74,11 +77,12 @@ class ClotModel(Body):
     balance_tol : float
         Implicit coupling: the end-of-step force is corrected (:meth:`force_defect`)
         until the force the fluid received and the boundary beads' force at the end of
-        the step, summed, differ by at most this fraction.  For a
-        massless clot the latter is minus the anchors' adhesion, so the force balance
-        the diagnostics report holds to this.  K_eff is rebuilt when a step needed more
-        than one correction.  0: no corrections (the linearised force alone: a lagged
-        K_eff then leaves errors of a few % to tens of % in a fast-deforming clot).
+        the step, summed, differ by at most this fraction.  For a massless clot the
+        latter is minus the anchors' adhesion, so the force balance the diagnostics
+        report holds to this.  K_eff is rebuilt when a step needed a correction and is
+        at least ``REBUILD_AGE`` steps old.  0: no corrections (the linearised force
+        alone: a lagged K_eff then leaves errors of a few % to tens of % in a
+        fast-deforming clot).
     embolus_min_area : float
         A free piece whose size (its beads' shares of the rest area,
         :func:`topology.bead_areas`) is at least this is an embolus, a smaller one is
@@ -267,11 +271,12 @@ class ClotModel(Body):
     def stiffness_changed(self):
         if self._stale_K:
             return True
-        # a K_eff with which the last step's force needed more than one correction
-        # (IntegratorCoupled.converge_forces) has become a poor linearisation: a fresh
-        # one needs at most one
-        if self.coupling == "implicit" and self._K_age >= 1 and self.history \
-                and self.history[-1].get("force_corrections", 0) > 1:
+        # a K_eff with which the last step's force needed a correction
+        # (CoupledIntegrator.converge_forces) has drifted from the clot's state: rebuilt
+        # once it is at least REBUILD_AGE steps old (a clot that deforms so fast that even
+        # a fresh one needs corrections is not rebuilt on every step for nothing)
+        if self.coupling == "implicit" and self._K_age >= REBUILD_AGE and self.history \
+                and self.history[-1].get("force_corrections", 0) > 0:
             return True
         # lysis weakens bonds continuously: rebuild once one lost 5 % since the last build
         built = None if self._K_built is None else self._K_built[4]
