@@ -399,9 +399,8 @@ class ClotModel(Body):
             F = F + self._F_random
         d = F - rec.F_applied
         # the summed defect: the momentum the fluid and the clot exchange (bead by bead,
-        # the linearisation's error of a stiff clot in developed flow is about this
-        # tolerance on most steps, where correcting it would cost 4x the coupling's
-        # projections: docs/model.md)
+        # a stiff clot's linearisation error lies near this tolerance on most steps,
+        # where correcting it would add a correction to nearly every step: docs/model.md)
         if np.hypot(*d.sum(axis=0)) <= self.balance_tol * np.hypot(*F.sum(axis=0)):
             return None
         return d

@@ -74,11 +74,6 @@ class _Scheme:
     def correct(self, fluid):
         pass
 
-    def agree(self, flag):
-        """Rank 0's ``flag`` on every rank (a decision that starts collective work)."""
-        comm = self.grid.comm.tompi4py()
-        return comm.bcast(flag, root=0) if comm.Get_size() > 1 else flag
-
     def applied_force(self, F):
         return F
 
@@ -198,6 +193,10 @@ class ImplicitCoupling(_Scheme):
         """The implicit force on the projected velocity; the markers' end-of-step
         velocity J u^{n+1}."""
         self._U = self.marker_solve.correct(fluid)
+
+    def agree(self, flag):
+        """Rank 0's ``flag`` on every rank (a decision that starts collective work)."""
+        return self.marker_solve.agree(flag)
 
     def correct_defect(self, fluid, dF):
         """Add the force ``dF`` (n, 2) to this step's and its implicit response

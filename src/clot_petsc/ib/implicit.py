@@ -631,7 +631,7 @@ class ImplicitForce:
         # lie below the round-off of the flow it corrects)
         target = self.rtol * (bnorm if base is None
                               else max(bnorm, float(np.linalg.norm(base))))
-        if base is not None and self._converged(bnorm <= target):
+        if base is not None and self.agree(bnorm <= target):
             self.iterations, self.lag_residual = 0, 0.0
             self.residual = bnorm / target * self.rtol
             return U, CU, base + z
@@ -680,7 +680,7 @@ class ImplicitForce:
                          and self._spent >= self.payback * 2 * self.n)
                         or (not done and ratio > 0.5))
                 # one decision for all ranks: each projection is collective
-                done, floor, rebuild = self._converged((done, floor, rebuild))
+                done, floor, rebuild = self.agree((done, floor, rebuild))
                 if done or floor or rebuild or cyc.full or its >= MAX_DENSE_ITERATIONS:
                     break
             y, dU, dCU = cyc.solution()
@@ -693,7 +693,7 @@ class ImplicitForce:
                 self._build_N(fluid, self._X, step=step)
                 self._make_CA()
             # the flow's own residual decides (it carries the round-off of the sums)
-            done = self._converged(res <= target)
+            done = self.agree(res <= target)
             if done or floor or its >= MAX_DENSE_ITERATIONS or res == 0.0:
                 break
         self.iterations, self.residual = its, res / target * self.rtol
@@ -753,8 +753,9 @@ class ImplicitForce:
         K = self._pc_K
         return pq[:n2], self.c * (K.Sbb @ pq[:n2] + K.Sbi @ pq[n2:])
 
-    def _converged(self, flags):
-        """Rank 0's stopping flags, on every rank."""
+    def agree(self, flags):
+        """Rank 0's flags on every rank (the stopping decisions of the solves, and any
+        decision that starts collective work: each projection is collective)."""
         if self._mpi.Get_size() > 1:
             flags = self._mpi.bcast(flags, root=0)
         return flags
@@ -776,7 +777,7 @@ class ImplicitForce:
         # (a correction within the step: to the step's accuracy, as in the dense mode)
         target = self.rtol * (bnorm if base is None
                               else max(bnorm, float(np.linalg.norm(base))))
-        if base is not None and self._converged(bnorm <= target):
+        if base is not None and self.agree(bnorm <= target):
             self.residual = bnorm / target * self.rtol
             return U, CU
         m = min(RESTART, n2)
@@ -793,7 +794,7 @@ class ImplicitForce:
                 its += 1
                 converged = est <= target or hn == 0.0
                 # one decision for all ranks: each projection is collective
-                stop = self._converged((converged, cyc.full or its >= MAX_ITERATIONS))
+                stop = self.agree((converged, cyc.full or its >= MAX_ITERATIONS))
                 if stop[0] or stop[1]:
                     break
             _, dU, dCU = cyc.solution()
@@ -881,7 +882,7 @@ class ImplicitForce:
         Ue = self._apply_correction(self.CU, fluid)
         if self._its_ref is None:
             self._its_ref = self.iterations
-        elif self._converged(self.iterations > 2 * self._its_ref + 2):
+        elif self.agree(self.iterations > 2 * self._its_ref + 2):
             # a poor preconditioner now: rebuilt at this step's markers for the next
             self._build_preconditioner(self._Ks, *self._all_columns(self._X), fluid,
                                        self._X)
@@ -908,13 +909,8 @@ class ImplicitForce:
         """
         if self.n == 0:
             return np.zeros((0, 2))
-        self._spread_into(np.ascontiguousarray(G, dtype=float).reshape(-1),
-                          self._du, self._dv)
-        with self._ph["ib projection"]:
-            fluid.project_increment(self._du, self._dv)
-            fluid.u.axpy(1.0, self._du)
-            fluid.v.axpy(1.0, self._dv)
-        z = self.interpolate(fluid.u, fluid.v) - self.U
+        # u^{n+1} += P J^T G: the correction's own operation with -G
+        z = self._apply_correction(-np.asarray(G, dtype=float).reshape(-1), fluid) - self.U
         step, its = self._step, self.iterations
         if self.mode == "dense":
             dU, dCU, Ue = self._dense_solve(z, fluid, step, base=self.U)
