@@ -35,7 +35,6 @@ from matplotlib.path import Path as Polygon
 
 from clot_petsc.clot.network import ANCHOR, BOUNDARY, INTERIOR
 from clot_petsc.fluid.traction import ControlBox, chorin_viscous_operand
-from clot_petsc.ib.transfer import Transfer
 from clot_petsc.scene import resolve
 from clot_petsc.simulation import Simulation
 
@@ -73,12 +72,14 @@ def analyse(sim, u_prev, v_prev):
     net = clot.net
     u, v, p = (g.gather(x) for x in (st.u, st.v, st.p))
     rec = sim.integrator.record("clot")
-    kernel = sim.scene["clot"]["kernel"]
-    tr = Transfer(g, kernel)
+    # spread as the coupling does: through the step's marker layout, where it has one
+    scheme = sim.integrator.coupling("clot")
     fu_t, fv_t = g.create_vec(), g.create_vec()
-    tr.spread(rec.X, rec.F_applied, fu_t, fv_t)
     fu_e, fv_e = g.create_vec(), g.create_vec()
-    tr.spread(rec.X, rec.F, fu_e, fv_e)
+    for vec in (fu_t, fv_t, fu_e, fv_e):
+        vec.zeroEntries()
+    scheme.spread(rec.X, rec.F_applied, fu_t, fv_t, 1.0, st.step_count)
+    scheme.spread(rec.X, rec.F, fu_e, fv_e, 1.0, st.step_count)
     fu, fv = g.gather(fu_t), g.gather(fv_t)
     fui, fvi = fu - g.gather(fu_e), fv - g.gather(fv_e)   # the implicit part, after projection
     visc = (chorin_viscous_operand(g, u, v, p, st.dt, fui, fvi)

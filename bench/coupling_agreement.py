@@ -37,14 +37,14 @@ def read_case(out):
             "steps": json.loads((out / "summary.json").read_text())["steps"]}
 
 
-def run_case(grid, coupling, steps, out, reuse=False, spacing=0.0):
+def run_case(grid, coupling, steps, out, reuse=False, spacing=0.0, extra=()):
     if reuse:
         return read_case(out)
     nx, ny = grid.split("x")
     cmd = [sys.executable, "-m", "clot_petsc", "run", "thesis_re346_f1e5",
            "clot.stiffness_factor=1", f"clot.coupling={coupling}", f"domain.nx={nx}",
            f"domain.ny={ny}", f"time.steps={steps}", "clot.stop_at_emboli=1",
-           f"clot.marker_spacing={spacing}",
+           f"clot.marker_spacing={spacing}", *extra,
            "output.plots=false", "output.progress=0", "output.interval=0",
            "output.snapshots=[]", "--out", str(out), "--quiet", "--overwrite"]
     p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=dict(os.environ))
@@ -73,23 +73,28 @@ def main():
     ap.add_argument("--marker-spacing", type=float, default=0.0,
                     help="clot.marker_spacing of every run (0: the beads are the markers)")
     ap.add_argument("--jobs", type=int, default=2, help="runs at a time")
+    ap.add_argument("overrides", nargs="*",
+                    help="further scene overrides of every run (e.g. clot.markers_per_edge=4)")
     a = ap.parse_args()
-    tmp = ROOT / "results" / "coupling_agreement"
+    tmp = ROOT / "results" / "coupling_agreement" / (
+        f"s{a.marker_spacing:g}" + "".join("_" + o.replace("=", "") for o in a.overrides))
     tmp.mkdir(parents=True, exist_ok=True)
     cases = [(g, c) for g in a.grids.split(",") for c in ("implicit", "explicit")]
     with ThreadPoolExecutor(max_workers=a.jobs) as pool:
         res = dict(zip(cases, pool.map(lambda gc: run_case(gc[0], gc[1], a.steps,
                                                            tmp / f"{gc[0]}_{gc[1]}",
-                                                           a.reuse, a.marker_spacing),
+                                                           a.reuse, a.marker_spacing,
+                                                           a.overrides),
                                        cases)))
     L = ["# Implicit and explicit coupling where both are stable", "",
          f"Made by `bench/coupling_agreement.py` on {datetime.now(timezone.utc):%Y-%m-%d %H:%M} "
          "UTC.  Scene: thesis_re346_f1e5 with clot.stiffness_factor = 1 (kappa* and eta* "
          "of the thesis's Table 4.I, no factor), dt = 1e-3, "
-         f"clot.marker_spacing = {a.marker_spacing:g}, clot.embolus_min_area at its "
+         f"clot.marker_spacing = {a.marker_spacing:g}"
+         + "".join(f", {o}" for o in a.overrides) + ", clot.embolus_min_area at its "
          f"default, each run to its first embolus or {a.steps} steps.  Command: "
          f"`python bench/coupling_agreement.py --grids {a.grids} --marker-spacing "
-         f"{a.marker_spacing:g}`.", "",
+         f"{a.marker_spacing:g}" + "".join(" " + o for o in a.overrides) + "`.", "",
          "| grid | coupling | first snap | first free piece | first embolus |",
          "|---|---|---|---|---|"]
     for (g, c), r in res.items():
