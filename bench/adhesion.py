@@ -217,9 +217,15 @@ def run_case(nx, ny, T, nb, extra=()):
         sim.step()
     g, st = sim.grid, sim.stepper
     u_prev, v_prev = g.gather(st.u), g.gather(st.v)
+    prev_vecs = (st.u.copy(), st.v.copy())
     sim.step()
     wall = time.perf_counter() - t0
     res = analyse(sim, u_prev, v_prev)
+    # the run's own box (the one its diagnostics use), exact: its storage taken off
+    tf = st.t - (st.dt if st.scheme == "chorin" else 0.5 * st.dt)
+    ext, feet = sim.wall_load.probe(st.u, st.v, st.p, st.inflow.driving(tf), prev_vecs)
+    res["run_box"] = dict(extent=list(sim.wall_load.probe.box.extent), exterior=ext.tolist(),
+                          feet=feet.tolist())
     res["wall_seconds"] = wall
     hist = sim.clot.history
     # the adhesion's drift over the last tenth of the run (developed or not)
@@ -227,6 +233,9 @@ def run_case(nx, ny, T, nb, extra=()):
     a0 = np.array([hist[-k]["adhesion_x"], hist[-k]["adhesion_y"]])
     res["adhesion_drift"] = (np.array(res["adhesion"]) - a0).tolist()
     res["area"] = [hist[0]["area"], hist[-1]["area"]]
+    # the run's own per-step split of its load on the wall (wall_load.py)
+    res["row"] = {k: hist[-1][k] for k in hist[-1]
+                  if k.split("_")[0] in ("wall", "transmitted", "enclosed", "image")}
     res["overrides"] = ov
     return res
 
@@ -275,6 +284,50 @@ def _row(r):
     return f"{surface(r)}, {r['nx']}x{r['ny']}"
 
 
+def _wall_load_table(results):
+    """The runs' own wall load (diagnostics.csv: anchors + image + enclosed fluid on the
+    feet) against the exterior load of the tight box with its storage taken off, and
+    how both change from grid to grid of each surface."""
+    L = ["", "## The clot's load on the wall, by grid", "",
+         "*wall load*: what the run itself reports each step (diagnostics.csv "
+         "`wall_load_x`, `wall_load_y`: the anchors' force + the kernel's wall share + the "
+         "enclosed fluid's force on the feet; docs/model.md, 'Adhesion and the enclosed "
+         "fluid'); *exterior*: the momentum balance of the box the run's diagnostics use "
+         "(around the pieces on the wall, its pressure relative to the wall's a margin "
+         "beyond the feet: the same gauge), less its storage (the momentum its fluid "
+         "gained over the last step); *change*: against the next "
+         "coarser grid of the same surface; *order*: log2 of the ratio of the last two "
+         "changes.", "",
+         "| surface, grid | wall load x | wall load y | exterior x | exterior y "
+         "| wall - exterior x | wall - exterior y | change x | change y | order x | order y |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
+    last = {}
+    for r in results:
+        if "row" not in r:
+            continue
+        w = np.array([r["row"]["wall_load_x"], r["row"]["wall_load_y"]])
+        ext = np.array(r["run_box"]["exterior"])
+        prev = last.get(surface(r), [])
+        ch = w - prev[-1] if prev else None
+        order = (np.log2(np.abs(prev[-1] - prev[-2]) / np.abs(ch))
+                 if len(prev) >= 2 else None)
+        cells = (f"{ch[0]:+.4f} | {ch[1]:+.4f}" if ch is not None else "-- | --")
+        ords = (f"{order[0]:.2f} | {order[1]:.2f}" if order is not None else "-- | --")
+        L.append(f"| {_row(r)} | {w[0]:.4f} | {w[1]:.4f} | {ext[0]:.4f} | {ext[1]:.4f} | "
+                 f"{_pct(w[0], ext[0]):+.2f} % | {_pct(w[1], ext[1]):+.2f} % | {cells} | "
+                 f"{ords} |")
+        last.setdefault(surface(r), []).append(w)
+    return L
+
+
+def _common_overrides(results):
+    """The overrides every run had beyond the grid, the surface and the quiet output."""
+    common = set.intersection(*(set(r.get("overrides", [])) for r in results))
+    skip = ("domain.", "output.", "flow.inflow", "clot.n_boundary", "clot.surface",
+            "clot.darcy_number")
+    return sorted(o for o in common if not o.startswith(skip))
+
+
 def write_md(results, a):
     """docs/benchmarks/adhesion.md from the runs' measurements."""
     L = ["# Adhesion of the thesis clot against the load its exterior carries", "",
@@ -284,7 +337,8 @@ def write_md(results, a):
          "\"porous\"` at the Darcy number given; docs/model.md, 'The porous surface'), "
          f"`clot.n_boundary={a.n_boundary}` on every grid (the same bead network: only "
          f"the fluid grid changes), at the time t in the table, 1 rank; chorin, "
-         f"dt = 1e-3.", "",
+         f"dt = 1e-3.  Further overrides of every run: "
+         f"{', '.join(f'`{o}`' for o in _common_overrides(results)) or 'none'}.", "",
          "Forces per unit depth, dimensionless (rho U^2 L); x along the flow, y away "
          "from the wall.  *adhesion*: the anchors' force (diagnostics.csv); *image*: "
          "the part of the boundary beads' force that the delta kernel's wall images "
@@ -307,6 +361,7 @@ def write_md(results, a):
                  f"{im[1]:.4f} | {b['enclosed_on_foot'][1]:.4f} | {ld[0]:.4f} | "
                  f"{ld[1]:.4f} | {_pct(ad[0], ld[0]):+.1f} % | {_pct(ad[1], ld[1]):+.1f} % "
                  f"| {np.abs(b['residual']).max():.1e} | {r['wall_seconds']:.0f} |")
+    L += _wall_load_table(results)
     L += ["", "Every box (tight: the markers' supports plus one cell; medium; large) "
           "and its exterior load, storage (d/dt of the momentum inside) and residual:", "",
           "| surface, grid | box [x0, x1] x [0, y1] | exterior load x | exterior load y "

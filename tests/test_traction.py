@@ -134,7 +134,7 @@ def test_transmitted_load_is_the_balance_on_its_window():
     g, st, (u, v, p), _, (fu, fv), A = steady_forced_channel("chorin", 0.01, 600)
     probe = TransmittedLoad(g, (0.9, 1.5, 0.5), [(1.0, 1.3)], 0.1, st.Re, st.dt,
                             scheme="chorin")
-    load = probe(st.u, st.v, st.p, A)
+    load, feet = probe(st.u, st.v, st.p, A)
     box = probe.box
     xc = (np.arange(g.nx) + 0.5) * g.hx
     a, b = box.i0, box.i1 - 1
@@ -144,5 +144,6 @@ def test_transmitted_load_is_the_balance_on_its_window():
                       viscous_on=chorin_viscous_operand(g, u, v, p, st.dt))
     under = bal.wall_between(1.0, 1.3)
     assert np.allclose(load, bal.contour + bal.body + bal.wall - under, rtol=1e-12)
+    assert np.allclose(feet, -under, rtol=1e-12)
     # steady: the load is the force put in plus what the wall under the feet takes
     assert np.allclose(load, -(bal.force + under), atol=1e-8)

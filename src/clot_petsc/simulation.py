@@ -44,26 +44,6 @@ def choose_solvers(scene, grid):
 CFL_WARN = 1.0
 
 
-def transmitted_load_probe(net, stepper, support):
-    """The :class:`clot_petsc.fluid.traction.TransmittedLoad` of a clot network: a box
-    one cell beyond its boundary beads' delta supports, its feet the runs of anchor
-    beads on the wall; None where the box does not fit the channel."""
-    from .clot.network import ANCHOR, BOUNDARY
-    from .fluid.traction import TransmittedLoad
-    g = stepper.grid
-    B, xa = net.X[net.kind == BOUNDARY], np.sort(net.X[net.kind == ANCHOR, 0])
-    if not len(B) or not len(xa):
-        return None
-    cut = np.flatnonzero(np.diff(xa) > 4.0 * g.hx)
-    feet = [(run[0], run[-1]) for run in np.split(xa, cut + 1)]
-    extent = (min(B[:, 0].min(), xa[0]), max(B[:, 0].max(), xa[-1]), B[:, 1].max())
-    try:
-        return TransmittedLoad(g, extent, feet, (support + 1.0) * max(g.hx, g.hy),
-                               stepper.Re, stepper.dt, stepper.upwind, stepper.scheme)
-    except ValueError:
-        return None
-
-
 class Simulation:
     """A run of one resolved scene.
 
@@ -126,27 +106,25 @@ class Simulation:
         self.bodies = bodies
         from .coupling.integrator import CoupledIntegrator
         self.integrator = CoupledIntegrator(self.stepper, bodies, schemes)
-        #: the load the flow puts on the clot and the fluid it encloses (the adhesion a
-        #: clot without enclosed fluid would transmit; docs/benchmarks/adhesion.md)
-        self.transmitted = None
+        #: the clot's load on the wall, split by where it goes, and the flow's check of
+        #: it (wall_load.py; docs/model.md, 'Adhesion and the enclosed fluid')
+        self.wall_load = None
         if self.clot is not None:
             from .ib.kernels import get_kernel
-            self.transmitted = transmitted_load_probe(
-                self.clot.net, self.stepper, get_kernel(scene["clot"]["kernel"]).support)
+            from .wall_load import ClotWallLoad
+            sc = self.clot.scales   # (a force per depth in N/m: times rho U^2 L)
+            self.wall_load = ClotWallLoad.around(
+                self.clot.net, self.stepper, get_kernel(scene["clot"]["kernel"]).support,
+                sc.rho * sc.U ** 2 * sc.L)
 
     def step(self):
         """One time step of the flow and of the immersed bodies the scene has."""
         self.integrator.advance()
-        if self.transmitted is not None:
-            st = self.stepper
-            # the driving of the step's predictor (chorin at t^n, ab2cn at t^{n+1/2})
-            tf = st.t - (st.dt if st.scheme == "chorin" else 0.5 * st.dt)
-            fx, fy = self.transmitted(st.u, st.v, st.p, st.inflow.driving(tf))
-            sc = self.clot.scales   # (a force per depth in N/m: times rho U^2 L)
-            k = sc.rho * sc.U ** 2 * sc.L
-            self.clot.records.annotate(transmitted_x=float(fx), transmitted_y=float(fy),
-                                       transmitted_x_N_per_m=float(fx) * k,
-                                       transmitted_y_N_per_m=float(fy) * k)
+        if self.wall_load is not None and self.clot.history:
+            self.clot.records.annotate(**self.wall_load.columns(
+                self.integrator.record("clot"), self.integrator.coupling("clot"),
+                self.clot.history[-1], self.clot.net.X[self.clot.moving()],
+                self.clot.pieces_on_wall()))
 
     # ------------------------------------------------------------------ checks
     def check_health(self):

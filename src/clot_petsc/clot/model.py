@@ -190,6 +190,14 @@ class ClotModel(Body):
                             np.flatnonzero((self.net.kind == BOUNDARY) & self.active))
         return self._moving[1]
 
+    def pieces_on_wall(self):
+        """(m,) bool over :meth:`moving`: whether each moving bead belongs to a piece
+        still anchored to the wall (the others are free: emboli and debris)."""
+        if self._frags is None:
+            self._relabel()
+        frags = self._frags
+        return self._cached("on_wall", lambda: frags.anchored[frags.labels[self.moving()]])
+
     def _hint(self):
         return (" (the explicit coupling is unstable for this eta*, dt and grid: use "
                 "clot.coupling = 'implicit')" if self.coupling == "explicit" else "")

@@ -38,6 +38,7 @@ class _Scheme:
         self.grid, self.name = grid, name
         self.transfer = Transfer(grid, kernel=kernel, interpolation=interpolation)
         self._lay = None   # the step's marker layout (begin), None: the markers are X
+        self._share_work = None
         #: wall seconds per phase of the scheme's own grid work (none by default)
         self.timers = {}
 
@@ -61,6 +62,20 @@ class _Scheme:
                                      scale=scale)
         except ValueError as exc:
             raise self.blown_up(step, exc) from None
+
+    def wall_share(self, X, F, step):
+        """The part of the forces F at X (through the step's marker layout) that the
+        kernel's wall images hand to the wall instead of the fluid: sum F minus the
+        force density spread onto the faces, integrated (collective)."""
+        g = self.grid
+        if self._share_work is None:   # (two work vectors, made at the first call)
+            self._share_work = (g.create_vec(), g.create_vec())
+        fu, fv = self._share_work
+        fu.zeroEntries()
+        fv.zeroEntries()
+        self.spread(X, F, fu, fv, 1.0, step)
+        on_faces = g.hx * g.hy * np.array([fu.sum(), fv.sum()])
+        return np.asarray(F).sum(axis=0) - on_faces
 
     def stale(self, X, layout=None, ids=None):
         return False

@@ -278,8 +278,9 @@ class TransmittedLoad:
     The box is fixed where it is made (the body's extent plus ``margin``, beyond its
     markers' delta supports, so no immersed-boundary force lies on its contour).  The
     pressure is taken relative to the wall pressure beside the body: p_ref(x) linear
-    through the wall row's p~ at the box's two lower corners (the balance stays exact
-    with the driving A - dp_ref/dx), so the wall-normal load is free of the gauge of p~.
+    through the wall row's p~ at two points (``reference``; default the box's two lower
+    corners; the balance stays exact with the driving A - dp_ref/dx), so the
+    wall-normal load is free of the gauge of p~.
     What it returns is
 
         load = contour + A |box| + (the wall's force on the fluid outside the feet),
@@ -287,9 +288,11 @@ class TransmittedLoad:
     the force the box's contents other than the fluid beside the feet (the body, the
     fluid it encloses, the wall under its feet) receive from the flow; in a steady state
     it equals the anchors' adhesion plus the force the markers' wall images hand to the
-    wall plus the enclosed fluid's force on the wall under the feet
-    (docs/benchmarks/adhesion.md).  The momentum the box's fluid gains is not taken
-    off (a steady-state measure; a restart needs no earlier field).
+    wall plus the enclosed fluid's force on the wall under the feet, which it also
+    returns (docs/model.md, 'Adhesion and the enclosed fluid').  The momentum the box's
+    fluid gains is taken off only where the call is given the previous velocity (the
+    runs' diagnostics do not: a steady-state measure, for which a restart needs no
+    earlier field).
 
     Parameters
     ----------
@@ -302,11 +305,23 @@ class TransmittedLoad:
     margin : float
     Re, dt, upwind : float
     scheme : {'chorin', 'ab2cn'}
+    reference : (xl, xr), optional
+        Where p_ref is the wall's pressure (the wall cells holding them, within the box).
     """
 
-    def __init__(self, grid, extent, feet, margin, Re, dt, upwind=0.0, scheme="chorin"):
+    def __init__(self, grid, extent, feet, margin, Re, dt, upwind=0.0, scheme="chorin",
+                 reference=None):
         x0, x1, y1 = extent
         self.box = ControlBox(grid, x0 - margin, x1 + margin, y1 + margin)
+        box = self.box
+        if reference is None:      # the cells at the box's lower corners
+            self._ref = (box.i0, box.i1 - 1)
+        else:
+            self._ref = tuple(int(np.clip(np.floor(x / grid.hx), box.i0, box.i1 - 1))
+                              for x in reference)
+            if self._ref[0] >= self._ref[1]:
+                raise ValueError(f"pressure reference points {reference} must lie apart "
+                                 "in the box")
         self.grid, self.feet = grid, [tuple(map(float, f)) for f in feet]
         self.Re, self.dt, self.upwind, self.scheme = float(Re), float(dt), upwind, scheme
         c0, c1, r1 = self.box.window
@@ -322,21 +337,42 @@ class TransmittedLoad:
         self._scatter.scatter(vec, self._win, addv=PETSc.InsertMode.INSERT_VALUES)
         return self._win.getArray().copy().reshape(self._shape)
 
-    def __call__(self, u, v, p, A):
-        """The load (2,) from the grid vectors u, v, p~ at a step's end and the driving A
-        of that step's force (collective: every rank gets it)."""
+    def __call__(self, u, v, p, A, previous=None):
+        """The load and the enclosed fluid's share, from the grid vectors u, v, p~ at a
+        step's end and the driving A of that step's force (collective: every rank gets
+        them).
+
+        Parameters
+        ----------
+        u, v, p : PETSc.Vec
+        A : float
+        previous : (u, v) pair of PETSc.Vec, optional
+            The velocity a step earlier: the momentum the box's fluid gained over the
+            step is then taken off the load, which makes it exact in a transient too.
+
+        Returns
+        -------
+        load : (2,) ndarray
+            What the box's contents other than the fluid beside the feet receive from
+            the flow (the class docstring).
+        feet : (2,) ndarray
+            The force of the fluid above the feet on the wall under them (the enclosed
+            fluid's pressure, relative to the wall's beside the body, and its shear).
+        """
         g, box = self.grid, self.box
         u, v, p = self._window(u), self._window(v), self._window(p)
         c0 = box.window[0]
         xc = (np.arange(c0, c0 + p.shape[1]) + 0.5) * g.hx
-        a, b = box.i0 - c0, box.i1 - 1 - c0
+        a, b = self._ref[0] - c0, self._ref[1] - c0
         slope = (p[0, b] - p[0, a]) / (xc[b] - xc[a])
         pr = p - (p[0, a] + slope * (xc - xc[a]))[None, :]
         visc = None
         if self.scheme == "chorin":
             # (no immersed-boundary force reaches the contour's stencils: f_impl = 0 there)
             visc = chorin_viscous_operand(g, u, v, p, self.dt)
+        prev = {} if previous is None else dict(
+            u_prev=self._window(previous[0]), v_prev=self._window(previous[1]), dt=self.dt)
         bal = box.balance(u, v, pr, self.Re, A=A - slope, upwind=self.upwind,
-                          viscous_on=visc, origin=c0)
+                          viscous_on=visc, origin=c0, **prev)
         under = sum((bal.wall_between(xa, xb) for xa, xb in self.feet), np.zeros(2))
-        return bal.contour + bal.body + bal.wall - under
+        return bal.contour + bal.body + bal.wall - under - bal.storage, -under

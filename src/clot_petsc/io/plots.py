@@ -11,7 +11,7 @@
 * ``wall_shear_stress.png`` and ``wall_shear_stress.csv``: the wall shear stress (Pa)
   along both walls at every saved field step, from the u velocity next to the walls
   (:func:`wall_shear_stress`);
-* ``adhesion.png``: the clot's adhesion force on its wall anchors against physical time,
+* ``adhesion.png``: the clot's load on the wall and its anchors' share against physical time,
   in N per metre of depth and in N for the depth the 2-D clot stands for
   (:func:`adhesion_force`).
 * ``stress.png``: the clot's stress (Pa: the mean von Mises stress, the largest von
@@ -329,14 +329,15 @@ def wall_shear_stress(run_dir):
 
 
 def adhesion_force(run_dir):
-    """``adhesion.png``: the force the clot's anchors take from the wall against
-    physical time, in N per metre of depth (left axis) and in N for the depth the 2-D
-    clot stands for (right axis), components along and across the flow and magnitude.
+    """``adhesion.png``: the clot's load on the wall against physical time, in N per
+    metre of depth (left axis) and in N for the depth the 2-D clot stands for (right
+    axis), along and across the flow.
 
-    Uses the ``adhesion_*_N_per_m`` columns of diagnostics.csv where the run wrote
-    them, else the dimensionless ``adhesion_x``/``adhesion_y`` times rho U^2 L; dashed,
-    the load transmitted across a box around the clot (``transmitted_*``), the measure
-    docs/model.md recommends for the clot's adhesion load.
+    Solid: the wall load (``wall_load_*``: anchors + the enclosed fluid's force on the
+    feet + the kernel's wall share; docs/model.md, 'Adhesion and the enclosed fluid');
+    thin: the anchors' share (``adhesion_*``); dashed: the load across a box around the
+    clot (``transmitted_*``, a steady-state check of the wall load).  A run from before
+    the wall load was written shows the anchors' force and the box's load only.
     """
     p = Path(run_dir) / "diagnostics.csv"
     scene = run_scene(run_dir)
@@ -346,33 +347,39 @@ def adhesion_force(run_dir):
     if "adhesion_x" not in d:
         return None
     sc = physical_scales(scene)
-    if "adhesion_x_N_per_m" in d:
-        fx, fy = d["adhesion_x_N_per_m"], d["adhesion_y_N_per_m"]
-    else:
-        fx, fy = d["adhesion_x"] * sc["force"], d["adhesion_y"] * sc["force"]
+
+    def newton(name):   # a column pair in N per m of depth (or made so)
+        if f"{name}_x_N_per_m" in d:
+            return d[f"{name}_x_N_per_m"], d[f"{name}_y_N_per_m"]
+        return d[f"{name}_x"] * sc["force"], d[f"{name}_y"] * sc["force"]
+
+    t = d["t_phys"]
     fig, a = plt.subplots(figsize=(7, 3.6))
-    a.plot(d["t_phys"], np.hypot(fx, fy), "k", lw=1.2, label="|F|, anchors")
-    a.plot(d["t_phys"], fx, "C3", lw=0.8, label="F_x (along the flow), anchors")
-    a.plot(d["t_phys"], fy, "C0", lw=0.8, label="F_y (across), anchors")
+    ax_, ay_ = newton("adhesion")
+    wall = "wall_load_x" in d
+    if wall:
+        wx, wy = newton("wall_load")
+        a.plot(t, wx, "C3", lw=1.2, label="F_x (along the flow), on the wall")
+        a.plot(t, wy, "C0", lw=1.2, label="F_y (away from the wall), on the wall")
+    a.plot(t, ax_, "C3", lw=0.6 if wall else 1.0, alpha=0.6 if wall else 1.0,
+           label="F_x, the anchors' share" if wall else "F_x (along the flow), anchors")
+    a.plot(t, ay_, "C0", lw=0.6 if wall else 1.0, alpha=0.6 if wall else 1.0,
+           label="F_y, the anchors' share" if wall else "F_y (across), anchors")
     if "transmitted_x" in d:
-        # the load across a box around the clot: what the clot and the fluid it encloses
-        # hand to the wall together (docs/model.md, 'Adhesion and the enclosed fluid')
-        tx, ty = (d["transmitted_x_N_per_m"], d["transmitted_y_N_per_m"]) \
-            if "transmitted_x_N_per_m" in d else (d["transmitted_x"] * sc["force"],
-                                                   d["transmitted_y"] * sc["force"])
-        a.plot(d["t_phys"], tx, "C3--", lw=0.8, label="F_x, across a box around the clot")
-        a.plot(d["t_phys"], ty, "C0--", lw=0.8, label="F_y, across a box around the clot")
+        tx, ty = newton("transmitted")
+        a.plot(t, tx, "C3--", lw=0.8, label="F_x, across a box around the clot (steady flow)")
+        a.plot(t, ty, "C0--", lw=0.8, label="F_y, across a box around the clot (steady flow)")
     a.set_xlabel("physical time (s)")
-    a.set_ylabel("adhesion force (N per m of depth)")
+    a.set_ylabel("force (N per m of depth)")
     a.grid(alpha=0.3)
     a.legend(fontsize=7)
     dep = sc["depth"]
     sec = a.secondary_yaxis("right", functions=(lambda f: f * dep * 1e6,
                                                 lambda n: n / (dep * 1e6)))
     sec.set_ylabel(f"uN for a depth of {dep * 1e6:.3g} um")
-    a.set_title("the clot's adhesion: the force on its wall anchors (solid) and the load "
-                "across a box around it (dashed)" if "transmitted_x" in d
-                else "force on the clot's wall anchors", fontsize=9)
+    a.set_title("the clot's load on the wall (bold), its anchors' share (thin) and the "
+                "load across a box around it (dashed)" if wall else
+                "force on the clot's wall anchors", fontsize=9)
     return _save(fig, Path(run_dir) / "adhesion.png")
 
 
