@@ -1,6 +1,7 @@
 """The default scene (`make run`): it resolves, is physical, and a tiny run of it (a
 coarser grid, a few steps) writes the wall-shear-stress and adhesion outputs."""
 import csv
+import json
 import re
 from pathlib import Path
 
@@ -43,9 +44,18 @@ def test_tiny_default_run_writes_wall_shear_stress_and_adhesion(tmp_path):
     assert float(last["adhesion_x_N_per_m"]) == pytest.approx(
         float(last["adhesion_x"]) * rho * U * U * H, rel=1e-9)
     assert float(last["adhesion_x_N_per_m"]) > 0      # the flow pushes the clot downstream
-    for c in ("transmitted_x", "transmitted_y"):
+    for c in ("transmitted_x", "transmitted_y", "wall_load_x", "wall_load_y"):
         assert float(last[c + "_N_per_m"]) == pytest.approx(
             float(last[c]) * rho * U * U * H, rel=1e-9)
+    # the wall load is its three parts, and summary.json has its peak
+    for c in "xy":
+        assert float(last[f"wall_load_{c}"]) == pytest.approx(
+            sum(float(last[f"{k}_{c}"]) for k in ("adhesion", "enclosed", "image")),
+            rel=1e-12)
+    peak = max(np.hypot(float(r["wall_load_x_N_per_m"]), float(r["wall_load_y_N_per_m"]))
+               for r in rows)
+    summary = json.loads((out / "summary.json").read_text())["clot"]
+    assert summary["max_wall_load_N_per_m"] == pytest.approx(peak, rel=1e-12)
     with open(out / "wall_shear_stress.csv") as f:
         w = [r for r in csv.DictReader(f) if int(r["step"]) == 12]
     # at the inflow the profile is Poiseuille's, 6 mu U / H on both walls, in Pa, as the

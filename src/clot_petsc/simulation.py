@@ -393,7 +393,11 @@ class Simulation:
     def body_summaries(self):
         """{body name: its summary} for summary.json (bodies with nothing to say left
         out)."""
-        return {b.name: s for b in self.bodies if (s := b.summary())}
+        out = {b.name: s for b in self.bodies if (s := b.summary())}
+        if self.wall_load is not None and "clot" in out:
+            from .wall_load import summary
+            out["clot"].update(summary(self.clot.history))
+        return out
 
     def write_body_records(self, out):
         """Each body's own result files (rank 0)."""

@@ -140,3 +140,19 @@ class ClotWallLoad:
             for c in "xy":
                 out[f"{name}_{c}_N_per_m"] = out[f"{name}_{c}"] * self.force_scale
         return out
+
+
+def summary(history):
+    """The peaks of the clot's load on the wall over a run's diagnostics (for
+    summary.json), in N per metre of depth: ``max_wall_load_N_per_m`` (of its
+    magnitude), ``max_wall_load_x_N_per_m`` (along the flow) and
+    ``max_wall_load_y_N_per_m`` (away from the wall: the lift); empty for a run without
+    the columns."""
+    rows = [r for r in history if "wall_load_x_N_per_m" in r]
+    if not rows:
+        return {}
+    x = np.array([r["wall_load_x_N_per_m"] for r in rows], dtype=float)
+    y = np.array([r["wall_load_y_N_per_m"] for r in rows], dtype=float)
+    return dict(max_wall_load_N_per_m=float(np.nanmax(np.hypot(x, y))),
+                max_wall_load_x_N_per_m=float(np.nanmax(x)),
+                max_wall_load_y_N_per_m=float(np.nanmax(y)))
