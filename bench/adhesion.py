@@ -406,13 +406,17 @@ def write_md(results, a):
 def commentary(results):
     """What the rows show, from the rows (those at t = 2 of each surface and grid)."""
     at = {(surface(r), r["nx"]): r for r in results if abs(r["t"] - 2.0) < 1e-6}
+    names = ["sealed"] + sorted({k[0] for k in at if k[0] != "sealed"})
+    names = [n for n in names if any(k[0] == n for k in at)]
+
+    def grids(name):
+        return sorted(nx for (n, nx) in at if n == name)
 
     def dev(r, k):
         return _pct(r["adhesion"][k], r["boxes"]["tight"]["load"][k])
 
     def series(name, f):
-        got = [(nx, at[(name, nx)]) for nx in (125, 250, 500) if (name, nx) in at]
-        return ", ".join(f"{f(r)} ({nx}x{nx // 5})" for nx, r in got)
+        return ", ".join(f"{f(at[(name, nx)])} ({nx}x{nx // 5})" for nx in grids(name))
 
     def pct(k):
         return lambda r: f"{dev(r, k):+.1f} %"
@@ -426,37 +430,49 @@ def commentary(results):
     def drift(r):
         return f"{r['adhesion_drift'][1]:+.1e}"
 
+    def finest(name, get):
+        """Relative change (x, y) between the two finest grids of a surface."""
+        g = grids(name)
+        a, b = np.array(get(at[(name, g[-2])])), np.array(get(at[(name, g[-1])]))
+        return 100 * np.abs(b - a) / np.abs(b)
+
+    def wall(r):
+        return [r["row"]["wall_load_x"], r["row"]["wall_load_y"]]
+
+    def misfit(r):
+        w, e = np.array(wall(r)), np.array(r["run_box"]["exterior"])
+        return float((100 * np.abs(w - e) / np.abs(e)).max())
+
     L = ["", "## What the rows show", "",
          "- The box balance closes to about 1e-6 of the load on every tight box.",
-         "- Sealed surface: the enclosed fluid loses area through the marker layer ("
-         + series("sealed", area) + ") and falls into suction; the anchors' "
-         "wall-normal force is off the exterior load by " + series("sealed", pct(1))
-         + ", the tangential by " + series("sealed", pct(0)) + "."]
-    for name in sorted({k[0] for k in at if k[0] != "sealed"}):
-        L.append(f"- {name}: area {series(name, area)}; tangential "
-                 f"{series(name, pct(0))}; wall-normal {series(name, pct(1))}, the "
-                 f"enclosed fluid's force on the footprint {series(name, foot)}.")
+         "- The wall load the runs report (anchors + wall share + enclosed fluid on the "
+         "feet) agrees with the exterior load of their own box at every grid and "
+         "surface within " + f"{max(misfit(r) for r in at.values() if 'row' in r):.2f} %"
+         + " (largest over both components)."]
+    for name in names:
+        if len(grids(name)) < 2 or any("row" not in at[(name, g)] for g in grids(name)):
+            continue
+        w, an = finest(name, wall), finest(name, lambda r: r["adhesion"])
+        L.append(f"- {name}: area {series(name, area)}; the anchors' force against the "
+                 f"exterior load, tangential {series(name, pct(0))}, wall-normal "
+                 f"{series(name, pct(1))}; the enclosed fluid's force on the footprint "
+                 f"{series(name, foot)}.  Between the two finest grids the wall load "
+                 f"changes by {w[0]:.1f} % (x) and {w[1]:.1f} % (y), the anchors' force by "
+                 f"{an[0]:.1f} % (x) and {an[1]:.1f} % (y).")
     L.append("- The anchors' wall-normal force still changing: its change over the last "
-             "tenth of the run (0.2 T), sealed " + series("sealed", drift) + "; "
-             + "; ".join(f"{name} " + series(name, drift)
-                         for name in sorted({k[0] for k in at if k[0] != "sealed"})) + ".")
+             "tenth of the run (0.2 T), " + "; ".join(f"{name} " + series(name, drift)
+                                                      for name in names) + ".")
     L += ["",
-          "With the porous surface at Da 1e-5 or 1e-4 the enclosed fluid keeps its area "
-          "and the pressure of the flow around it (the suction is gone), and the "
-          "tangential adhesion agrees with the exterior load within 3 % from 250x50 on "
-          "and converges under refinement (what is left is the kernel's wall images "
-          "and the storage).  At the literature's permeability the slip is too small "
-          "to act: the run is the sealed one to within 2 %.  The wall-normal adhesion "
-          "does not agree, and no formulation of the surface can make it while fluid "
-          "fills the clot down to the wall: the "
-          "fluid inside the clot lies on the wall under the foot at about the mean "
-          "pressure around the clot, not at the wall's pressure beside it, and presses "
-          "on the footprint with the difference.  That force goes to the wall, not "
-          "through the anchors (as a porous clot's pore pressure does on a wetted "
-          "footprint); at Da 1e-4 it has converged with the grid (0.134, 0.121, "
-          "0.112), at Da 1e-5 not yet, and it depends on the permeability.  The load that the clot and its contents hand "
-          "to the wall together is diagnostics.csv's `transmitted_x`, `transmitted_y` "
-          "(the exterior load of the tight box)."]
+          "The clot's load on the wall is the wall load, and it is what a user reads "
+          "as the clot's adhesion: the anchors hold its elastic part, the fluid inside "
+          "the clot presses on the wall under it with the rest (docs/model.md, 'Adhesion "
+          "and the enclosed fluid').  With the sealed surface that fluid falls into the "
+          "suction of the marker layer's leak (the area lost above), which grows the "
+          "coarser the grid, so the anchors' wall-normal force follows the grid while "
+          "the wall load converges (its changes and orders in the table above).  With "
+          "the porous surface the fluid inside keeps the pressure of the flow around the "
+          "clot, and how fast the anchors' wall-normal share converges depends on the "
+          "permeability (the rows above)."]
     return L
 
 

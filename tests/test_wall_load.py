@@ -71,6 +71,18 @@ def test_wall_load_is_the_load_the_flow_carries_on_every_step():
     assert without > 20 * (tol + 2e-3)
 
 
+def test_wall_load_of_a_porous_clot_on_every_step():
+    """The porous surface at the literature's permeability (a slip too small to relax
+    the leak's suction): the force balance, and with it the wall load, holds on every
+    step there too (the chord corrections of the end-of-step force, folded through the
+    slip)."""
+    worst, without, tol, _ = _check_every_step(
+        "thesis_re346_f1e5", ["domain.nx=125", "domain.ny=25", "flow.inflow=poiseuille",
+                              "clot.surface=porous"], 150)
+    assert worst < tol + 2e-3
+    assert without > 20 * (tol + 2e-3)
+
+
 def test_wall_load_follows_a_soft_clot_that_bends_out_of_its_first_box():
     """The default scene's soft clot bends downstream beyond the box its rest shape
     needs; the box follows it and the balance still closes on every step, snaps

@@ -397,10 +397,15 @@ class ClotModel(Body):
 
         The implicit coupling linearises the force about the bond directions of the
         last K_eff; a soft clot deforming fast leaves a defect of a few % a step, which
-        the integrator's chord iteration removes.  A porous surface (whose coupling
-        folds the slip into K' and F0') and the explicit coupling have none.
+        the integrator's chord iteration removes.  The explicit coupling has none.
+
+        A porous surface slips its beads under the force they exert, U = W + B F, which
+        its coupling folds in as F0' = A^T F0 and K' (porous_surface).  A defect e of
+        that force is a part of it the fold did not know: the beads' next move slips
+        under F0 + e, and the fluid receives A^T e (the fold of it), so that the force
+        the fluid receives and the one the beads exert stay the same force.
         """
-        if self.coupling != "implicit" or self.surface_slip > 0 or self.balance_tol <= 0:
+        if self.coupling != "implicit" or self.balance_tol <= 0:
             return None
         F = self.law.forces(self.net.X, self.lprev)[self.moving()]
         if self._F_random is not None:
@@ -411,6 +416,9 @@ class ClotModel(Body):
         # where correcting it would add a correction to nearly every step: docs/model.md)
         if np.hypot(*d.sum(axis=0)) <= self.balance_tol * np.hypot(*F.sum(axis=0)):
             return None
+        if self.surface_slip > 0:
+            self._F0_sealed = self._F0_sealed + d
+            return porous_surface.explicit_force(self._slip_maps()[3], d)
         return d
 
     def update_topology(self, step, t):
