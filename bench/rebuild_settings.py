@@ -7,11 +7,14 @@ residual.  So ``implicit_rebuild`` should change the cost and not the answer, an
 ``implicit_rtol`` the answer by no more than its own size.  This runs the thesis clot at
 stiffness factor 1 (it snaps and sheds within 8000 steps) to its first fragment, and at
 factor 1e4 and Re 100 (where a bond snaps after some 3 s of physical time) for 100,000
-steps, under several settings, and writes the first snap, the first fragment, the projections per
+steps, under several settings (and the first case with the default markers, case 2),
+and writes the first snap, the first fragment, the projections per
 step and the rebuilds into docs/benchmarks/rebuild_settings.md.
 
     .venv/bin/python bench/rebuild_settings.py                   # both cases, ~1 h
     .venv/bin/python bench/rebuild_settings.py --cases 0 --grid 125x25   # a look
+    .venv/bin/python bench/rebuild_settings.py --cases 2 \
+        --out docs/benchmarks/rebuild_settings_default_markers.md        # ~6 min
 """
 from __future__ import annotations
 
@@ -65,25 +68,29 @@ def rel(a, b):
     return 100.0 * (a - b) / b
 
 
-#: the cases: (title, scene, grid, factor, steps, settings)
+#: the cases: (title, scene, grid, factor, steps, settings, further overrides)
 CASES = [
     ("Thesis clot, Re 346, stiffness factor 1 (snaps and sheds)", "thesis_re346_f1e5",
-     "250x50", "1", 12000, SETTINGS),
+     "250x50", "1", 12000, SETTINGS, []),
     ("Thesis clot, Re 100, stiffness factor 1e4 (a slow first snap)", "thesis_re100_f1e4",
      "250x50", "1e4", 100000,
-     SETTINGS[:3]),
+     SETTINGS[:3], []),
+    ("Thesis clot, Re 346, stiffness factor 1, the default markers", "thesis_re346_f1e5",
+     "250x50", "1", 12000, SETTINGS,
+     ["clot.marker_spacing=0.5", "clot.markers_per_edge=4"]),
 ]
 
 
-def table(title, scene, grid, factor, steps, settings):
+def table(title, scene, grid, factor, steps, settings, more=()):
     res = {}
     for label, extra in settings:
-        res[label] = run_case(scene, grid, [f"clot.stiffness_factor={factor}", *extra],
-                              steps)
+        res[label] = run_case(scene, grid, [f"clot.stiffness_factor={factor}", *more,
+                                            *extra], steps)
         print(title, label, (res[label]["snap"] or {}).get("t_phys"), flush=True)
     ref = res["rebuild 1e-1 (default)"]
     L = [f"## {title}", "",
-         f"Scene {scene} with clot.stiffness_factor = {factor}, grid {grid}, dt = 1e-3, "
+         f"Scene {scene} with clot.stiffness_factor = {factor}"
+         + "".join(f", {o}" for o in more) + f", grid {grid}, dt = 1e-3, "
          f"each run to its first free piece (embolus or debris) or {steps} steps.", "",
          "| setting | first snap | first free piece | snap vs default | piece vs default "
          "| projections / step | rebuilds | wall s |",
@@ -123,8 +130,8 @@ def main():
          "corrections, 'rebuilds' the lagged inverses built (each 2 n probe projections, n "
          "boundary beads).", ""]
     for k in (int(c) for c in a.cases.split(",")):
-        title, scene, grid, factor, steps, settings = CASES[k]
-        L += table(title, scene, a.grid or grid, factor, steps, settings) + [""]
+        title, scene, grid, factor, steps, settings, more = CASES[k]
+        L += table(title, scene, a.grid or grid, factor, steps, settings, more) + [""]
     Path(a.out).write_text("\n".join(L))
     print("\n".join(L))
 
