@@ -165,3 +165,20 @@ def test_folder_in_use_by_a_running_job(tmp_path, capsys):
         _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signal.SIGTERM, err
     assert (out / "checkpoint.h5").exists()
+
+
+def test_only_the_final_fields_file_carries_the_diagnostics(tmp_path, capsys):
+    """The time series is in diagnostics.csv as the run goes; a copy of it in every
+    fields file would make a long run's output grow with the square of its steps.  The
+    intermediate files carry the clot's state and its events, fields_final.h5 the whole
+    series (every row of diagnostics.csv)."""
+    out = tmp_path / "run"
+    rc, err = cli(["run", "clot_quick", "time.steps=20", "output.interval=10",
+                   "output.plots=false", "--out", out, "--quiet"], capsys)
+    assert rc == 0, err
+    with h5py.File(out / "fields_000010.h5") as f:
+        assert "diagnostics" not in f and {"beads", "bonds", "events_json"} <= set(f)
+    rows = (out / "diagnostics.csv").read_text().splitlines()
+    with h5py.File(out / "fields_final.h5") as f:
+        assert f["diagnostics"].shape == (20, len(rows[0].split(","))) and len(rows) == 21
+        assert [c.decode() for c in f["diagnostics_columns"]] == rows[0].split(",")

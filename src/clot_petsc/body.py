@@ -152,8 +152,9 @@ class Body:
         """What the run's summary.json reports of this body (a JSON-able dict)."""
         return {}
 
-    def fields(self):
-        """Arrays to store beside the flow in each fields file ({} for none)."""
+    def fields(self, history=False):
+        """Arrays to store beside the flow in each fields file ({} for none); with
+        ``history`` (the run's last fields file) also the run's record so far."""
         return {}
 
     def flush_records(self, out):

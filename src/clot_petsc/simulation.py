@@ -309,7 +309,7 @@ class Simulation:
         ended_early = stop.reason if stop is not None and not stop.signal else None
         wall = time.perf_counter() - t0
         if interrupted is None:
-            self.write(out / "fields_final.h5")
+            self.write(out / "fields_final.h5", history=True)
         summary = {"steps": st.step_count, "t": st.t, "wall_seconds": wall,
                    "interrupted": interrupted, "restarted_from": first or None,
                    "ranks": g.size, "solvers": self.solvers, "ended_early": ended_early,
@@ -409,11 +409,13 @@ class Simulation:
         for b in self.bodies:
             b.flush_records(out)
 
-    def write(self, path):
+    def write(self, path, history=False):
+        """A fields file: the flow and the bodies' state; with ``history`` (the run's
+        final file) also their records so far."""
         st = self.stepper
         extra = {}
         for b in self.bodies:
-            extra.update(b.fields())
+            extra.update(b.fields(history))
         write_fields(path, self.grid, {"u": st.u, "v": st.v, "p": st.p},
                      attrs={"t": st.t, "step": st.step_count, "scene": to_toml(self.scene)},
                      inflow=self.inflow, t=st.t, extra=extra or None)

@@ -663,12 +663,15 @@ class ClotModel(Body):
                     coupling=self.coupling, kappa_star=self.law.kappa, eta_star=self.law.eta,
                     time_scale_s=self.scales.T, **stress.summary(self.history))
 
-    def fields(self):
+    def fields(self, history=False):
+        """The network's state; with ``history`` also the diagnostics of every step so
+        far (the time series is in diagnostics.csv as the run goes: a copy in every
+        fields file would make a long run's output grow with the square of its steps)."""
         n = self.net
         return {"beads": n.X, "bead_kind": n.kind, "bead_active": self.active,
                 "bead_area": self.bead_area,
                 "bonds": n.bonds, "bond_alive": n.alive, "bond_rest_length": n.L0,
-                **self.records.arrays()}
+                **self.records.arrays(history)}
 
     def flush_records(self, out):
         self.records.flush(out)

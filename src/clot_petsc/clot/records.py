@@ -145,11 +145,11 @@ class ClotRecords:
         self.table.flush(out)
         write_text(out / "events.json", json.dumps(self.events, indent=1) + "\n")
 
-    def arrays(self):
-        """The diagnostics so far as one array with its column names, and the event log
-        as JSON bytes (for the fields files)."""
+    def arrays(self, history=True):
+        """The event log as JSON bytes and, with ``history``, the diagnostics so far as
+        one array with its column names (for the fields files)."""
         extra = {}
-        if self.history:
+        if history and self.history:
             cols = list(self.history[0])
             extra["diagnostics"] = np.array([[r[k] for k in cols] for r in self.history],
                                             dtype=float)
