@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+import provenance
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = "thesis_re346_f1e5"
 SURFACES = {"sealed": [],
@@ -72,7 +74,8 @@ def run(grid, surface, t_end, every, near, extra=()):
             flow_change=float(np.sqrt(np.mean(dudt[zone] ** 2)))))
         print(surface, json.dumps(rows[-1]), flush=True)
     return dict(surface=surface, grid=grid, kappa_over_eta=ke, rows=rows,
-                wall_seconds=time.perf_counter() - t0, overrides=ov)
+                wall_seconds=time.perf_counter() - t0, overrides=ov,
+                commit=provenance.commit())
 
 
 def write_md(results, a):
@@ -89,7 +92,7 @@ def write_md(results, a):
         rows = r["rows"]
         ke = r["kappa_over_eta"]
         L += [f"## {r['surface']} (kappa/eta = {ke:.4f} per T; wall "
-              f"{r['wall_seconds']:.0f} s)", "",
+              f"{r['wall_seconds']:.0f} s; commit {r.get('commit', 'not recorded')})", "",
               "| t | speed | largest speed | flow change | load x | load y | anchors y "
               "| bonds | area |", "|---|---|---|---|---|---|---|---|---|"]
         picks = sorted({0, 1, 2, 4} | {k for k in range(len(rows))
@@ -113,6 +116,14 @@ def write_md(results, a):
               f"{rate:.4f} per T (kappa/eta {ke:.4f}); the flow around the clot changes "
               f"at a rate that falls at {frate:.4f} per T; speed / flow change at the end "
               f"{s[-1] / f[-1]:.2e}.", ""]
+    L += ["## Over the whole run", "",
+          "| surface | speed at the end | speed / speed at t = 1 | area change from t = 1 | bonds "
+          "snapped | flow change at the end |", "|---|---|---|---|---|---|"]
+    for r in results:
+        w0, w1 = r["rows"][0], r["rows"][-1]
+        L.append(f"| {r['surface']} | {w1['speed']:.2e} | {w1['speed'] / w0['speed']:.1e} | "
+                 f"{100 * (w1['area'] / w0['area'] - 1):+.2f} % | {w0['bonds'] - w1['bonds']} "
+                 f"| {w1['flow_change']:.1e} |")
     Path(a.md).write_text("\n".join(L) + "\n")
     print("\n".join(L))
 
