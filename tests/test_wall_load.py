@@ -90,3 +90,27 @@ def test_wall_load_follows_a_soft_clot_that_bends_out_of_its_first_box():
     worst, _, tol, boxes = _check_every_step("carotid_soft_clot", [], 200)
     assert len(boxes) > 1
     assert worst < tol + 3e-3
+
+
+def test_the_box_keeps_within_the_channel_on_a_coarse_grid():
+    """On 50 x 10 the clot's box, rounded outward to whole multiples of four cells, would
+    reach the inflow: it stops two cells from it instead (and its sides land on cell
+    boundaries despite round-off), so the wall load is measured from the first step."""
+    sim = Simulation(resolve("clot_quick", QUIET + [
+        "domain.nx=50", "domain.ny=10", "clot.n_boundary=30", "time.dt=5e-3",
+        "flow.inflow=poiseuille"]))
+    for _ in range(3):
+        sim.step()
+    h = sim.clot.history[-1]
+    assert sim.wall_load.probe is not None
+    assert sim.wall_load.probe.box.i0 >= 2
+    assert np.isfinite([h["wall_load_x"], h["wall_load_y"], h["transmitted_x"]]).all()
+
+
+def test_summary_peaks_skip_steps_without_a_measurement():
+    from clot_petsc.wall_load import summary
+    rows = [dict(wall_load_x_N_per_m=x, wall_load_y_N_per_m=y)
+            for x, y in ((1.0, -2.0), (np.nan, np.nan), (3.0, 4.0))]
+    assert summary(rows) == dict(max_wall_load_N_per_m=5.0, max_wall_load_x_N_per_m=3.0,
+                                 max_wall_load_y_N_per_m=4.0)
+    assert summary(rows[1:2]) == {} and summary([{}]) == {}

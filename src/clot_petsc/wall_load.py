@@ -83,20 +83,27 @@ class ClotWallLoad:
     def _box_for(self, P):
         """The probe whose box holds the points P and the feet with the margin to
         spare (None where none fits the channel).  The box's sides are rounded outward
-        to multiples of ``SLACK`` cells, so that it depends on the clot's positions alone
-        (a restart makes the same box) and is made again only when the clot crosses one."""
-        g, m = self.stepper.grid, self.margin
-        q = self.SLACK * g.hx
-        x0 = np.floor((min(P[:, 0].min(), self.feet[0][0]) - m) / q) * q
-        x1 = np.ceil((max(P[:, 0].max(), self.feet[-1][1]) + m) / q) * q
-        y1 = min(np.ceil((P[:, 1].max() + m) / q) * q, g.ly - g.hy)
-        key = (round(x0 / g.hx), round(x1 / g.hx), round(y1 / g.hy))
+        to multiples of ``SLACK`` cells, as far as the channel allows, so that it depends
+        on the clot's positions alone (a restart makes the same box) and is made again
+        only when the clot crosses one."""
+        g, m, k = self.stepper.grid, self.margin, self.SLACK
+        eps = 1e-9   # (a side on a cell boundary stays there despite round-off)
+        need0 = int(np.floor((min(P[:, 0].min(), self.feet[0][0]) - m) / g.hx + eps))
+        need1 = int(np.ceil((max(P[:, 0].max(), self.feet[-1][1]) + m) / g.hx - eps))
+        needy = int(np.ceil((P[:, 1].max() + m) / g.hy - eps))
+        # rounded outward, within what ControlBox accepts (2 cells from the ends, 1 from
+        # the upper wall) but never inside what the clot needs
+        i0 = min(max(need0 // k * k, 2), need0)
+        i1 = max(min(-(-need1 // k) * k, g.nx - 2), need1)
+        j1 = max(min(-(-needy // k) * k, g.ny - 1), needy)
+        key = (i0, i1, j1)
         if self._key != key:
-            st = self.stepper
             self._key = key
+            st = self.stepper
             try:    # (the probe's box is its extent plus the margin)
-                self.probe = TransmittedLoad(g, (x0 + m, x1 - m, y1 - m), self.feet, m,
-                                             st.Re, st.dt, st.upwind, st.scheme,
+                self.probe = TransmittedLoad(g, (i0 * g.hx + m, i1 * g.hx - m,
+                                                 j1 * g.hy - m), self.feet, m, st.Re,
+                                             st.dt, st.upwind, st.scheme,
                                              reference=self.reference)
             except ValueError:
                 self.probe = None
@@ -146,13 +153,13 @@ def summary(history):
     """The peaks of the clot's load on the wall over a run's diagnostics (for
     summary.json), in N per metre of depth: ``max_wall_load_N_per_m`` (of its
     magnitude), ``max_wall_load_x_N_per_m`` (along the flow) and
-    ``max_wall_load_y_N_per_m`` (away from the wall: the lift); empty for a run without
-    the columns."""
-    rows = [r for r in history if "wall_load_x_N_per_m" in r]
-    if not rows:
+    ``max_wall_load_y_N_per_m`` (away from the wall: the lift), over the steps where it
+    was measured; empty for a run without any."""
+    xy = np.array([(r["wall_load_x_N_per_m"], r["wall_load_y_N_per_m"]) for r in history
+                   if "wall_load_x_N_per_m" in r], dtype=float).reshape(-1, 2)
+    xy = xy[np.isfinite(xy).all(axis=1)]   # (NaN: a step where no box fitted)
+    if not len(xy):
         return {}
-    x = np.array([r["wall_load_x_N_per_m"] for r in rows], dtype=float)
-    y = np.array([r["wall_load_y_N_per_m"] for r in rows], dtype=float)
-    return dict(max_wall_load_N_per_m=float(np.nanmax(np.hypot(x, y))),
-                max_wall_load_x_N_per_m=float(np.nanmax(x)),
-                max_wall_load_y_N_per_m=float(np.nanmax(y)))
+    return dict(max_wall_load_N_per_m=float(np.hypot(xy[:, 0], xy[:, 1]).max()),
+                max_wall_load_x_N_per_m=float(xy[:, 0].max()),
+                max_wall_load_y_N_per_m=float(xy[:, 1].max()))
