@@ -78,13 +78,13 @@ def main():
     emb = [e for e in ev if e["event"] == "fragment" and e.get("embolus")]
     with open(OUT / "diagnostics.csv") as f:
         rows = list(csv.DictReader(f))
-    def mag(r):
-        return (float(r["adhesion_x_N_per_m"]) ** 2 + float(r["adhesion_y_N_per_m"]) ** 2) ** 0.5
+    def mag(r, name="wall_load"):   # the clot's load on the wall, or the anchors' share
+        return (float(r[f"{name}_x_N_per_m"]) ** 2 + float(r[f"{name}_y_N_per_m"]) ** 2) ** 0.5
     f_start = mag(rows[0])          # the impulsive start of the inflow
     # the adhesion as the first piece leaves: an embolus, else debris (none: the last step)
     first = c["first_embolus"] or c.get("first_debris")
     r_emb = next((r for r in rows if first and int(r["step"]) == first["step"]), rows[-1])
-    f_emb = mag(r_emb)
+    f_emb, a_emb = mag(r_emb), mag(r_emb, "adhesion")
     what = ("the first embolus" if c["first_embolus"] else
             "the first debris" if first else "the last step")
 
@@ -129,10 +129,15 @@ def main():
         f"| debris formed (smaller free pieces) | {c['debris_formed']} ({c['debris_beads']} "
         f"beads, {c['debris_area_mm2']:.3g} mm^2 in all; first: {when(c['first_debris'])}) |",
         f"| bonds | {c['bonds_initial']} at start, {c['bonds_alive']} at the end |",
-        f"| adhesion force at {what} | {f_emb:.3g} N per m of depth = "
+        f"| the clot's load on the wall at {what} (its adhesion: diagnostics.csv "
+        f"`wall_load_*`, docs/model.md) | {f_emb:.3g} N per m of depth = "
         f"{f_emb * depth_um:.3g} uN for the clot's depth of {depth_um:.3g} um |",
-        f"| adhesion force at the first step (the inflow starts impulsively) | "
+        f"| of which its anchors hold (`adhesion_*`; the fluid inside the clot presses on "
+        f"the wall under it with the rest) | {a_emb:.3g} N per m of depth |",
+        f"| the clot's load on the wall at the first step (the inflow starts impulsively) | "
         f"{f_start:.3g} N per m of depth |",
+        f"| the largest load on the wall over the run (summary.json) | "
+        f"{c['max_wall_load_N_per_m']:.3g} N per m of depth |",
         f"| wall shear stress at the inflow (Poiseuille: 6 mu U / H = "
         f"{6 * mu * U / H:.3g} Pa) | "
         f"{tau_in:.3g} Pa |",
