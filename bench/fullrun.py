@@ -67,7 +67,7 @@ def split_phases(ph):
     'clot spread' runs inside 'advection', 'ib projection' inside 'clot implicit' (and
     inside 'clot forces' at a rebuild of the implicit maps)."""
     spread, proj = ph.get("clot spread", 0.0), ph.get("ib projection", 0.0)
-    diag = ph.get("clot diagnostics", 0.0)
+    diag = ph.get("clot diagnostics", 0.0) + ph.get("clot wall load", 0.0)
     fluid = sum(ph.get(k, 0.0) for k in FLUID) - spread
     clot = sum(v for k, v in ph.items() if k.startswith("clot"))
     return fluid, clot - proj - diag, diag, proj
@@ -113,7 +113,7 @@ def main():
     fluid = sum(st.get(k, 0.0) for k in FLUID)
     # the marker work held to 25 % of the fluid step; the per-step diagnostics (their
     # own stage, 'clot diagnostics') are reported beside it
-    diag = st.get("clot diagnostics", 0.0)
+    diag = st.get("clot diagnostics", 0.0) + st.get("clot wall load", 0.0)
     marker = sum(v for k, v in st.items() if k.startswith("clot")) - diag
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True, cwd=ROOT).stdout.strip()
@@ -170,7 +170,8 @@ def main():
           f"{1e3 * marker / a.steps:.3f} ms a step = **{100 * marker / fluid:.0f} %** of the "
           "fluid step (target: at most 25 %)",
           f"- the per-step diagnostics (clot diagnostics: boundary speed, stretch, area, "
-          f"forces, spacing; outside the target): {1e3 * diag / a.steps:.3f} ms a step; "
+          f"forces, spacing; clot wall load: the load on the wall and the box around the "
+          f"clot; outside the target): {1e3 * diag / a.steps:.3f} ms a step; "
           f"with them the clot's work is {100 * (marker + diag) / fluid:.0f} % of the fluid "
           "step",
           "- interior equilibrium, SNES Newton iterations a step (the -log_view run): "

@@ -24,6 +24,7 @@ from .io.atomic import write_text
 from .io.fields import write_fields
 from .scene import to_toml
 from .schedule import SIGNAL_EVERY
+from .timing import phases
 
 
 def choose_solvers(scene, grid):
@@ -109,6 +110,9 @@ class Simulation:
         #: the clot's load on the wall, split by where it goes, and the flow's check of
         #: it (wall_load.py; docs/model.md, 'Adhesion and the enclosed fluid')
         self.wall_load = None
+        #: wall seconds of the run's own per-step work beside the integrator's phases
+        self.timers = {}
+        self._ph = phases(self.timers, "clot wall load")
         if self.clot is not None:
             from .ib.kernels import get_kernel
             from .wall_load import ClotWallLoad
@@ -121,10 +125,11 @@ class Simulation:
         """One time step of the flow and of the immersed bodies the scene has."""
         self.integrator.advance()
         if self.wall_load is not None and self.clot.history:
-            self.clot.records.annotate(**self.wall_load.columns(
-                self.integrator.record("clot"), self.integrator.coupling("clot"),
-                self.clot.history[-1], self.clot.net.X[self.clot.moving()],
-                self.clot.pieces_on_wall()))
+            with self._ph["clot wall load"]:
+                self.clot.records.annotate(**self.wall_load.columns(
+                    self.integrator.record("clot"), self.integrator.coupling("clot"),
+                    self.clot.history[-1], self.clot.net.X[self.clot.moving()],
+                    self.clot.pieces_on_wall()))
 
     # ------------------------------------------------------------------ checks
     def check_health(self):
@@ -382,6 +387,7 @@ class Simulation:
         (bench/fullrun.py reports both)."""
         mine = dict(self.stepper.timers)
         mine.update(self.integrator.phase_timers())
+        mine.update(self.timers)
         every = self.grid.comm.tompi4py().allgather(mine)
         names = sorted({k for d in every for k in d})
         return {k: float(np.mean([d[k] for d in every if k in d])) for k in names}
