@@ -185,6 +185,12 @@ def run_case(key, max_time, save=None, every=1000):
     return result(True)
 
 
+def _foot_bonds(net, kind0):
+    """The bonds from a boundary bead to a wall anchor: the clot's feet (a mask)."""
+    k = kind0[net.bonds]
+    return ((k[:, 0] == 1) & (k[:, 1] == 2)) | ((k[:, 0] == 2) & (k[:, 1] == 1))
+
+
 def _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, digest, snap, deb,
             emb, half, complete):
     from petsc4py import PETSc
@@ -202,6 +208,7 @@ def _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, digest, 
                              anchors=int(np.count_nonzero(kind0 == 2)),
                              interior=int(np.count_nonzero(kind0 == 0)),
                              boundary_spacing=float(sc.boundary_spacing(scene["clot"])),
+                             foot_bond=float(net.L0[_foot_bonds(net, kind0)].min()),
                              sha256=digest),
                 max_stretch=max(r["max_stretch"] for r in h),
                 first_snap=snap, first_debris=deb, first_embolus=emb, half_shed=half,
@@ -378,6 +385,25 @@ def series_table(rows, label, col):
     return L
 
 
+def foot_resolution(rows):
+    """How many cells the fluid puts across the clot's shortest foot bond (a boundary bead's
+    bond to its wall anchor), per row: the first bond to snap is a foot bond, and the
+    flow that stretches it is resolved only where the cells are well below its length.
+    (A run cached before the foot length was recorded takes it from a run of the same
+    network, by hash.)"""
+    known = {r["network"]["sha256"]: r["network"]["foot_bond"] for r in rows
+             if "foot_bond" in r["network"]}
+    parts = []
+    for r in rows:
+        foot = r["network"].get("foot_bond", known.get(r["network"]["sha256"]))
+        cells = "-" if foot is None else f"{foot / r['h']:.2f}"
+        parts.append(f"{r['grid']} {cells}")
+    foot = next(iter(known.values()), None)
+    head = ("- cells across the shortest foot bond (its rest length"
+            + ("" if foot is None else f" {foot:.5f}") + " / h): ")
+    return [head + ", ".join(parts)]
+
+
 def _provenance(rows):
     commits = sorted({r["commit"] for r in rows})
     dates = sorted(r["date"] for r in rows)
@@ -451,17 +477,25 @@ def report(a):
 
     settings = f"--spacing {a.spacing:g} --per-edge {a.per_edge}"
     if "grid" in a.study_list or a.tabulate:
-        rows = got([key(g, ranks=r) for g, r in map(_grid_name, a.grid_list)])
-        if rows:
-            L += [f"## Grid refinement (clot.marker_spacing = {a.spacing:g}, "
-                  f"clot.markers_per_edge = {a.per_edge}; chorin, dt = 1e-3)", "",
-                  f"`python bench/snap_convergence.py --study grid --grids {a.grids} "
-                  f"{settings}{_cap(rows)}`; {_provenance(rows)}; {same_network(rows)}  "
-                  "Marker spacing s: " + ", ".join(
-                      f"{r['grid']} {r['marker_length']:.5g} ({r['markers']} markers)"
-                      for r in rows) + ".", ""]
-            L += series_table(rows, lambda r: r["grid"] + (
-                f" ({r['ranks']} ranks)" if r["ranks"] > 1 else ""), "grid") + [""]
+        for nb, ell in ((nb, ell) for nb in a.grid_boundary_list
+                        for ell in a.grid_snap_length_list):
+            rows = got([key(g, ranks=r, n_boundary=nb, snap_length=ell)
+                        for g, r in map(_grid_name, a.grid_list)])
+            if rows:
+                rule = "" if not ell else f", clot.snap_length = {ell:g}"
+                L += [f"## Grid refinement, clot.n_boundary = {nb}{rule} (clot.marker_spacing "
+                      f"= {a.spacing:g}, clot.markers_per_edge = {a.per_edge}; chorin, "
+                      "dt = 1e-3)",
+                      "", f"`python bench/snap_convergence.py --study grid --grids {a.grids} "
+                      f"--grid-boundaries {nb} --grid-snap-lengths {ell:g} "
+                      f"{settings}{_cap(rows)}`; {_provenance(rows)}; "
+                      f"{same_network(rows)}  "
+                      "Marker spacing s: " + ", ".join(
+                          f"{r['grid']} {r['marker_length']:.5g} ({r['markers']} markers)"
+                          for r in rows) + ".", ""]
+                L += series_table(rows, lambda r: r["grid"] + (
+                    f" ({r['ranks']} ranks)" if r["ranks"] > 1 else ""), "grid") + [""]
+                L += foot_resolution(rows) + [""]
     if "markers" in a.study_list or a.tabulate:
         for g in a.marker_grids.split(","):
             rows = got([key(g, per_edge=k) for k in a.per_edge_list])
@@ -642,6 +676,10 @@ def main(argv=None):
     ap.add_argument("--grids", default="125x25,250x50,500x100,1000x200,2000x400@2",
                     help="grids of the grid study, coarse to fine (NXxNY, or NXxNY@2 for "
                          "2 ranks)")
+    ap.add_argument("--grid-boundaries", default=str(N_BOUNDARY),
+                    help="clot.n_boundary of the grid study's networks (one series each)")
+    ap.add_argument("--grid-snap-lengths", default="0",
+                    help="clot.snap_length of the grid study's runs (one series each)")
     ap.add_argument("--per-edges", default="1,2,4,8",
                     help="clot.markers_per_edge values of the markers study")
     ap.add_argument("--marker-grids", default="500x100",
@@ -684,6 +722,8 @@ def main(argv=None):
     a.grid_list = [g for g in a.grids.split(",") if g]
     a.per_edge_list = [int(v) for v in a.per_edges.split(",") if v]
     a.boundary_list = [int(v) for v in a.boundaries.split(",") if v]
+    a.grid_boundary_list = [int(v) for v in a.grid_boundaries.split(",") if v]
+    a.grid_snap_length_list = _floats(a.grid_snap_lengths)
     a.seed_list = [int(v) for v in a.seeds.split(",") if v]
     a.snap_length_list = _floats(a.snap_lengths)
     a.snap_reference_list = _floats(a.snap_references)
@@ -704,7 +744,9 @@ def main(argv=None):
                                        kw.pop("dt", 1e-3), **kw)
         keys = []
         if "grid" in a.study_list:
-            keys += [key(g, ranks=r) for g, r in map(_grid_name, a.grid_list)]
+            keys += [key(g, ranks=r, n_boundary=nb, snap_length=ell)
+                     for nb in a.grid_boundary_list for ell in a.grid_snap_length_list
+                     for g, r in map(_grid_name, a.grid_list)]
         if "markers" in a.study_list:
             keys += [key(g, per_edge=k) for g in a.marker_grids.split(",")
                      for k in a.per_edge_list]

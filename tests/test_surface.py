@@ -121,6 +121,29 @@ def test_the_clot_surface_reaches_the_wall_at_its_feet():
     assert X[:, 1].min() > s                    # (the beads alone would leave a slot)
 
 
+def test_a_grid_that_does_not_resolve_the_feet_says_so_once():
+    # the foot bond (a boundary bead to its wall anchor) is half a bead spacing long: its
+    # length in cells is measured from the network, and a run warns once below the bound
+    from clot_petsc.clot.model import FOOT_CELLS_MIN
+    for ny, warns in ((20, True), (400, False)):
+        sim = clot_sim(f"domain.nx={5 * ny}", f"domain.ny={ny}")
+        net = sim.clot.net
+        k = net.kind[net.bonds]
+        foot = ((k == 1).any(axis=1) & (k == 2).any(axis=1))
+        cells = sim.clot.foot_cells()
+        assert cells == pytest.approx(net.L0[foot].min() / sim.grid.hy, rel=1e-12)
+        assert (cells < FOOT_CELLS_MIN) == warns
+        first = [w for w in sim.clot.pending_warnings() if "foot bond" in w]
+        assert len(first) == int(warns)
+        if warns:
+            assert f"{cells:.2f} grid cells" in first[0]
+            # the grid it names resolves the foot
+            need = int(first[0].split("domain.ny >= ")[1].split(",")[0])
+            assert need * cells / ny >= FOOT_CELLS_MIN > (need - 1) * cells / ny
+        assert not [w for w in sim.clot.pending_warnings() if "foot bond" in w]
+        assert sim.clot.summary()["foot_cells"] == pytest.approx(cells)
+
+
 def clot_sim(*extra):
     # (one interval per edge at least: the cell bound alone, unless a test sets it)
     return Simulation(sc.resolve("clot_quick", ["clot.n_boundary=24", "clot.marker_spacing=0.5",

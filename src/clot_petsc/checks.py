@@ -136,6 +136,9 @@ def estimates(scene, ranks=None):
         e.update(kappa_star=sc.kappa_star(f), eta_star=sc.eta_star(f), eta_explicit_limit=eta_c,
                  factor_explicit_limit=eta_c / sc.eta_star(1.0), time_scale_s=sc.T,
                  marker_spacing_over_h=(ds / h) if ds else None,
+                 # (a built outline's boundary beads start half a spacing from the wall:
+                 # the foot bond, ClotModel.foot_cells, is that long)
+                 foot_cells=(0.5 * ds / h) if ds else None,
                  clots=clots, beads=beads, boundary_beads=nb, memory_clot_bytes=clot,
                  memory_per_rank_bytes=per_rank + clot,
                  memory_bytes=e["memory_bytes"] + P * clot)
@@ -363,6 +366,12 @@ def report(scene, ranks=None):
                         e["eta_star"] > e["eta_explicit_limit"] else ""))
         if e["marker_spacing_over_h"]:
             lines.append(f"# boundary bead spacing / h = {e['marker_spacing_over_h']:.2f}")
+        if e["foot_cells"]:
+            from .clot.model import FOOT_CELLS_MIN
+            lines.append(f"# the clot's foot bond (to the wall) spans about "
+                         f"{e['foot_cells']:.2f} cells; its first snap converges in the "
+                         f"grid from about {FOOT_CELLS_MIN:g}"
+                         + (" -> NOT RESOLVED" if e["foot_cells"] < FOOT_CELLS_MIN else ""))
         what = f"{e['clots']} clots, " if e["clots"] > 1 else ""
         line = (f"# clot size: {what}about {e['beads']} beads, {e['boundary_beads']} of "
                 "them boundary beads")

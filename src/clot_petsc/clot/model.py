@@ -30,6 +30,7 @@ the clot evolves identically everywhere; only the grid work is distributed.
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 
@@ -47,6 +48,9 @@ COUPLINGS = ("implicit", "explicit")
 #: the implicit coupling's K_eff is rebuilt when a step needed a force correction and it
 #: is at least this many steps old (ClotModel.stiffness_changed)
 REBUILD_AGE = 2
+#: cells the grid must put across the clot's shortest foot bond for its stretch (the first
+#: snap) to converge in the grid; below it the run warns (ClotModel.foot_cells)
+FOOT_CELLS_MIN = 3.0
 log = logging.getLogger("clot_petsc")
 
 
@@ -146,7 +150,7 @@ class ClotModel(Body):
         #: the bonds to an anchor that snapped at the end of the last step: they held
         #: their force over it (the step's adhesion)
         self._snapped_anchor = np.zeros(0, dtype=np.int64)
-        self._warned_spacing = False
+        self._warned_spacing = self._warned_foot = False
         self.marker_spacing = float(marker_spacing)
         if surface_slip and coupling != "implicit":
             raise ValueError("a porous surface needs the implicit coupling")
@@ -628,16 +632,42 @@ class ClotModel(Body):
             return f"{emboli} emboli formed (clot.stop_at_emboli)"
         return None
 
+    def foot_cells(self):
+        """The rest length of the clot's shortest foot bond (a boundary bead's bond to its
+        wall anchor) in grid cells; inf for a clot without one.
+
+        The first bond to snap is a foot bond, stretched by the flow within its own
+        length of the wall at the clot's corner: its stretch converges under grid
+        refinement only where this is several cells (FOOT_CELLS_MIN;
+        docs/benchmarks/foot_resolution.md), however well the grid resolves the clot.
+        """
+        k = self.net.kind[self.net.bonds]
+        foot = (((k[:, 0] == BOUNDARY) & (k[:, 1] == ANCHOR))
+                | ((k[:, 0] == ANCHOR) & (k[:, 1] == BOUNDARY)))
+        if not foot.any():
+            return math.inf
+        return float(self.net.L0[foot].min() / min(self.grid.hx, self.grid.hy))
+
     def pending_warnings(self):
+        out = []
+        if not self._warned_foot:
+            self._warned_foot = True
+            cells = self.foot_cells()
+            if cells < FOOT_CELLS_MIN:
+                need = math.ceil(self.grid.ny * FOOT_CELLS_MIN / cells)
+                out.append(f"the clot's shortest foot bond (to the wall) spans {cells:.2f} "
+                           f"grid cells: its first snap is not converged in the grid below "
+                           f"about {FOOT_CELLS_MIN:g} (domain.ny >= {need}, or a coarser "
+                           "network: clot.n_boundary)")
         if self._warned_spacing or not self.history:
-            return []
+            return out
         ratio = self.history[-1]["spacing_ratio"]
         if ratio <= 1.0:
-            return []
+            return out
         self._warned_spacing = True
         what = "boundary beads" if self._layout is None else "markers"
-        return [f"{what} are {ratio:.2f} grid cells apart somewhere; fluid leaks "
-                "through a boundary sparser than 1 cell"]
+        return out + [f"{what} are {ratio:.2f} grid cells apart somewhere; fluid leaks "
+                      "through a boundary sparser than 1 cell"]
 
     def summary(self):
         """What happened to the clot: first snap, first embolus and first debris, the
@@ -645,6 +675,7 @@ class ClotModel(Body):
         both units."""
         h = self.history[-1] if self.history else {}
         emb, deb = self.records.emboli(), self.records.debris()
+        foot = self.foot_cells()
         mm2 = (self.scales.L * 1e3) ** 2   # an area in mm^2 per unit of L^2
         return dict(self.records.first(), bonds_initial=int(self.net.n_bonds),
                     bonds_alive=h.get("bonds_alive", int(self.net.n_bonds)),
@@ -661,7 +692,9 @@ class ClotModel(Body):
                     debris_t_phys_s=[e["t_phys"] for e in deb],
                     max_stretch=max((r["max_stretch"] for r in self.history), default=1.0),
                     coupling=self.coupling, kappa_star=self.law.kappa, eta_star=self.law.eta,
-                    time_scale_s=self.scales.T, **stress.summary(self.history))
+                    time_scale_s=self.scales.T,
+                    foot_cells=None if math.isinf(foot) else foot,
+                    **stress.summary(self.history))
 
     def fields(self, history=False):
         """The network's state; with ``history`` also the diagnostics of every step so
