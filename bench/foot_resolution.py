@@ -13,7 +13,8 @@ the first snap only where its cells are well below that length, whatever it does
 clot as a whole.  This benchmark measures it directly, without the snap's threshold: for
 each ``--boundaries`` network (``clot.n_boundary``; the same network on every grid) and
 each ``--grids`` grid it runs the scene ``thesis_re346_f1e5`` at ``clot.stiffness_factor =
-1`` (the snap_convergence study's settings) to ``--time`` and tabulates the stretch
+1`` with the default markers (``clot.marker_spacing = 0.5``, ``clot.markers_per_edge =
+4``: the snap_convergence study's settings) to ``--time`` and tabulates the stretch
 (length / rest length) of the upstream and downstream foot bonds at the times ``--at``:
 their change between successive grids, the observed order, and the cells across the foot
 bond (its rest length / h).
@@ -62,7 +63,8 @@ def run_case(key, at):
     nx, ny = (int(v) for v in grid.split("x"))
     t_end = float(t_end[2:])
     scene = sc.resolve(SCENE, [f"domain.nx={nx}", f"domain.ny={ny}", "clot.stiffness_factor=1",
-                               f"clot.n_boundary={int(nb[3:])}", "time.dt=1e-3",
+                               f"clot.n_boundary={int(nb[3:])}", "clot.marker_spacing=0.5",
+                               "clot.markers_per_edge=4", "time.dt=1e-3",
                                "time.scheme=chorin"])
     checks.enforce(scene, lambda w: None)
     t0 = time.perf_counter()
@@ -122,8 +124,9 @@ def report(a):
          f"Made by `python bench/foot_resolution.py --boundaries {a.boundaries} --grids "
          f"{a.grids} --time {a.time:g} --at {a.at}`.  Scene `{SCENE}` with "
          "`clot.stiffness_factor=1` (the soft thesis clot, Re 346; chorin, dt = 1e-3, the "
-         "default markers).  The *foot bonds* tie the outermost boundary beads of the "
-         "clot's base to their wall anchors; the upstream one is the first bond to snap "
+         "default markers: `clot.marker_spacing=0.5`, `clot.markers_per_edge=4`).  The "
+         "*foot bonds* tie the outermost boundary beads of the clot's base to their wall "
+         "anchors; the upstream one is the first bond to snap "
          "(docs/benchmarks/snap_convergence.md).  Each cell is the bond's stretch minus 1 "
          "(length / rest length - 1) at time t; 'cells' is the bond's rest length / h; "
          "'change' is the difference to the next coarser grid, 'order' log2 of the ratio of "
@@ -154,7 +157,22 @@ def report(a):
                          + " | " + ", ".join("-" if c is None else f"{c:+.4f}" for c in ch)
                          + " | " + (", ".join(od) or "-") + " |")
             L.append("")
-    L += ["The foot's stretch converges only on grids that put several cells across the "
+    L += ["A negative order means the change grows with refinement: the grid does not yet "
+          "resolve what stretches the bond.  Per network, the upstream foot's orders at the "
+          "last time, against the cells across the bond on the finest grid of each triple:", ""]
+    for nb in a.boundary_list:
+        rows = [data[k] for k in (key_of(g, nb, a.time, r) for g, r in a.grid_list)
+                if k in data]
+        t = f"{a.at_list[-1]:g}"
+        e = [(r["stretch"].get(t) or [None])[0] for r in rows]
+        if len(rows) < 3 or None in e:
+            continue
+        ch = [q - p for p, q in zip(e, e[1:])]
+        parts = [f"{math.log2(abs(c1) / abs(c2)):.2f} at {r['foot_length'][0] / r['h']:.2f} "
+                 "cells" if c1 * c2 > 0 else f"- at {r['foot_length'][0] / r['h']:.2f} cells"
+                 for c1, c2, r in zip(ch, ch[1:], rows[2:])]
+        L.append(f"- n_boundary {nb}: " + ", ".join(parts))
+    L += ["", "The foot's stretch converges only on grids that put several cells across the "
           "foot bond: a grid fine enough for the clot as a whole (its height, its "
           "adhesion) can be far too coarse for the first snap of a finely resolved "
           "network, whose foot bond is half a bead spacing long."]

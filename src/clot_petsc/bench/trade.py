@@ -6,8 +6,9 @@ Three problems with a known or reference answer:
    ab2cn), dt, solver family; error = max |u - exact| at t = 0.5, Re = 10;
 2. flow past a tethered cylinder (Re 100, developed inflow): drag at t = 3 against the
    finest-grid run, for grids and delta kernels;
-3. the thesis clot made soft enough to snap (Re 346, stiffness factor 1): times of the
-   first snap and the first embolus against the converged reference, from the runs of
+3. the thesis clot made soft enough to snap (Re 346, stiffness factor 1, a 25-bead
+   network): times of the first snap, the first embolus and half the clot broken away
+   against the converged reference, from the runs of
    ``bench/snap_convergence.py`` (its committed docs/benchmarks/snap_convergence.json:
    grids and marker settings, each run's wall time), not run again here.
 
@@ -108,13 +109,19 @@ def main(argv=None):
         print(f"no soft-clot rows: {study} is missing (run bench/snap_convergence.py)")
 
 
-def clot_trade(runs, spacing=0.5, per_edge=4):
+def clot_trade(runs, spacing=0.5, per_edge=4, n_boundary=25):
     """Rows (setting, wall_s, error, quantity) of the soft clot's event times from the
     convergence study's ``runs`` (its JSON cache): every one-rank chorin run at dt 1e-3
-    of the study's network against the finest grid at the study's marker settings
-    (``spacing`` cells, ``per_edge`` markers per edge), the reference."""
+    of the network with ``n_boundary`` boundary beads (seed 0, the thesis's rupture rule)
+    against the finest grid at the study's marker settings (``spacing`` cells,
+    ``per_edge`` markers per edge), the reference.
+
+    The default network is the one whose events the study's grids converge (its foot
+    bond spans up to 6 cells there: docs/benchmarks/foot_resolution.md); a reference
+    that is not converged would make every error meaningless."""
     pick = [r for r in runs.values() if r["scheme"] == "chorin" and r["dt"] == 1e-3
-            and r["n_boundary"] == 100 and not r.get("seed") and not r.get("snap_length")
+            and r["n_boundary"] == n_boundary and not r.get("seed")
+            and not r.get("snap_length") and not r.get("snap_reference")
             and r["first_snap"]]
     main = [r for r in pick if r["spacing"] == spacing and r["per_edge"] == per_edge]
     if not main:
