@@ -385,22 +385,25 @@ def series_table(rows, label, col):
     return L
 
 
-def foot_resolution(rows):
+def foot_resolution(rows, label=lambda r: r["grid"]):
     """How many cells the fluid puts across the clot's shortest foot bond (a boundary bead's
     bond to its wall anchor), per row: the first bond to snap is a foot bond, and the
     flow that stretches it is resolved only where the cells are well below its length.
     (A run cached before the foot length was recorded takes it from a run of the same
-    network, by hash.)"""
+    network, by hash, or else as half the boundary spacing, marked '~'.)"""
     known = {r["network"]["sha256"]: r["network"]["foot_bond"] for r in rows
              if "foot_bond" in r["network"]}
     parts = []
     for r in rows:
         foot = r["network"].get("foot_bond", known.get(r["network"]["sha256"]))
-        cells = "-" if foot is None else f"{foot / r['h']:.2f}"
-        parts.append(f"{r['grid']} {cells}")
-    foot = next(iter(known.values()), None)
+        if foot is None:   # (a built outline's first bead: half a spacing from the wall)
+            cells = f"~{0.5 * r['network']['boundary_spacing'] / r['h']:.2f}"
+        else:
+            cells = f"{foot / r['h']:.2f}"
+        parts.append(f"{label(r)} {cells}")
+    one = len({r["network"]["sha256"] for r in rows}) == 1 and known
     head = ("- cells across the shortest foot bond (its rest length"
-            + ("" if foot is None else f" {foot:.5f}") + " / h): ")
+            + (f" {next(iter(known.values())):.5f}" if one else "") + " / h): ")
     return [head + ", ".join(parts)]
 
 
@@ -566,7 +569,8 @@ def report(a):
     if "network" in a.study_list or a.tabulate:
         for ng, ell, lG in ((g, e, r) for g in a.network_grids.split(",")
                             for e, r in a.rules):
-            rows = got([key(ng, n_boundary=nb, seed=sd, snap_length=ell,
+            grid, ranks = _grid_name(ng)
+            rows = got([key(grid, ranks=ranks, n_boundary=nb, seed=sd, snap_length=ell,
                             snap_reference=lG)
                         for nb in a.boundary_list for sd in a.seed_list])
             if len({r["n_boundary"] for r in rows}) > 1:
@@ -592,6 +596,8 @@ def report(a):
                       f"s = {r['marker_length']:.4g}" for r in rows]
                 L += [""] + series_table(rows, lambda r: f"{r['n_boundary']} / {r.get('seed', 0)}",
                                          "n_boundary / seed") + [""]
+                L += foot_resolution(rows, lambda r: f"n_boundary {r['n_boundary']} / "
+                                     f"seed {r.get('seed', 0)}") + [""]
                 L += ["By n_boundary, over the seeds (mean, and the range min .. max):", "",
                       "| n_boundary | runs | first snap t | first embolus t | embolus beads | "
                       "half shed t |", "|---|---|---|---|---|---|"]
@@ -694,7 +700,7 @@ def main(argv=None):
     ap.add_argument("--boundaries", default="50,100,200",
                     help="clot.n_boundary values of the network study")
     ap.add_argument("--network-grids", default="500x100,1000x200",
-                    help="grids of the network study")
+                    help="grids of the network study (a grid@2 runs on 2 ranks)")
     ap.add_argument("--seeds", default="0,1,2",
                     help="clot.seed values (the interior) of the network study")
     ap.add_argument("--snap-lengths", default="0,0.03",
@@ -757,8 +763,8 @@ def main(argv=None):
         if "ranks" in a.study_list:
             keys += [key(a.ranks_grid, ranks=r) for r in (1, 2)]
         if "network" in a.study_list:
-            keys += [key(ng, n_boundary=nb, seed=sd, snap_length=ell,
-                         snap_reference=lG)
+            keys += [key(_grid_name(ng)[0], ranks=_grid_name(ng)[1], n_boundary=nb,
+                         seed=sd, snap_length=ell, snap_reference=lG)
                      for ng in a.network_grids.split(",")
                      for ell, lG in a.rules for nb in a.boundary_list
                      for sd in a.seed_list]
