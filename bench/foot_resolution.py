@@ -25,7 +25,6 @@ runs on 2 ranks (through run/mpiexec).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import subprocess
 import sys
@@ -36,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 import provenance
+from runcache import load, store
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "benchmarks"
@@ -90,17 +90,6 @@ def run_case(key, at):
                 stretch=stretch, foot_snapped_t=snapped, wall_s=time.perf_counter() - t0,
                 commit=provenance.commit(),
                 date=f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC")
-
-
-def load(cache):
-    return json.loads(cache.read_text()) if cache.exists() else {}
-
-
-def store(cache, r):
-    from clot_petsc.io.atomic import write_text
-    data = load(cache)
-    data[r["key"]] = r
-    write_text(cache, json.dumps(data, indent=1, sort_keys=True) + "\n")
 
 
 def get(a, key):

@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 import math
 import os
 import subprocess
@@ -54,6 +53,7 @@ from pathlib import Path
 import numpy as np
 
 import provenance
+from runcache import load, store
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "benchmarks"
@@ -217,17 +217,6 @@ def _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, digest, 
 
 
 # ----------------------------------------------------------------------------- the cache
-def load(cache):
-    return json.loads(cache.read_text()) if cache.exists() else {}
-
-
-def store(cache, result):
-    from clot_petsc.io.atomic import write_text
-    data = load(cache)
-    data[result["key"]] = result
-    write_text(cache, json.dumps(data, indent=1, sort_keys=True) + "\n")
-
-
 def ensure(key, a):
     """The cached result of ``key``, running it first if needed (2 ranks: through
     run/mpiexec, a child process of this script)."""
@@ -522,50 +511,58 @@ def report(a):
                   f"--dts {_dts(rows)} {settings}{_cap(rows)}`; {_provenance(rows)}.", ""]
             L += series_table(rows, lambda r: f"{r['dt']:g}", "dt") + [""]
     if "scheme" in a.study_list or a.tabulate:
-        rows = got([key(g, scheme="ab2cn") for g in a.scheme_grids.split(",")])
-        if rows:
-            L += ["## Time scheme ab2cn against chorin (dt = 1e-3)", "",
-                  f"`python bench/snap_convergence.py --study scheme --scheme-grids "
-                  f"{_grids(rows)} {settings}{_cap(rows)}`; {_provenance(rows)}.", "",
-                  "| grid | dt / (Re h^2) | snap t chorin | snap t ab2cn | difference | "
-                  "embolus t chorin | embolus t ab2cn | difference | same piece (overlap) |",
-                  "|---|---|---|---|---|---|---|---|---|"]
-            for r in rows:
-                c = data.get(key(r["grid"]))
-                if c is None:
-                    continue
-                ov = _jaccard((r["first_embolus"] or {}).get("members"),
-                              (c["first_embolus"] or {}).get("members"))
-                L.append(f"| {r['grid']} | {r['dt'] / (346.0 * r['h'] ** 2):.3f} | "
-                         f"{_fmt(_t(c, 'first_snap'))} | {_fmt(_t(r, 'first_snap'))} | "
-                         f"{_pct(_rel(_t(r, 'first_snap'), _t(c, 'first_snap')))} | "
-                         f"{_fmt(_t(c, 'first_embolus'))} | {_fmt(_t(r, 'first_embolus'))} | "
-                         f"{_pct(_rel(_t(r, 'first_embolus'), _t(c, 'first_embolus')))} | "
-                         f"{'-' if ov is None else f'{ov:.2f}'} |")
-            L.append("")
+        for nb in a.grid_boundary_list:
+            rows = got([key(g, scheme="ab2cn", n_boundary=nb)
+                        for g in a.scheme_grids.split(",")])
+            if rows:
+                L += [f"## Time scheme ab2cn against chorin, clot.n_boundary = {nb} "
+                      "(dt = 1e-3)", "",
+                      f"`python bench/snap_convergence.py --study scheme --scheme-grids "
+                      f"{_grids(rows)} --grid-boundaries {nb} {settings}{_cap(rows)}`; "
+                      f"{_provenance(rows)}.", "",
+                      "| grid | dt / (Re h^2) | snap t chorin | snap t ab2cn | difference | "
+                      "embolus t chorin | embolus t ab2cn | difference | same piece (overlap) |",
+                      "|---|---|---|---|---|---|---|---|---|"]
+                for r in rows:
+                    c = data.get(key(r["grid"], n_boundary=nb))
+                    if c is None:
+                        continue
+                    ov = _jaccard((r["first_embolus"] or {}).get("members"),
+                                  (c["first_embolus"] or {}).get("members"))
+                    L.append(f"| {r['grid']} | {r['dt'] / (346.0 * r['h'] ** 2):.3f} | "
+                             f"{_fmt(_t(c, 'first_snap'))} | {_fmt(_t(r, 'first_snap'))} | "
+                             f"{_pct(_rel(_t(r, 'first_snap'), _t(c, 'first_snap')))} | "
+                             f"{_fmt(_t(c, 'first_embolus'))} | {_fmt(_t(r, 'first_embolus'))} | "
+                             f"{_pct(_rel(_t(r, 'first_embolus'), _t(c, 'first_embolus')))} | "
+                             f"{'-' if ov is None else f'{ov:.2f}'} |")
+                L.append("")
     if "ranks" in a.study_list or a.tabulate:
-        one, two = data.get(key(a.ranks_grid)), data.get(key(a.ranks_grid, ranks=2))
-        if one and two:
-            L += [f"## 1 rank against 2 ranks, {a.ranks_grid} (chorin, dt = 1e-3)", "",
-                  f"`python bench/snap_convergence.py --study ranks --ranks-grid "
-                  f"{a.ranks_grid} {settings}` (2 ranks through run/mpiexec); "
-                  f"{_provenance([one, two])}.", "",
-                  "| event | 1 rank: step, t | 2 ranks: step, t | same bonds / beads |",
-                  "|---|---|---|---|"]
-            for name, text in EVENTS:
-                e1, e2 = one.get(name), two.get(name)
-                if name == "first_snap":
-                    same = (e1 and e2 and [b["bond"] for b in e1["bonds"]]
-                            == [b["bond"] for b in e2["bonds"]])
-                elif name == "half_shed":
-                    same = e1 and e2 and e1["step"] == e2["step"]
-                else:
-                    same = e1 and e2 and e1["members"] == e2["members"]
-                L.append(f"| {text} | " + (f"{e1['step']}, {e1['t']:.4f}" if e1 else "none")
-                         + " | " + (f"{e2['step']}, {e2['t']:.4f}" if e2 else "none")
-                         + f" | {'-' if not (e1 or e2) else 'yes' if same else 'no'} |")
-            L += ["", f"Largest stretch over the run: {one['max_stretch']:.6f} (1 rank), "
-                  f"{two['max_stretch']:.6f} (2 ranks).", ""]
+        for nb in a.grid_boundary_list:
+            one = data.get(key(a.ranks_grid, n_boundary=nb))
+            two = data.get(key(a.ranks_grid, ranks=2, n_boundary=nb))
+            if one and two:
+                L += [f"## 1 rank against 2 ranks, {a.ranks_grid}, clot.n_boundary = {nb} "
+                      "(chorin, dt = 1e-3)", "",
+                      f"`python bench/snap_convergence.py --study ranks --ranks-grid "
+                      f"{a.ranks_grid} --grid-boundaries {nb} {settings}` (2 ranks through "
+                      "run/mpiexec); "
+                      f"{_provenance([one, two])}.", "",
+                      "| event | 1 rank: step, t | 2 ranks: step, t | same bonds / beads |",
+                      "|---|---|---|---|"]
+                for name, text in EVENTS:
+                    e1, e2 = one.get(name), two.get(name)
+                    if name == "first_snap":
+                        same = (e1 and e2 and [b["bond"] for b in e1["bonds"]]
+                                == [b["bond"] for b in e2["bonds"]])
+                    elif name == "half_shed":
+                        same = e1 and e2 and e1["step"] == e2["step"]
+                    else:
+                        same = e1 and e2 and e1["members"] == e2["members"]
+                    L.append(f"| {text} | " + (f"{e1['step']}, {e1['t']:.4f}" if e1 else "none")
+                             + " | " + (f"{e2['step']}, {e2['t']:.4f}" if e2 else "none")
+                             + f" | {'-' if not (e1 or e2) else 'yes' if same else 'no'} |")
+                L += ["", f"Largest stretch over the run: {one['max_stretch']:.6f} (1 rank), "
+                      f"{two['max_stretch']:.6f} (2 ranks).", ""]
     if "network" in a.study_list or a.tabulate:
         for ng, ell, lG in ((g, e, r) for g in a.network_grids.split(",")
                             for e, r in a.rules):
@@ -759,9 +756,11 @@ def main(argv=None):
         if "dt" in a.study_list:
             keys += [key(g, dt=dt) for g in a.dt_grids.split(",") for dt in a.dt_list]
         if "scheme" in a.study_list:
-            keys += [key(g, scheme="ab2cn") for g in a.scheme_grids.split(",")]
+            keys += [key(g, scheme="ab2cn", n_boundary=nb) for nb in a.grid_boundary_list
+                     for g in a.scheme_grids.split(",")]
         if "ranks" in a.study_list:
-            keys += [key(a.ranks_grid, ranks=r) for r in (1, 2)]
+            keys += [key(a.ranks_grid, ranks=r, n_boundary=nb) for nb in a.grid_boundary_list
+                     for r in (1, 2)]
         if "network" in a.study_list:
             keys += [key(_grid_name(ng)[0], ranks=_grid_name(ng)[1], n_boundary=nb,
                          seed=sd, snap_length=ell, snap_reference=lG)

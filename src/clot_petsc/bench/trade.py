@@ -139,7 +139,7 @@ def clot_trade(runs, spacing=0.5, per_edge=4, n_boundary=25):
                 out.append(dict(setting=setting, wall_s=r["wall_s"],
                                 error=abs(r[name]["t"] - ref[name]["t"]) / ref[name]["t"],
                                 quantity=f"rel. error of the {text} time against "
-                                         f"{ref['grid']}"))
+                                         f"{ref['grid']} ({n_boundary} boundary beads)"))
     return out
 
 
