@@ -502,13 +502,14 @@ def report(a):
             L += series_table(rows, lambda r: f"{r['per_edge']} (s = {r['marker_length']:.4g}, "
                               f"{r['markers']} markers)", "markers per edge") + [""]
     if "dt" in a.study_list or a.tabulate:
-        for g in a.dt_grids.split(","):
-            rows = got([key(g, dt=dt) for dt in a.dt_list])
+        for nb, g in ((nb, g) for nb in a.grid_boundary_list for g in a.dt_grids.split(",")):
+            rows = got([key(g, dt=dt, n_boundary=nb) for dt in a.dt_list])
             if len(rows) < 2:
                 continue
-            L += [f"## Time step, {g} (chorin)", "",
+            L += [f"## Time step, {g}, clot.n_boundary = {nb} (chorin)", "",
                   f"`python bench/snap_convergence.py --study dt --dt-grids {g} "
-                  f"--dts {_dts(rows)} {settings}{_cap(rows)}`; {_provenance(rows)}.", ""]
+                  f"--dts {_dts(rows)} --grid-boundaries {nb} {settings}{_cap(rows)}`; "
+                  f"{_provenance(rows)}.", ""]
             L += series_table(rows, lambda r: f"{r['dt']:g}", "dt") + [""]
     if "scheme" in a.study_list or a.tabulate:
         for nb in a.grid_boundary_list:
@@ -754,7 +755,8 @@ def main(argv=None):
             keys += [key(g, per_edge=k) for g in a.marker_grids.split(",")
                      for k in a.per_edge_list]
         if "dt" in a.study_list:
-            keys += [key(g, dt=dt) for g in a.dt_grids.split(",") for dt in a.dt_list]
+            keys += [key(g, dt=dt, n_boundary=nb) for nb in a.grid_boundary_list
+                     for g in a.dt_grids.split(",") for dt in a.dt_list]
         if "scheme" in a.study_list:
             keys += [key(g, scheme="ab2cn", n_boundary=nb) for nb in a.grid_boundary_list
                      for g in a.scheme_grids.split(",")]

@@ -121,27 +121,38 @@ def test_the_clot_surface_reaches_the_wall_at_its_feet():
     assert X[:, 1].min() > s                    # (the beads alone would leave a slot)
 
 
-def test_a_grid_that_does_not_resolve_the_feet_says_so_once():
+def test_a_grid_that_does_not_resolve_the_feet_says_so():
     # the foot bond (a boundary bead to its wall anchor) is half a bead spacing long: its
-    # length in cells is measured from the network, and a run warns once below the bound
+    # length in cells is measured from the network, and below the bound the run's log
+    # gets a note naming the grid that would resolve it (a note, not a warning: stderr
+    # under --quiet stays the one line of any error)
     from clot_petsc.clot.model import FOOT_CELLS_MIN
-    for ny, warns in ((20, True), (400, False)):
+    for ny, noted in ((20, True), (400, False)):
         sim = clot_sim(f"domain.nx={5 * ny}", f"domain.ny={ny}")
         net = sim.clot.net
         k = net.kind[net.bonds]
         foot = ((k == 1).any(axis=1) & (k == 2).any(axis=1))
         cells = sim.clot.foot_cells()
         assert cells == pytest.approx(net.L0[foot].min() / sim.grid.hy, rel=1e-12)
-        assert (cells < FOOT_CELLS_MIN) == warns
-        first = [w for w in sim.clot.pending_warnings() if "foot bond" in w]
-        assert len(first) == int(warns)
-        if warns:
-            assert f"{cells:.2f} grid cells" in first[0]
-            # the grid it names resolves the foot
-            need = int(first[0].split("domain.ny >= ")[1].split(",")[0])
+        assert (cells < FOOT_CELLS_MIN) == noted
+        notes = sim.resolution_notes()
+        assert len(notes) == int(noted) and not sim.pending_warnings()
+        if noted:
+            assert f"{cells:.2f} grid cells" in notes[0]
+            # the grid it names resolves the foot, one cell row fewer does not
+            need = int(notes[0].split("domain.ny >= ")[1].split(",")[0])
             assert need * cells / ny >= FOOT_CELLS_MIN > (need - 1) * cells / ny
-        assert not [w for w in sim.clot.pending_warnings() if "foot bond" in w]
         assert sim.clot.summary()["foot_cells"] == pytest.approx(cells)
+
+
+def test_the_run_log_carries_the_note_and_quiet_hides_it(tmp_path):
+    from conftest import run_cli
+    args = ["run", "clot_quick", "clot.n_boundary=24", "clot.marker_spacing=0.5",
+            "clot.markers_per_edge=1", "time.steps=2"]
+    p = run_cli(args + ["--out", tmp_path / "a"])
+    assert p.returncode == 0 and "note: the clot's shortest foot bond" in p.stderr
+    p = run_cli(args + ["--out", tmp_path / "b", "--quiet"])
+    assert p.returncode == 0 and "foot bond" not in p.stderr
 
 
 def clot_sim(*extra):

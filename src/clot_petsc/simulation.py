@@ -377,6 +377,11 @@ class Simulation:
         out, self.run_warnings = self.run_warnings, []
         return out + ([] if self.clot is None else self.clot.pending_warnings())
 
+    def resolution_notes(self):
+        """What the grid does not resolve of the scene's bodies (list of str, one line
+        each), for the run's log once at its start: not warnings, the run is sound."""
+        return [] if self.clot is None else self.clot.resolution_notes()
+
     # ------------------------------------------------------------------ results
     def phase_seconds(self):
         """Wall seconds per named phase of this process's steps, averaged over ranks

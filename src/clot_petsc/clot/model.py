@@ -49,7 +49,7 @@ COUPLINGS = ("implicit", "explicit")
 #: is at least this many steps old (ClotModel.stiffness_changed)
 REBUILD_AGE = 2
 #: cells the grid must put across the clot's shortest foot bond for its stretch (the first
-#: snap) to converge in the grid; below it the run warns (ClotModel.foot_cells)
+#: snap) to converge in the grid; below it the run's log says so (ClotModel.foot_cells)
 FOOT_CELLS_MIN = 3.0
 log = logging.getLogger("clot_petsc")
 
@@ -150,7 +150,7 @@ class ClotModel(Body):
         #: the bonds to an anchor that snapped at the end of the last step: they held
         #: their force over it (the step's adhesion)
         self._snapped_anchor = np.zeros(0, dtype=np.int64)
-        self._warned_spacing = self._warned_foot = False
+        self._warned_spacing = False
         self.marker_spacing = float(marker_spacing)
         if surface_slip and coupling != "implicit":
             raise ValueError("a porous surface needs the implicit coupling")
@@ -648,26 +648,29 @@ class ClotModel(Body):
             return math.inf
         return float(self.net.L0[foot].min() / min(self.grid.hx, self.grid.hy))
 
+    def resolution_notes(self):
+        """What the grid does not resolve of this clot, for the run's log (a list of
+        str): a foot bond narrower than ``FOOT_CELLS_MIN`` cells.  Not a warning: the
+        run is sound, only its first snap is not converged in the grid."""
+        cells = self.foot_cells()
+        if cells >= FOOT_CELLS_MIN:
+            return []
+        need = math.ceil(self.grid.ny * FOOT_CELLS_MIN / cells)
+        return [f"the clot's shortest foot bond (to the wall) spans {cells:.2f} grid cells: "
+                f"its first snap is not converged in the grid below about "
+                f"{FOOT_CELLS_MIN:g} (domain.ny >= {need}, or a coarser network: "
+                "clot.n_boundary)"]
+
     def pending_warnings(self):
-        out = []
-        if not self._warned_foot:
-            self._warned_foot = True
-            cells = self.foot_cells()
-            if cells < FOOT_CELLS_MIN:
-                need = math.ceil(self.grid.ny * FOOT_CELLS_MIN / cells)
-                out.append(f"the clot's shortest foot bond (to the wall) spans {cells:.2f} "
-                           f"grid cells: its first snap is not converged in the grid below "
-                           f"about {FOOT_CELLS_MIN:g} (domain.ny >= {need}, or a coarser "
-                           "network: clot.n_boundary)")
         if self._warned_spacing or not self.history:
-            return out
+            return []
         ratio = self.history[-1]["spacing_ratio"]
         if ratio <= 1.0:
-            return out
+            return []
         self._warned_spacing = True
         what = "boundary beads" if self._layout is None else "markers"
-        return out + [f"{what} are {ratio:.2f} grid cells apart somewhere; fluid leaks "
-                      "through a boundary sparser than 1 cell"]
+        return [f"{what} are {ratio:.2f} grid cells apart somewhere; fluid leaks "
+                "through a boundary sparser than 1 cell"]
 
     def summary(self):
         """What happened to the clot: first snap, first embolus and first debris, the
