@@ -124,8 +124,8 @@ def test_the_clot_surface_reaches_the_wall_at_its_feet():
 def test_a_grid_that_does_not_resolve_the_feet_says_so():
     # the foot bond (a boundary bead to its wall anchor) is half a bead spacing long: its
     # length in cells is measured from the network, and below the bound the run's log
-    # gets a note naming the grid that would resolve it (a note, not a warning: stderr
-    # under --quiet stays the one line of any error)
+    # gets a note, once, naming the grid that would resolve it (a note, not a warning:
+    # stderr under --quiet, or of a run refused at its first solve, stays one line)
     from clot_petsc.clot.model import FOOT_CELLS_MIN
     for ny, noted in ((20, True), (400, False)):
         sim = clot_sim(f"domain.nx={5 * ny}", f"domain.ny={ny}")
@@ -137,6 +137,7 @@ def test_a_grid_that_does_not_resolve_the_feet_says_so():
         assert (cells < FOOT_CELLS_MIN) == noted
         notes = sim.resolution_notes()
         assert len(notes) == int(noted) and not sim.pending_warnings()
+        assert sim.pending_notes() == notes and sim.pending_notes() == []   # (once)
         if noted:
             assert f"{cells:.2f} grid cells" in notes[0]
             # the grid it names resolves the foot, one cell row fewer does not

@@ -384,8 +384,6 @@ def _dispatch(args, rank):
     if problem:
         raise folder.FolderError(problem)
     sim = _build(scene)
-    for text in sim.resolution_notes():
-        console.log.info(f"clot_petsc: note: {text}")
     from mpi4py import MPI
     snap = folder.snapshot(out) if rank == 0 else None
     with folder.claim(out, MPI.COMM_WORLD, fresh=True, overwrite=args.overwrite):

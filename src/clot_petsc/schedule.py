@@ -362,16 +362,17 @@ class EarlyStop:
 
 
 class Warnings:
-    """Log the simulation's pending warnings, each prefixed with the step.
+    """Log the simulation's pending warnings, each prefixed with the step, and its notes.
 
     ``pending_warnings()`` hands each warning out once a run (a condition such as a
     boundary sparser than a grid cell persists, and repeating it every step would bury
-    the log), so this logs each once.
+    the log), so this logs each once.  ``pending_notes()``, where the simulation has it,
+    does the same for notes (what the grid does not resolve), logged as information.
 
     Parameters
     ----------
     sim : Simulation-like
-        Needs ``pending_warnings() -> list of str``.
+        Needs ``pending_warnings() -> list of str``; may have ``pending_notes()``.
     """
 
     def __init__(self, sim):
@@ -380,6 +381,9 @@ class Warnings:
     def __call__(self, n):
         for text in self.sim.pending_warnings():
             log.warning(f"clot_petsc: step {n}: {text}")
+        # (notes on what the grid does not resolve: information, hidden by --quiet)
+        for text in getattr(self.sim, "pending_notes", list)():
+            log.info(f"clot_petsc: step {n}: note: {text}")
 
 
 class Progress:

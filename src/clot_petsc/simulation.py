@@ -70,6 +70,7 @@ class Simulation:
         self.energy_limit = 10.0 * 0.6 * d["lx"] * d["ly"] * (peak / 1.5) ** 2
         #: warnings of the run's own (not its bodies'), handed out by pending_warnings
         self.run_warnings, self._cfl_warned = [], False
+        self._noted = False   # (pending_notes handed out)
         self.kinetic_energy = 0.0   # (at the last health check)
         self.solvers = choose_solvers(scene, self.grid)
         self.stepper = Stepper(self.grid, fl["Re"], tm["dt"], self.inflow, scheme=tm["scheme"],
@@ -379,8 +380,17 @@ class Simulation:
 
     def resolution_notes(self):
         """What the grid does not resolve of the scene's bodies (list of str, one line
-        each), for the run's log once at its start: not warnings, the run is sound."""
+        each): not warnings, the run is sound, but an answer it gives may not be
+        converged in the grid."""
         return [] if self.clot is None else self.clot.resolution_notes()
+
+    def pending_notes(self):
+        """The resolution notes, handed out once a run (after its first step, so that a
+        run refused at its first solve says only why)."""
+        if self._noted:
+            return []
+        self._noted = True
+        return self.resolution_notes()
 
     # ------------------------------------------------------------------ results
     def phase_seconds(self):
