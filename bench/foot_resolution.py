@@ -49,8 +49,7 @@ def key_of(grid, nb, t_end, ranks):
 def feet(net):
     """(upstream, downstream) foot bonds: the bonds from a boundary bead to a wall anchor
     with the smallest and the largest rest midpoint x."""
-    k = net.kind[net.bonds]
-    ba = np.flatnonzero(((k[:, 0] == 1) & (k[:, 1] == 2)) | ((k[:, 0] == 2) & (k[:, 1] == 1)))
+    ba = net.foot_bonds()
     mid = 0.5 * (net.X[net.bonds[ba, 0], 0] + net.X[net.bonds[ba, 1], 0])
     return int(ba[np.argmin(mid)]), int(ba[np.argmax(mid)])
 

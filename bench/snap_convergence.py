@@ -138,14 +138,17 @@ def run_case(key, max_time, save=None, every=1000):
     sim = Simulation(scene)
     model, net = sim.clot, sim.clot.net
     X0, kind0 = net.X.copy(), net.kind.copy()
-    digest = hashlib.sha256(X0.tobytes() + net.bonds.tobytes() + kind0.tobytes()).hexdigest()
+    # (the network as built: its hash, and its shortest foot bond before any snaps)
+    built = dict(sha256=hashlib.sha256(X0.tobytes() + net.bonds.tobytes()
+                                       + kind0.tobytes()).hexdigest(),
+                 foot_bond=float(net.L0[net.foot_bonds()].min()))
     max_steps = int(round(max_time / c["dt"]))
     snap = emb = deb = half = None
     seen, markers = 0, None
     total = float(model.bead_area.sum())
 
     def result(complete):
-        return _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, digest,
+        return _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, built,
                        snap, deb, emb, half, complete)
 
     for _ in range(max_steps):
@@ -185,13 +188,7 @@ def run_case(key, max_time, save=None, every=1000):
     return result(True)
 
 
-def _foot_bonds(net, kind0):
-    """The bonds from a boundary bead to a wall anchor: the clot's feet (a mask)."""
-    k = kind0[net.bonds]
-    return ((k[:, 0] == 1) & (k[:, 1] == 2)) | ((k[:, 0] == 2) & (k[:, 1] == 1))
-
-
-def _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, digest, snap, deb,
+def _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, built, snap, deb,
             emb, half, complete):
     from petsc4py import PETSc
     from clot_petsc import scene as sc
@@ -208,8 +205,7 @@ def _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, digest, 
                              anchors=int(np.count_nonzero(kind0 == 2)),
                              interior=int(np.count_nonzero(kind0 == 0)),
                              boundary_spacing=float(sc.boundary_spacing(scene["clot"])),
-                             foot_bond=float(net.L0[_foot_bonds(net, kind0)].min()),
-                             sha256=digest),
+                             **built),
                 max_stretch=max(r["max_stretch"] for r in h),
                 first_snap=snap, first_debris=deb, first_embolus=emb, half_shed=half,
                 commit=provenance.commit(),

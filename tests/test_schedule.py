@@ -12,11 +12,12 @@ from clot_petsc import schedule as sch
 class FakeSim:
     """The few methods the callbacks call, recording what they were asked to do."""
 
-    def __init__(self, cfl=0.25, reason_at=None, warnings=None, extra=""):
+    def __init__(self, cfl=0.25, reason_at=None, warnings=None, extra="", notes=None):
         self.calls = []
         self.stepper = SimpleNamespace(t=0.0)
         self.cfl, self.reason_at, self.extra = cfl, reason_at, extra
         self.warnings = dict(warnings or {})  # step -> lines handed out at that step
+        self.notes = dict(notes or {})        # (the same, for notes)
         self.n = 0
 
     def save_checkpoint(self, out):
@@ -34,6 +35,9 @@ class FakeSim:
 
     def pending_warnings(self):
         return self.warnings.pop(self.n, [])
+
+    def pending_notes(self):
+        return self.notes.pop(self.n, [])
 
     def progress_text(self):
         return self.extra
@@ -201,9 +205,10 @@ def test_early_stop_asks_with_the_reason(logged):
 
 
 def test_warnings_logged_with_their_step(logged):
-    sim = FakeSim(warnings={4: ["beads apart"]})
+    sim = FakeSim(warnings={4: ["beads apart"]}, notes={1: ["feet unresolved"]})
     drive(sch.Warnings(sim), sim, 0, 10)
-    assert logged == [("WARNING", "clot_petsc: step 4: beads apart")]
+    assert logged == [("INFO", "clot_petsc: step 1: note: feet unresolved"),
+                      ("WARNING", "clot_petsc: step 4: beads apart")]
 
 
 def test_progress_line_text_and_cadence(logged):

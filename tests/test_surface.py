@@ -143,7 +143,10 @@ def test_a_grid_that_does_not_resolve_the_feet_says_so():
             # the grid it names resolves the foot, one cell row fewer does not
             need = int(notes[0].split("domain.ny >= ")[1].split(",")[0])
             assert need * cells / ny >= FOOT_CELLS_MIN > (need - 1) * cells / ny
+        # the figure is the clot's as built: its feet snapping later does not change it
+        net.alive[foot] = False
         assert sim.clot.summary()["foot_cells"] == pytest.approx(cells)
+        assert len(net.foot_bonds()) == 0
 
 
 def test_the_run_log_carries_the_note_and_quiet_hides_it(tmp_path):

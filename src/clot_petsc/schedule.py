@@ -366,13 +366,13 @@ class Warnings:
 
     ``pending_warnings()`` hands each warning out once a run (a condition such as a
     boundary sparser than a grid cell persists, and repeating it every step would bury
-    the log), so this logs each once.  ``pending_notes()``, where the simulation has it,
-    does the same for notes (what the grid does not resolve), logged as information.
+    the log), so this logs each once.  ``pending_notes()`` does the same for notes (what
+    the grid does not resolve), logged as information.
 
     Parameters
     ----------
     sim : Simulation-like
-        Needs ``pending_warnings() -> list of str``; may have ``pending_notes()``.
+        Needs ``pending_warnings()`` and ``pending_notes()``, each ``-> list of str``.
     """
 
     def __init__(self, sim):
@@ -382,7 +382,7 @@ class Warnings:
         for text in self.sim.pending_warnings():
             log.warning(f"clot_petsc: step {n}: {text}")
         # (notes on what the grid does not resolve: information, hidden by --quiet)
-        for text in getattr(self.sim, "pending_notes", list)():
+        for text in self.sim.pending_notes():
             log.info(f"clot_petsc: step {n}: note: {text}")
 
 

@@ -122,6 +122,10 @@ class ClotModel(Body):
         self.brownian = None  # optional random forces (clot_petsc.clot.brownian)
         #: each bead's share of the area at the build (the rest state): a piece's size
         self.bead_area = topology.bead_areas(network)
+        #: the shortest foot bond's rest length at the build (kinds change as bonds
+        #: snap; a restart builds the same network first): foot_cells
+        feet = network.foot_bonds()
+        self._foot_length = float(network.L0[feet].min()) if len(feet) else math.inf
         self.embolus_min_area = float(embolus_min_area)
         self.records = ClotRecords(scales, topology.fragments(network).labels)
         self.active = np.ones(network.n_beads, dtype=bool)   # False once an embolus left
@@ -633,20 +637,15 @@ class ClotModel(Body):
         return None
 
     def foot_cells(self):
-        """The rest length of the clot's shortest foot bond (a boundary bead's bond to its
-        wall anchor) in grid cells; inf for a clot without one.
+        """The rest length of the clot's shortest foot bond as built (a boundary bead's
+        bond to its wall anchor) in grid cells; inf for a clot without one.
 
         The first bond to snap is a foot bond, stretched by the flow within its own
         length of the wall at the clot's corner: its stretch converges under grid
         refinement only where this is several cells (FOOT_CELLS_MIN;
         docs/benchmarks/foot_resolution.md), however well the grid resolves the clot.
         """
-        k = self.net.kind[self.net.bonds]
-        foot = (((k[:, 0] == BOUNDARY) & (k[:, 1] == ANCHOR))
-                | ((k[:, 0] == ANCHOR) & (k[:, 1] == BOUNDARY)))
-        if not foot.any():
-            return math.inf
-        return float(self.net.L0[foot].min() / min(self.grid.hx, self.grid.hy))
+        return self._foot_length / min(self.grid.hx, self.grid.hy)
 
     def resolution_notes(self):
         """What the grid does not resolve of this clot, for the run's log (a list of

@@ -112,6 +112,14 @@ class Network:
         _bonds.bond_lengths(X, np.ascontiguousarray(self.bonds, dtype=np.int64), out)
         return out
 
+    def foot_bonds(self):
+        """Indices of the alive bonds from a BOUNDARY bead to an ANCHOR: the clot's feet,
+        where its surface meets the wall (at the kinds of now)."""
+        k = self.kind[self.bonds]
+        foot = ((k[:, 0] == BOUNDARY) & (k[:, 1] == ANCHOR)) | (
+            (k[:, 0] == ANCHOR) & (k[:, 1] == BOUNDARY))
+        return np.flatnonzero(foot & self.alive)
+
     def counts(self):
         """Number of beads of each kind and of alive bonds, as a dict."""
         out = {name: int(np.count_nonzero(self.kind == k)) for k, name in KIND_NAMES.items()}
