@@ -73,11 +73,9 @@ def run_case(key, at):
     L0 = net.L0[[up, down]].copy()
     dt = scene["time"]["dt"]
     marks = {int(round(t / dt)): t for t in at if t <= t_end + 1e-12}
-    stretch, snapped = {}, None
+    stretch = {}
     for step in range(1, int(round(t_end / dt)) + 1):
         sim.step()
-        if snapped is None and not net.alive[[up, down]].all():
-            snapped = float(sim.stepper.t)
         if step in marks:
             d = net.X[net.bonds[[up, down], 0]] - net.X[net.bonds[[up, down], 1]]
             s = np.hypot(d[:, 0], d[:, 1]) / L0
@@ -86,7 +84,7 @@ def run_case(key, at):
     g = sim.grid
     return dict(key=key, grid=grid, n_boundary=int(nb[3:]), ranks=int(ranks[6:]),
                 h=float(min(g.hx, g.hy)), foot_bonds=[up, down], foot_length=L0.tolist(),
-                stretch=stretch, foot_snapped_t=snapped, wall_s=time.perf_counter() - t0,
+                stretch=stretch, wall_s=time.perf_counter() - t0,
                 commit=provenance.commit(),
                 date=f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC")
 

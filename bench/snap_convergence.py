@@ -637,7 +637,8 @@ def report(a):
 def _ensemble_lines(rows):
     """Whether the events' means over the interiors move with n_boundary by more than
     the interiors' own scatter: for each pair of successive n_boundary, the difference of
-    the means against its standard error (Welch), for the first snap and half shed."""
+    the means against its standard error (Welch), for the first snap and half shed; and
+    the observed order of the means from successive triples."""
     by = {}
     for r in rows:
         by.setdefault(r["n_boundary"], []).append(r)
@@ -656,6 +657,11 @@ def _ensemble_lines(rows):
                          f"{abs(d) / se:.1f} standard errors")
         if parts:
             out.append(f"- {text}, change of the mean over the interiors: " + "; ".join(parts))
+        # the means' own convergence, coarse network to fine (a single run: its value)
+        have = [nb for nb in nbs if any(r.get(name) for r in by[nb])]
+        means = [float(np.mean([_t(r, name) for r in by[nb] if r.get(name)])) for nb in have]
+        for line in _orders(means, [f"n_boundary {nb}" for nb in have]):
+            out.append(f"- {text}, mean over the interiors, over {line}")
     return out + [""] if out else []
 
 
