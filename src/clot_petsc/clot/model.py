@@ -372,10 +372,14 @@ class ClotModel(Body):
             _, beta, _, A = self._slip_maps()
             rec.U = porous_surface.bead_velocity(A, beta, rec.U, self._F0_sealed)
         # X1 = X0 + dt U into X1 and net.X[moving], unless a bead left the channel (with
-        # one cell to spare) or is not finite
+        # one cell to spare) or is not finite.  A bead that reaches a wall stays on it
+        # (the wall stops its wall-normal motion): a bead moves with the velocity its
+        # edges' markers average, which need not vanish at the wall itself, so a bead
+        # pressed against the wall would otherwise go through it (model.md, 'Wall
+        # contact').
         k = _clot_step.move_boundary(self.net.X, self.moving(), rec.X,
                                      np.ascontiguousarray(rec.U), self.dt, X1,
-                                     -g.hx, g.lx + g.hx, -g.hy, g.ly + g.hy)
+                                     -g.hx, g.lx + g.hx, -g.hy, g.ly + g.hy, 0.0, g.ly)
         if k >= 0:
             raise SimulationError(
                 f"step {step}: boundary bead {self.moving()[k]} left the channel, at "
@@ -552,6 +556,8 @@ class ClotModel(Body):
             area=area,
             spacing_ratio=(edge if self._layout is None else self._marker_gap(rec.X1))
             / min(g.hx, g.hy),
+            beads_on_wall=int(np.count_nonzero((rec.X1[:, 1] <= 0.0)
+                                               | (rec.X1[:, 1] >= g.ly))),
             snes_iterations=int(eq.iterations),
             snes_residual=float(eq.residual_norm),
             snes_tolerance=float(eq.tolerance),
