@@ -207,6 +207,8 @@ def _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, built, s
                              boundary_spacing=float(sc.boundary_spacing(scene["clot"])),
                              **built),
                 max_stretch=max(r["max_stretch"] for r in h),
+                # the first step a boundary bead was on a wall (model.md, 'Wall contact')
+                first_wall_contact=next((r["step"] for r in h if r["beads_on_wall"]), None),
                 first_snap=snap, first_debris=deb, first_embolus=emb, half_shed=half,
                 commit=provenance.commit(),
                 date=f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC")
