@@ -89,4 +89,10 @@ def test_the_corner_the_flow_presses_down_stays_on_the_wall():
     assert 3500 < first < 3950                  # it reached the wall, late in the run
     assert min(lowest) == 0.0                   # and stayed on it, not below
     assert all(n >= 1 for n in on_wall[first:])  # pressed against it from then on
+    # the wall stops the bead, not its force: the fluid still receives the anchors'
+    # adhesion, to the force balance's tolerance, on every step on the wall
+    for h in clot.history[first:]:
+        load = np.hypot(h["adhesion_x"], h["adhesion_y"])
+        gap = np.hypot(h["force_x"] + h["adhesion_x"], h["force_y"] + h["adhesion_y"])
+        assert gap <= 1.01 * clot.balance_tol * load
     assert clot.history[-1]["bonds_alive"] == clot.net.n_bonds
