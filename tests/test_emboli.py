@@ -155,11 +155,26 @@ def test_summary_events_and_sweep_row_report_emboli_and_debris(tmp_path):
 
 def test_aggregate_counts_debris():
     rows = [dict(Re=100.0, factor=1.0, seed=k, detached=det, first_embolus_s=0.01 if det
-                 else "", first_snap_s=0.005, emboli=int(det), debris=nd, max_stretch=2.0)
-            for k, (det, nd) in enumerate([(True, 4), (False, 3), (False, 0)])]
+                 else "", first_snap_s=0.005, emboli=int(det), debris=nd, max_stretch=2.0,
+                 first_wall_contact_s=wall)
+            for k, (det, nd, wall) in enumerate([(True, 4, ""), (False, 3, 0.2),
+                                                 (False, 0, 0.3)])]
     (c,) = D.aggregate(rows)
     assert c["p_detach"] == pytest.approx(1 / 3) and c["mean_debris"] == pytest.approx(7 / 3)
-    assert c["mean_emboli"] == pytest.approx(1 / 3)
+    assert c["mean_emboli"] == pytest.approx(1 / 3) and c["wall_contacts"] == 2
+
+
+def test_sweep_row_gives_the_first_time_a_bead_was_on_a_wall(tmp_path):
+    # a stopped run (no summary): its sweep row reads diagnostics.csv for the largest
+    # stretch and the first step with a boundary bead on a wall
+    (tmp_path / "events.json").write_text("[]")
+    rows = ["step,t,t_phys,max_stretch,beads_on_wall",
+            "1,0.1,0.002,1.5,0", "2,0.2,0.004,2.5,0", "3,0.3,0.006,2.0,2", "4,0.4,0.008,1.0,1"]
+    (tmp_path / "diagnostics.csv").write_text("\n".join(rows) + "\n")
+    row = D.run_record(tmp_path, None)
+    assert row["first_wall_contact_s"] == 0.006 and row["max_stretch"] == 2.5
+    (tmp_path / "diagnostics.csv").write_text("\n".join(rows[:3]) + "\n")
+    assert D.run_record(tmp_path, None)["first_wall_contact_s"] == ""
 
 
 def _pieces(run):

@@ -73,6 +73,8 @@ def run_record(case_dir, summary):
 
     Emboli, debris and times come from ``events.json`` (also for a run that stopped, whose
     summary has no clot part); the largest stretch from the summary, else
+    ``diagnostics.csv``; the first time a boundary bead was held by a wall
+    (``first_wall_contact_s``, '' if none did; docs/model.md, 'Wall contact') from
     ``diagnostics.csv``.
     Returns ``{}`` for a run with no clot records.
     """
@@ -98,16 +100,20 @@ def run_record(case_dir, summary):
            "debris": len(deb),
            "debris_area": sum(e["area"] for e in deb),
            "first_debris_s": deb[0]["t_phys_s"] if deb else ""}
+    diag = d / "diagnostics.csv"
+    rows = []
+    if diag.exists():
+        with open(diag) as f:
+            rows = list(csv.DictReader(f))
+    rec["first_wall_contact_s"] = next((float(r["t_phys"]) for r in rows
+                                        if float(r.get("beads_on_wall") or 0) > 0), "")
     if c is not None:
         rec.update(t_phys_end_s=summary["t"] * c["time_scale_s"],
                    bonds=f"{c['bonds_alive']}/{c['bonds_initial']}",
                    max_stretch=c["max_stretch"], detached=bool(emb))
     else:  # stopped: an embolus before the stop is an outcome, none is not
-        diag = d / "diagnostics.csv"
-        if diag.exists():
-            with open(diag) as f:
-                col = [float(r["max_stretch"]) for r in csv.DictReader(f)]
-            rec["max_stretch"] = max(col, default="")
+        if rows:
+            rec["max_stretch"] = max(float(r["max_stretch"]) for r in rows)
         rec["detached"] = True if emb else ""
     return rec
 
@@ -146,7 +152,8 @@ def aggregate(rows, by=None):
         stopped); ``median_first_embolus_s`` over the detached runs (``detached`` of them);
         ``snapped`` and ``median_first_snap_s`` over the runs where a bond snapped;
         ``mean_emboli`` and ``mean_debris`` (pieces below the embolus size) over the
-        runs with an outcome; ``median_max_stretch`` over all.
+        runs with an outcome; ``median_max_stretch`` over all; ``wall_contacts`` the runs
+        in which a boundary bead reached a wall (``first_wall_contact_s``).
     """
     rows = [r for r in rows if r.get("factor", "") != ""]
     if by is None:
@@ -172,7 +179,9 @@ def aggregate(rows, by=None):
                                 if known else ""),
                    mean_debris=(statistics.fmean(float(r.get("debris") or 0) for r in known)
                                 if known else ""),
-                   median_max_stretch=_median(r.get("max_stretch", "") for r in rs))
+                   median_max_stretch=_median(r.get("max_stretch", "") for r in rs),
+                   wall_contacts=sum(r.get("first_wall_contact_s", "") not in ("", None)
+                                     for r in rs))
         out.append(rec)
     return out
 
