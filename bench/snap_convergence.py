@@ -596,15 +596,13 @@ def report(a):
                                      f"seed {r.get('seed', 0)}") + [""]
                 L += ["By n_boundary, over the seeds (mean, and the range min .. max):", "",
                       "| n_boundary | runs | first snap t | first embolus t | embolus beads | "
-                      "half shed t |", "|---|---|---|---|---|---|"]
+                      "embolus area | half shed t |", "|---|---|---|---|---|---|---|"]
                 for nb in dict.fromkeys(r["n_boundary"] for r in rows):
                     sub = [r for r in rows if r["n_boundary"] == nb]
                     cells = []
-                    for name in ("first_snap", "first_embolus", "embolus_beads", "half_shed"):
-                        if name == "embolus_beads":
-                            v = [r["first_embolus"]["beads"] for r in sub if r["first_embolus"]]
-                        else:
-                            v = [_t(r, name) for r in sub if r.get(name)]
+                    for name in ("first_snap", "first_embolus", "embolus_beads",
+                                 "embolus_area", "half_shed"):
+                        v = [_value(r, name) for r in sub if _value(r, name) is not None]
                         cells.append("-" if not v else
                                      f"{np.mean(v):.4g} ({min(v):.4g} .. {max(v):.4g})"
                                      + (f", sd {np.std(v, ddof=1):.2g}" if len(v) > 1
@@ -646,11 +644,12 @@ def _ensemble_lines(rows):
         by.setdefault(r["n_boundary"], []).append(r)
     nbs = sorted(by)
     out = []
-    for name, text in (("first_snap", "first snap"), ("half_shed", "half shed")):
+    for name, text in (("first_snap", "first snap"), ("first_embolus", "first embolus"),
+                       ("embolus_area", "first embolus's area"), ("half_shed", "half shed")):
         parts = []
         for a, b in zip(nbs, nbs[1:]):
-            va = [_t(r, name) for r in by[a] if r.get(name)]
-            vb = [_t(r, name) for r in by[b] if r.get(name)]
+            va = [_value(r, name) for r in by[a] if _value(r, name) is not None]
+            vb = [_value(r, name) for r in by[b] if _value(r, name) is not None]
             if len(va) < 2 or len(vb) < 2:
                 continue
             d = np.mean(vb) - np.mean(va)
@@ -660,11 +659,22 @@ def _ensemble_lines(rows):
         if parts:
             out.append(f"- {text}, change of the mean over the interiors: " + "; ".join(parts))
         # the means' own convergence, coarse network to fine (a single run: its value)
-        have = [nb for nb in nbs if any(r.get(name) for r in by[nb])]
-        means = [float(np.mean([_t(r, name) for r in by[nb] if r.get(name)])) for nb in have]
+        have = [nb for nb in nbs if any(_value(r, name) is not None for r in by[nb])]
+        means = [float(np.mean([_value(r, name) for r in by[nb]
+                                if _value(r, name) is not None])) for nb in have]
         for line in _orders(means, [f"n_boundary {nb}" for nb in have]):
             out.append(f"- {text}, mean over the interiors, over {line}")
     return out + [""] if out else []
+
+
+def _value(r, name):
+    """A run's number for the summaries over interiors: an event's time t, or the first
+    embolus's beads (``embolus_beads``) or area (``embolus_area``); None where the run
+    has none."""
+    if name in ("embolus_beads", "embolus_area"):
+        e = r.get("first_embolus")
+        return None if not e else e["beads" if name == "embolus_beads" else "area"]
+    return _t(r, name) if r.get(name) else None
 
 
 def _floats(text):

@@ -10,7 +10,9 @@ Three problems with a known or reference answer:
    network): times of the first snap, the first embolus and half the clot broken away
    against the converged reference, from the runs of
    ``bench/snap_convergence.py`` (its committed docs/benchmarks/snap_convergence.json:
-   grids and marker settings, each run's wall time), not run again here.
+   grids and marker settings, each run's wall time), not run again here; and the bead
+   network's resolution (``clot.n_boundary``) at a fixed grid: the mean over the random
+   interiors against the finest network's mean, with one interior's scatter beside it.
 
 Writes ``docs/benchmarks/trade.md``, ``trade.csv`` and the Pareto plot ``trade.png``
 (error against wall time, the non-dominated settings joined).
@@ -102,7 +104,8 @@ def main(argv=None):
     # the study's converged reference, its finest one-rank grid at the study's settings
     study = ROOT / "docs" / "benchmarks" / "snap_convergence.json"
     clot_rows = clot_trade(json.loads(study.read_text())) if study.exists() else []
-    for row in clot_rows:
+    net_rows = clot_network_trade(json.loads(study.read_text())) if study.exists() else []
+    for row in clot_rows + net_rows:
         add("soft clot", row["setting"], row["wall_s"], row["error"], row["quantity"])
     write(rows, a)
     if not clot_rows:
@@ -140,6 +143,47 @@ def clot_trade(runs, spacing=0.5, per_edge=4, n_boundary=25):
                                 error=abs(r[name]["t"] - ref[name]["t"]) / ref[name]["t"],
                                 quantity=f"rel. error of the {text} time against "
                                          f"{ref['grid']} ({n_boundary} boundary beads)"))
+    return out
+
+
+def clot_network_trade(runs, grid="500x100", spacing=0.5, per_edge=4, min_interiors=3):
+    """Rows (setting, wall_s, error, quantity) of the bead network's resolution: for each
+    ``clot.n_boundary`` run on ``grid`` with at least ``min_interiors`` random interiors
+    (one-rank chorin runs at dt 1e-3, the thesis's rupture rule), the mean of each event
+    time over its interiors against the finest network's mean; ``wall_s`` is one run's
+    mean wall time.  The setting also gives one interior's scatter (the standard
+    deviation over the interiors, relative): the error a single run carries on top.
+
+    A random network's detachment time is a property of the network's statistics, not of
+    one realisation (docs/benchmarks/snap_convergence.md), so the reference is a mean."""
+    by = {}
+    for r in runs.values():
+        if (r["grid"] == grid and r["ranks"] == 1 and r["scheme"] == "chorin"
+                and r["dt"] == 1e-3 and r["spacing"] == spacing and r["per_edge"] == per_edge
+                and not r.get("snap_length") and not r.get("snap_reference")):
+            by.setdefault(r["n_boundary"], []).append(r)
+    nets = sorted(nb for nb, rs in by.items() if len(rs) >= min_interiors)
+    if len(nets) < 2:
+        return []
+    ref_nb = nets[-1]
+    out = []
+    for name, text in (("first_snap", "first-snap"), ("first_embolus", "first-embolus"),
+                       ("half_shed", "half-shed")):
+        ref = [r[name]["t"] for r in by[ref_nb] if r.get(name)]
+        if len(ref) < min_interiors:
+            continue
+        for nb in nets[:-1]:
+            ts = [r[name]["t"] for r in by[nb] if r.get(name)]
+            if len(ts) < min_interiors:
+                continue
+            mean = float(np.mean(ts))
+            out.append(dict(
+                setting=f"{grid}, n_boundary {nb} ({len(ts)} interiors; one interior's "
+                        f"sd {np.std(ts, ddof=1) / mean:.1%})",
+                wall_s=float(np.mean([r["wall_s"] for r in by[nb]])),
+                error=abs(mean - np.mean(ref)) / np.mean(ref),
+                quantity=f"rel. error of the mean {text} time over interiors against "
+                         f"n_boundary {ref_nb} on {grid}"))
     return out
 
 
