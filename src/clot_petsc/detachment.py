@@ -112,8 +112,8 @@ def run_record(case_dir, summary):
                    bonds=f"{c['bonds_alive']}/{c['bonds_initial']}",
                    max_stretch=c["max_stretch"], detached=bool(emb))
     else:  # stopped: an embolus before the stop is an outcome, none is not
-        if rows:
-            rec["max_stretch"] = max(float(r["max_stretch"]) for r in rows)
+        if diag.exists():
+            rec["max_stretch"] = max((float(r["max_stretch"]) for r in rows), default="")
         rec["detached"] = True if emb else ""
     return rec
 

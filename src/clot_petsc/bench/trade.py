@@ -103,13 +103,20 @@ def main(argv=None):
     # convergence study (bench/snap_convergence.py, its committed cache), each against
     # the study's converged reference, its finest one-rank grid at the study's settings
     study = ROOT / "docs" / "benchmarks" / "snap_convergence.json"
-    clot_rows = clot_trade(json.loads(study.read_text())) if study.exists() else []
-    net_rows = clot_network_trade(json.loads(study.read_text())) if study.exists() else []
-    for row in clot_rows + net_rows:
+    runs = json.loads(study.read_text()) if study.exists() else {}
+    clot_rows = clot_trade(runs) if runs else []
+    for row in clot_rows + (clot_network_trade(runs) if runs else []):
         add("soft clot", row["setting"], row["wall_s"], row["error"], row["quantity"])
     write(rows, a)
     if not clot_rows:
         print(f"no soft-clot rows: {study} is missing (run bench/snap_convergence.py)")
+
+
+def _thesis_rule(r):
+    """Whether a convergence-study run is a one-scheme baseline: chorin at dt 1e-3, each
+    bond snapping at its own stretch and one ratio (no snap length, no reference)."""
+    return (r["scheme"] == "chorin" and r["dt"] == 1e-3 and not r.get("snap_length")
+            and not r.get("snap_reference"))
 
 
 def clot_trade(runs, spacing=0.5, per_edge=4, n_boundary=25):
@@ -122,10 +129,8 @@ def clot_trade(runs, spacing=0.5, per_edge=4, n_boundary=25):
     The default network is the one whose events the study's grids converge (its foot
     bond spans up to 6 cells there: docs/benchmarks/foot_resolution.md); a reference
     that is not converged would make every error meaningless."""
-    pick = [r for r in runs.values() if r["scheme"] == "chorin" and r["dt"] == 1e-3
-            and r["n_boundary"] == n_boundary and not r.get("seed")
-            and not r.get("snap_length") and not r.get("snap_reference")
-            and r["first_snap"]]
+    pick = [r for r in runs.values() if _thesis_rule(r) and r["n_boundary"] == n_boundary
+            and not r.get("seed") and r["first_snap"]]
     main = [r for r in pick if r["spacing"] == spacing and r["per_edge"] == per_edge]
     if not main:
         return []
@@ -158,9 +163,8 @@ def clot_network_trade(runs, grid="500x100", spacing=0.5, per_edge=4, min_interi
     one realisation (docs/benchmarks/snap_convergence.md), so the reference is a mean."""
     by = {}
     for r in runs.values():
-        if (r["grid"] == grid and r["ranks"] == 1 and r["scheme"] == "chorin"
-                and r["dt"] == 1e-3 and r["spacing"] == spacing and r["per_edge"] == per_edge
-                and not r.get("snap_length") and not r.get("snap_reference")):
+        if (_thesis_rule(r) and r["grid"] == grid and r["ranks"] == 1
+                and r["spacing"] == spacing and r["per_edge"] == per_edge):
             by.setdefault(r["n_boundary"], []).append(r)
     nets = sorted(nb for nb, rs in by.items() if len(rs) >= min_interiors)
     if len(nets) < 2:
