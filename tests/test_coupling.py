@@ -225,7 +225,8 @@ def test_a_new_marker_set_extends_the_lagged_mobility():
     # beads joining the boundary (interior beads exposed where bonds snapped) and beads
     # leaving it: N keeps the entries of the markers that stay and probes only the new
     # markers' columns (2 projections each), instead of a rebuild of 2 n; the
-    # checkpoint carries N itself
+    # checkpoint carries N itself (the probed mobility: the kernel's costs no projection
+    # and is made anew)
     from clot_petsc import scene as sc
     from clot_petsc.ib.implicit import ImplicitForce
     from clot_petsc.simulation import Simulation
@@ -234,7 +235,7 @@ def test_a_new_marker_set_extends_the_lagged_mobility():
     th = np.linspace(0.0, 2 * np.pi, 13)[:-1]
     X = np.c_[1.0 + 0.2 * np.cos(th), 0.5 + 0.2 * np.sin(th)]
     ids = np.arange(100, 112)
-    a = ImplicitForce(g, solver="dense")
+    a = ImplicitForce(g, solver="dense", mobility="probe")
     a.prepare(X, 50.0 * np.eye(24), 1e-3, fl, ids=ids)
     N0 = a.N.copy()
     keep = [0, 1, 2, 4, 5, 6, 7, 8, 9, 10, 11]                  # bead 103 left
@@ -248,12 +249,12 @@ def test_a_new_marker_set_extends_the_lagged_mobility():
         return (2 * np.asarray(rows)[:, None] + np.arange(2)).ravel()
     stay = comp(range(len(keep)))
     assert np.array_equal(a.N[np.ix_(stay, stay)], N0[np.ix_(comp(keep), comp(keep))])
-    b = ImplicitForce(g, solver="dense")                          # a rebuild, for the
+    b = ImplicitForce(g, solver="dense", mobility="probe")                          # a rebuild, for the
     b.prepare(X2, K2, 1e-3, fl, ids=ids2)                         # new columns
     new = comp([len(keep), len(keep) + 1])
     assert np.abs(a.N[:, new] - b.N[:, new]).max() <= 1e-12 * np.abs(b.N).max()
     assert np.array_equal(a.N, a.N.T)
-    c = ImplicitForce(g, solver="dense")
+    c = ImplicitForce(g, solver="dense", mobility="probe")
     c.set_state(a.state(), K2, 1e-3, fl)
     assert np.array_equal(c.N, a.N) and c.extensions == 1 and c.probes == a.probes
     assert not c.stale(X2, K2, ids=ids2)                          # nothing to remake

@@ -200,10 +200,16 @@ SCHEMA: dict[str, dict[str, Key]] = {
                        "cx, polygon where its vertices are)"),
         "implicit_solver": _choice("auto", "dense", "krylov",
                                    doc="marker system of the implicit coupling: dense "
-                                       "(N built, 2 projections per boundary bead per "
-                                       "rebuild), krylov (GMRES, one projection per "
+                                       "(N built at a rebuild, see implicit_mobility; "
+                                       "n^2 memory, n^3 arithmetic), krylov (GMRES, one projection per "
                                        "iteration, nothing of size n^2 beyond K), auto "
                                        "(dense up to 1000 boundary beads)"),
+        "implicit_mobility": _choice("kernel", "probe",
+                                     doc="how the dense marker solve makes the markers' "
+                                         "mobility N = J P J^T: kernel (read off the "
+                                         "projection's lattice Green's function, no "
+                                         "pressure solve), probe (one projection per "
+                                         "boundary bead component)"),
         "implicit_rtol": Key(float, 1e-6, "a number in (0, 0.1]", lambda v: 0 < v <= 0.1,
                              "relative residual at which the marker solve of the "
                              "implicit coupling stops: the marker velocity the force "

@@ -98,7 +98,8 @@ class Simulation:
                                          interpolation=c["interpolation"],
                                          solver=c["implicit_solver"],
                                          rtol=c["implicit_rtol"],
-                                         rebuild=c["implicit_rebuild"]))
+                                         rebuild=c["implicit_rebuild"],
+                                         mobility=c["implicit_mobility"]))
         if scene["obstacle"]["enabled"]:
             from .obstacle import build_obstacle
             self.obstacle = build_obstacle(scene, self.grid)

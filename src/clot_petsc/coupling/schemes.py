@@ -161,18 +161,18 @@ class ImplicitCoupling(_Scheme):
     name : str
     dt : float
     kernel : str
-    solver, rtol, rebuild
+    solver, rtol, rebuild, mobility
         The marker-space solve's settings (:class:`clot_petsc.ib.implicit.ImplicitForce`).
     """
 
     kind = "implicit"
 
     def __init__(self, grid, name, dt, kernel="peskin4", solver="auto", rtol=1e-6,
-                 rebuild=0.1):
+                 rebuild=0.1, mobility="kernel"):
         super().__init__(grid, name, kernel)
         self.dt = float(dt)
         self.marker_solve = ImplicitForce(grid, kernel, rebuild=rebuild, solver=solver,
-                                          rtol=rtol)
+                                          rtol=rtol, mobility=mobility)
         self.timers = self.marker_solve.timers
         self._U = None
         self._dF = None   # the step's force corrections (correct_defect), summed
@@ -253,11 +253,12 @@ class ImplicitCoupling(_Scheme):
 
 
 def make_coupling(kind, grid, name, dt, kernel="peskin4", interpolation="delta",
-                  solver="auto", rtol=1e-6, rebuild=0.1):
+                  solver="auto", rtol=1e-6, rebuild=0.1, mobility="kernel"):
     """The coupling scheme ``kind`` ('implicit' or 'explicit') of one body.
 
     ``interpolation`` applies to the explicit coupling only (the implicit one needs the
-    adjoint of spreading); ``solver``, ``rtol``, ``rebuild`` to the implicit one only.
+    adjoint of spreading); ``solver``, ``rtol``, ``rebuild``, ``mobility`` to the
+    implicit one only.
     """
     if kind == "explicit":
         return ExplicitCoupling(grid, name, dt, kernel=kernel, interpolation=interpolation)
@@ -266,5 +267,5 @@ def make_coupling(kind, grid, name, dt, kernel="peskin4", interpolation="delta",
             raise ValueError("the implicit coupling interpolates with the adjoint of "
                              "spreading: interpolation must be 'delta'")
         return ImplicitCoupling(grid, name, dt, kernel=kernel, solver=solver, rtol=rtol,
-                                rebuild=rebuild)
+                                rebuild=rebuild, mobility=mobility)
     raise ValueError(f"unknown coupling {kind!r}; allowed: {', '.join(COUPLINGS)}")

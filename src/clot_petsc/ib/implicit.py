@@ -93,6 +93,14 @@ from .kernels import get_kernel
 #: 'auto' solves the marker system densely up to this many markers, by GMRES above
 AUTO_DENSE_MAX = 1000
 SOLVERS = ("auto", "dense", "krylov")
+#: how the dense mode's N is made: read off the lattice Green's function of the
+#: projection (:mod:`.mobility`, no pressure solve) or probed, one projection per column
+MOBILITIES = ("kernel", "probe")
+#: a kernel-made N's rebuild, in projections, for the payback rule: the dense
+#: arithmetic of a rebuild ((2 n)^3 / KERNEL_REBUILD_SCALE projections of a grid of
+#: nx ny cells: the LU factorisation and the CA solve against one projection's time,
+#: measured in docs/benchmarks/mobility.md), and at least KERNEL_REBUILD_MIN
+KERNEL_REBUILD_SCALE, KERNEL_REBUILD_MIN = 200.0, 8
 #: Krylov mode: the condensed stiffness is formed densely (2 nb interior solves) when
 #: 2 nb x 2 ni is at most this; else it stays a sparse block system
 DENSE_CONDENSE_MAX = 1e9
@@ -249,9 +257,14 @@ class ImplicitForce:
     """
 
     def __init__(self, grid, kernel="peskin4", rebuild=0.1, solver="auto", rtol=1e-6,
-                 dense_max=AUTO_DENSE_MAX):
+                 dense_max=AUTO_DENSE_MAX, mobility="kernel"):
         if solver not in SOLVERS:
             raise ValueError(f"implicit solver must be one of {SOLVERS}, not {solver!r}")
+        if mobility not in MOBILITIES:
+            raise ValueError(f"implicit mobility must be one of {MOBILITIES}, "
+                             f"not {mobility!r}")
+        self.mobility = mobility
+        self._box = None        # kernel mobility: the projection's lattice tables
         self.grid, self.kernel = grid, get_kernel(kernel)
         self.rebuild = float(rebuild)
         self.solver, self.rtol, self.dense_max = solver, float(rtol), int(dense_max)
@@ -423,7 +436,7 @@ class ImplicitForce:
         self.follow(X, layout=layout)
         self._take_stiffness(K, dt, mode)
         if mode == "dense":
-            if by_id and not same:
+            if by_id and not same and self.mobility == "probe":
                 self._extend_N(fluid, X, ids)
             elif not same:
                 self._build_N(fluid, X, ids)
@@ -442,14 +455,36 @@ class ImplicitForce:
         A loop over marker components, each iteration a full distributed pressure solve:
         the Python overhead is negligible beside the solve.
         """
-        N = self._probe_columns(np.arange(2 * self.n), fluid)
-        self.N = 0.5 * (N + N.T)
+        if self.mobility == "kernel":
+            self.N = self._kernel_N(X)
+        else:
+            N = self._probe_columns(np.arange(2 * self.n), fluid)
+            self.N = 0.5 * (N + N.T)
         self._N_at = X.copy()
         self._N_step = fluid.step_count if step is None else step
         self._spent = 0
         if ids is not None:
             self._N_ids = np.array(ids, dtype=np.int64)
         self.rebuilds += 1
+
+    def _kernel_N(self, X):
+        """N at markers X read off the projection's lattice Green's function
+        (:class:`.mobility.BoxMobility`): no projection; the same numbers on every rank
+        (every rank reads the same replicated J)."""
+        from .mobility import BoxMobility
+        g = self.grid
+        if self._box is None:
+            self._box = BoxMobility(g.nx, g.ny, g.hx, g.hy)
+        return self._box.matrix(*self._all_columns(X))
+
+    def _rebuild_cost(self):
+        """A rebuild of the dense mode's N and CA, in projections (the payback rule):
+        2 n probes, or the kernel's dense arithmetic (``KERNEL_REBUILD_SCALE``)."""
+        if self.mobility == "probe":
+            return 2 * self.n
+        g = self.grid
+        return max(KERNEL_REBUILD_MIN,
+                   (2 * self.n) ** 3 / (KERNEL_REBUILD_SCALE * g.nx * g.ny))
 
     def _probe_columns(self, cols, fluid):
         """(2 n, len(cols)): the columns J P J^T e_k of the marker components ``cols``,
@@ -677,7 +712,7 @@ class ImplicitForce:
                     # a fast-deforming clot would otherwise rebuild every few steps)
                     rebuild = not fresh and (
                         (first and ratio > self.rebuild
-                         and self._spent >= self.payback * 2 * self.n)
+                         and self._spent >= self.payback * self._rebuild_cost())
                         or (not done and ratio > 0.5))
                 # one decision for all ranks: each projection is collective
                 done, floor, rebuild = self.agree((done, floor, rebuild))

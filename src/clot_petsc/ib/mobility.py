@@ -1,0 +1,172 @@
+"""The markers' projected mobility N = J P J^T from the lattice Green's function of a box.
+
+The implicit coupling's dense marker solve needs N = J P J^T (:mod:`.implicit`): P the
+discrete projection onto divergence-free velocity, J the interpolation at the markers
+(J^T / (hx hy) their spreading).  Measured column by column, N costs one projection (a
+pressure solve on the whole grid) per marker component: 2 n solves, which is what made
+the dense mode prohibitive for large clots on fine grids.  Here N is computed without a
+single pressure solve, from the structure of P.
+
+Why this is exact
+-----------------
+On the MAC grid the projection of a periodic field is diagonal in Fourier space: with
+g_x = (e^{i k_x} - 1) / hx and g_y = (e^{i k_y} - 1) / hy the symbols of the face
+gradients (the divergence is -G^*), P has the symbol
+
+    P_ab(k) = delta_ab - g_a conj(g_b) / (|g_x|^2 + |g_y|^2),     a, b in {u, v},
+
+so its lattice kernel P_ab(di, dj) -- the response at face (i, j) of family a to a unit
+impulse at face (i - di, j - dj) of family b -- is one inverse FFT per family pair.  A
+no-flux wall is a mirror for the projection: the pressure is even across it, the normal
+velocity odd, the tangential even.  The channel's walls (y = 0 and y = ly, where the
+projection's v vanishes) and its inflow face (x = 0, where u does) make the box
+[0, Lb] x [0, ly] a quarter of a periodic cell of 2 Lb x 2 ly, and the box's projection is
+the periodic one applied to the field extended by the four mirror images:
+
+    P_box(f, f') = sum over mirrors m of s_m P(f - m(f')),   s_m = +/-1 by family.
+
+The channel's own projection closes the box at its outflow face, so with Lb = lx this is
+the solver's P exactly (to round-off: tests/test_mobility.py compares it with N measured
+by projections).  Closing the box one channel height beyond the rightmost marker instead
+changes N by about 1e-5 of its norm (docs/benchmarks/mobility.md) and keeps the tables
+small on a long channel.
+
+Cost: the tables are three FFTs of the periodic cell; N is then read off them over the
+union S of the markers' stencils, N_ab = J_a P_box,ab[S, S] J_b^T, which costs |S|^2
+look-ups per family pair.  Markers denser than the grid share faces, so |S| grows with
+the length of the clot's outline in cells, not with the number of markers.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.fft as sfft
+import scipy.sparse as sp
+
+#: a fictitious end of the box lies one channel height and this many cells beyond the
+#: markers' faces (the delta kernels' widest support is three cells)
+MARGIN = 8
+#: look-ups per block when N is read off the tables (bounds the memory of a build)
+BLOCK = 2 ** 22
+#: an end of the box: no flux (the pressure even across it: a wall, the inflow face)
+#: or p = 0 on it (odd: the outflow face); the signs (u, v) of a source's mirror image
+NEUMANN, DIRICHLET = (-1.0, 1.0), (1.0, -1.0)
+
+
+def box_ends(nx, ny, lo, hi):
+    """The box's ends ((x, kind), (x, kind)) in cells for markers whose faces span the
+    cells [lo, hi]: the channel's own inflow (no flux) and outflow (p = 0) where the
+    markers come within one channel height of them, else a fictitious end that far
+    beyond the markers, of the other end's kind (so that the period stays twice the
+    box)."""
+    reach = ny + MARGIN
+    left = (0, NEUMANN) if lo <= reach else None
+    right = (nx, DIRICHLET) if hi >= nx - reach else None
+    if left is None:
+        left = (lo - reach, DIRICHLET if right is not None else NEUMANN)
+    if right is None:
+        right = (hi + 1 + reach, left[1])
+    return left, right
+
+
+def projection_tables(mx, my, hx, hy):
+    """The lattice kernels P_uu, P_uv, P_vv of the periodic (mx, my) grid, each (my, mx),
+    indexed [dj % my, di % mx] (P_vu(d) = P_uv(-d) by symmetry)."""
+    kx = 2.0 * np.pi * np.fft.fftfreq(mx)
+    ky = 2.0 * np.pi * np.fft.fftfreq(my)
+    gx = ((np.exp(1j * kx) - 1.0) / hx)[None, :]
+    gy = ((np.exp(1j * ky) - 1.0) / hy)[:, None]
+    den = np.abs(gx) ** 2 + np.abs(gy) ** 2
+    den[0, 0] = 1.0          # (the mean: P is the identity there)
+    out = {}
+    for name, sym in (("uu", 1.0 - np.abs(gx) ** 2 / den),
+                      ("uv", -gx * np.conj(gy) / den),
+                      ("vv", 1.0 - np.abs(gy) ** 2 / den)):
+        sym = np.broadcast_to(sym, (my, mx)).copy()
+        sym[0, 0] = 1.0 if name != "uv" else 0.0
+        out[name] = np.ascontiguousarray(sfft.ifft2(sym).real)
+    return out
+
+
+class BoxMobility:
+    """N = J P_box J^T of markers in a channel of nx x ny cells (module docstring).
+
+    Parameters
+    ----------
+    nx, ny : int
+        The grid's cells.
+    hx, hy : float
+        Its cell sizes.
+    box : int, optional
+        The box's length in cells (default: :func:`box_length` at the markers of each
+        :meth:`matrix`).
+    """
+
+    def __init__(self, nx, ny, hx, hy, ends=None):
+        self.nx, self.ny, self.hx, self.hy = int(nx), int(ny), float(hx), float(hy)
+        self.ends = ends
+        self._tables = self._period = None
+
+    def _tables_for(self, mx):
+        if self._period != mx:
+            self._tables = projection_tables(mx, 2 * self.ny, self.hx, self.hy)
+            self._period = mx
+        return self._tables
+
+    def matrix(self, Ju, Jv):
+        """The dense, symmetric N (2 n, 2 n), bead-major ((x, y) of marker 0, then 1,
+        ...), of the markers whose rows of J over all faces are ``Ju``, ``Jv`` (scipy
+        sparse (n, nx ny), column j nx + i for face (i, j) of the grid's MAC layout)."""
+        Ju, Jv = sp.csr_matrix(Ju), sp.csr_matrix(Jv)
+        n = Ju.shape[0]
+        fam = []
+        for J in (Ju, Jv):
+            faces = np.unique(J.indices)
+            fam.append((faces % self.nx, faces // self.nx, sp.csr_matrix(J[:, faces])))
+        cols = np.concatenate([f[0] for f in fam])
+        lo, hi = (int(cols.min()), int(cols.max())) if len(cols) else (0, 0)
+        (xl, kl), (xr, kr) = self.ends or box_ends(self.nx, self.ny, lo, hi)
+        mx = 2 * (xr - xl) * (1 if kl == kr else 2)
+        my = 2 * self.ny
+        T = self._tables_for(mx)
+
+        def mirror(i, x, fam):
+            # face index of the mirror image about the line x (cells): u faces lie at
+            # x = i + 1, v faces at i + 1/2
+            return 2 * x - i - (2 if fam == 0 else 1)
+        N = np.zeros((2 * n, 2 * n))
+        for a in range(2):
+            ia, ja, Ja = fam[a]
+            for b in range(a, 2):
+                ib, jb, Jb = fam[b]
+                # the source faces' images: about the box's ends in x (the second
+                # end's mirror of the first's where the ends differ in kind: the
+                # period is then four box lengths), and about the bottom wall in y
+                # (u at y = j + 1/2, even; v at j + 1, odd: the top wall comes with the
+                # period 2 ny)
+                images = [(ib, 1.0), (mirror(ib, xl, b), kl[b])]
+                if kl != kr:
+                    images += [(mirror(ib, xr, b), kr[b]),
+                               (mirror(mirror(ib, xl, b), xr, b), kl[b] * kr[b])]
+                # (a u face on the outflow line is its own mirror: counted once)
+                images = [(ii, np.where(ii == ib, 0.0, sg) if k else sg)
+                          for k, (ii, sg) in enumerate(images)]
+                jm, sy = ((-1 - jb, 1.0) if b == 0 else (-2 - jb, -1.0))
+                tab = T[("uu", "uv", "vv")[a + b]]
+                Nab = np.empty((len(ia), Jb.shape[0]))
+                step = max(1, BLOCK // max(len(ib), 1))
+                for lo_ in range(0, len(ia), step):
+                    ti, tj = ia[lo_:lo_ + step, None], ja[lo_:lo_ + step, None]
+                    Pb = 0.0
+                    for ii, sg in images:
+                        sgv = np.asarray(sg)[None, ...] if np.ndim(sg) else sg
+                        Pb = Pb + sgv * (tab[(tj - jb[None, :]) % my, (ti - ii[None, :]) % mx]
+                                         + sy * tab[(tj - jm[None, :]) % my,
+                                                    (ti - ii[None, :]) % mx])
+                    Nab[lo_:lo_ + step] = (Jb @ Pb.T).T
+                blk = Ja @ Nab
+                N[a::2, b::2] = blk
+                if a != b:
+                    N[b::2, a::2] = blk.T
+        return 0.5 * (N + N.T)

@@ -1,0 +1,110 @@
+"""The markers' mobility N = J P J^T read off the projection's lattice Green's function
+(clot_petsc.ib.mobility) against N measured by projections, and the dense marker solve
+built on it."""
+import numpy as np
+import pytest
+
+from clot_petsc import scene as sc
+from clot_petsc.ib.implicit import ImplicitForce
+from clot_petsc.ib.mobility import DIRICHLET, NEUMANN, BoxMobility, box_ends, projection_tables
+from clot_petsc.simulation import Simulation
+
+
+def probed_and_kernel(scene, X, ends=None, overrides=()):
+    """N of markers X (n, 2) measured by 2 n projections of the scene's flow, and read
+    off the tables of the box with ``ends`` (default: the module's rule)."""
+    sim = Simulation(sc.resolve(scene, list(overrides)))
+    imp = ImplicitForce(sim.grid, solver="dense", mobility="probe")
+    imp.prepare(X, 50.0 * np.eye(2 * len(X)), 1e-3, sim.stepper)
+    g = sim.grid
+    Na = BoxMobility(g.nx, g.ny, g.hx, g.hy, ends).matrix(*imp._all_columns(X))
+    return imp.N, Na, g
+
+
+def markers(g):
+    """A ring in the channel, markers on both walls, at the inflow and near the outflow:
+    every mirror of the box is used."""
+    th = np.linspace(0.0, 2 * np.pi, 17)[:-1]
+    ring = np.c_[1.3 + 0.25 * np.cos(th), 0.55 + 0.25 * np.sin(th)]
+    walls = np.array([[0.6, 0.004], [0.7, 0.3 * g.hy], [0.9, g.ly - 0.2 * g.hy],
+                      [0.5 * g.hx, 0.4], [0.02, 0.02], [g.lx - 2.5 * g.hx, 0.5]])
+    return np.vstack([ring, walls])
+
+
+@pytest.mark.parametrize("overrides", [[], ["domain.nx=72", "domain.ny=20"]],
+                         ids=["square cells", "hx != hy"])
+def test_kernel_mobility_is_the_projections_mobility(overrides):
+    sim = Simulation(sc.resolve("channel_quick", overrides))
+    X = markers(sim.grid)
+    ends = ((0, NEUMANN), (sim.grid.nx, DIRICHLET))
+    N, Na, g = probed_and_kernel("channel_quick", X, ends, overrides=overrides)
+    # the whole channel as the box (no flux at the inflow, p = 0 at the outflow): the
+    # solver's projection itself, to round-off
+    assert np.abs(Na - N).max() <= 1e-10 * np.abs(N).max()
+    assert np.array_equal(Na, Na.T)
+
+
+def test_box_closed_beyond_the_markers_changes_N_little():
+    # the box closed one channel height beyond the rightmost marker (the default rule
+    # away from the outflow)
+    sim = Simulation(sc.resolve("clot_quick", []))
+    g = sim.grid
+    th = np.linspace(0.0, np.pi, 21)
+    X = np.c_[1.0 + 0.25 * np.cos(th), 0.25 * np.sin(th) + 0.3 * g.hy]
+    N, Na, _ = probed_and_kernel("clot_quick", X)
+    (xl, kl), (xr, kr) = box_ends(g.nx, g.ny, 0, int(1.25 / g.hx))
+    assert (xl, kl, kr) == (0, NEUMANN, NEUMANN) and xr < g.nx   # (a shorter box indeed)
+    rel = np.linalg.norm(Na - N) / np.linalg.norm(N)
+    assert 1e-12 < rel < 1e-3, rel
+    ev = np.linalg.eigvalsh(Na)
+    assert ev[0] >= -1e-12 * ev[-1]                         # positive semi-definite
+
+
+def test_projection_tables_are_a_projection():
+    # applied to a periodic field, the tables' convolution is idempotent and leaves a
+    # divergence-free field: P^2 = P, D P = 0
+    mx, my, hx, hy = 16, 12, 0.1, 0.07
+    T = projection_tables(mx, my, hx, hy)
+    rng = np.random.default_rng(3)
+    u, v = rng.standard_normal((2, my, mx))
+    conv = lambda t, f: np.real(np.fft.ifft2(np.fft.fft2(t) * np.fft.fft2(f)))  # noqa
+    Tvu = np.roll(T["uv"][::-1, ::-1], (1, 1), axis=(0, 1))     # P_vu(d) = P_uv(-d)
+
+    def P(u, v):
+        return conv(T["uu"], u) + conv(T["uv"], v), conv(Tvu, u) + conv(T["vv"], v)
+    pu, pv = P(u, v)
+    qu, qv = P(pu, pv)
+    assert np.allclose(qu, pu, atol=1e-12) and np.allclose(qv, pv, atol=1e-12)
+    div = (pu - np.roll(pu, 1, axis=1)) / hx + (pv - np.roll(pv, 1, axis=0)) / hy
+    assert np.abs(div).max() < 1e-11 * np.abs(u).max() / hx
+
+
+def test_kernel_and_probed_dense_solves_give_the_same_clot():
+    # the default (kernel) and the probed mobility make the same lagged inverse to
+    # round-off, and each solve iterates to clot.implicit_rtol: the same clot, in as
+    # many directions; the kernel's rebuilds cost no projection
+    out = {}
+    for mobility in ("kernel", "probe"):
+        sim = Simulation(sc.resolve("clot_quick", ["clot.stiffness_factor=1",
+                                                   "flow.inflow=poiseuille",
+                                                   "clot.implicit_rtol=1e-10",
+                                                   f"clot.implicit_mobility={mobility}"]))
+        X0 = sim.clot.net.X.copy()
+        its = 0
+        for _ in range(60):
+            sim.step()
+            its += sim.integrator.coupling("clot").marker_solve.iterations
+        solve = sim.integrator.coupling("clot").marker_solve
+        out[mobility] = (sim.clot.net.X.copy(), solve.probes, solve.rebuilds, its)
+    assert out["kernel"][1] == 0 and out["probe"][1] > 0
+    moved = np.abs(out["probe"][0] - X0).max()
+    assert moved > 0.1 * sim.grid.hx
+    assert np.abs(out["kernel"][0] - out["probe"][0]).max() <= 1e-7 * moved
+    # an inverse as good as the probed one: no more directions
+    assert out["kernel"][3] <= 1.05 * out["probe"][3], out
+
+
+def test_unknown_mobility_is_refused():
+    from clot_petsc.grid.mac import MACGrid
+    with pytest.raises(ValueError, match="mobility must be one of"):
+        ImplicitForce(MACGrid(5.0, 1.0, 50, 10), mobility="fft")
