@@ -50,6 +50,8 @@ CASES = [
     ("three clots", "three_clots", [], 2, [], 10),
     ("4000x800", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=krylov"], 1, [], 2),
     ("4000x800", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=krylov"], 2, [], 2),
+    ("4000x800", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=dense"], 1, [], 5),
+    ("4000x800", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=dense"], 2, [], 5),
 ]
 
 
@@ -122,7 +124,7 @@ def run(k, case, scene, overrides, P, petsc, steps, tmp):
 
 def table(rows):
     head = ["case", "grid", "beads", "boundary beads", "ranks", "marker solve", "set-up s",
-            "first step s", "ms/step", "GMRES its", "fluid ms", "marker ms",
+            "first step s", "ms/step", "GMRES its a step", "fluid ms", "marker ms",
             "peak RSS MiB/rank", "check's estimate", "est./peak"]
     L = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
@@ -135,7 +137,7 @@ def table(rows):
         L.append("| " + " | ".join([
             r["case"], r["grid"], f"{r['beads']:,}", str(r["boundary"]), str(r["ranks"]),
             r["mode"], f"{r['construct_s']:.1f}", f"{r['first_step_s']:.1f}",
-            f"{r['ms_per_step']:.0f}", f"{r['gmres_its']:.0f}" if r["mode"] == "krylov" else "-",
+            f"{r['ms_per_step']:.0f}", f"{r['gmres_its']:.1f}",
             f"{fluid:.0f}", f"{marker:.0f}", f"{r['peak_mib']:.0f}", f"{r['estimate_mib']:.0f}",
             f"{r['estimate_mib'] / r['peak_mib']:.2f}"]) + " |")
     return L
@@ -188,14 +190,23 @@ def main():
     kd = by.get(("1e4 beads", "1000x200", 1, "dense"))
     kk = by.get(("1e4 beads", "1000x200", 1, "krylov"))
     if kd and kk:
+        from clot_petsc.ib.implicit import AUTO_DENSE_MAX
         L += [f"Dense against Krylov at 1000 x 200 with {kd['boundary']} boundary beads: the "
-              f"dense rebuild costs {kd['first_step_s']:.1f} s ({2 * kd['boundary']} "
-              f"projections) and then {kd['ms_per_step']:.0f} ms a step; GMRES needs "
-              f"{kk['gmres_its']:.0f} projections a step ({kk['ms_per_step']:.0f} ms).  So the "
-              "dense mode wins while the markers are rebuilt less often than every "
-              f"{kd['first_step_s'] * 1e3 / max(kk['ms_per_step'] - kd['ms_per_step'], 1):.0f}"
-              " steps (a creeping clot: every 10-50 steps; a breaking one: every step), and "
-              "`clot.implicit_solver = 'auto'` keeps it up to 1000 boundary beads."]
+              f"dense mode's first step (N from the projection's tables, its inverse) takes "
+              f"{kd['first_step_s']:.1f} s and then {kd['ms_per_step']:.0f} ms a step "
+              f"({kd['gmres_its']:.1f} projections); GMRES with the local preconditioner "
+              f"needs {kk['gmres_its']:.0f} projections a step ({kk['ms_per_step']:.0f} ms).  "
+              f"`clot.implicit_solver = 'auto'` keeps the dense mode up to {AUTO_DENSE_MAX} "
+              "boundary beads."]
+    g1 = by.get(("4000x800", "4000x800", 1, "dense"))
+    if g1:
+        ph = g1["phases"]
+        fluid = sum(ph.get(k, 0) for k in ("advection", "velocity solve", "pressure solve",
+                                           "correction")) - ph.get("clot spread", 0)
+        marker = sum(v for k, v in ph.items() if k.startswith("clot"))
+        L += ["", f"At 4000 x 800 with {g1['boundary']} boundary beads on 1 rank the dense "
+              f"mode's clot work is {marker / fluid:.2f} times the fluid step's "
+              f"({marker:.0f} against {fluid:.0f} ms a step)."]
     (ROOT / "docs" / "benchmarks" / "large.json").write_text(
         json.dumps([{k: v for k, v in r.items() if k != "X"} for r in rows], indent=1) + "\n")
     md = ROOT / "docs" / "benchmarks" / "large.md"

@@ -108,3 +108,27 @@ def test_unknown_mobility_is_refused():
     from clot_petsc.grid.mac import MACGrid
     with pytest.raises(ValueError, match="mobility must be one of"):
         ImplicitForce(MACGrid(5.0, 1.0, 50, 10), mobility="fft")
+
+
+def test_factored_lagged_inverse_gives_the_same_clot(monkeypatch):
+    # many markers keep the lagged inverse as the LU factors of I + N C instead of CA:
+    # the same preconditioner, so the same directions and the same clot to round-off
+    from clot_petsc.ib import implicit
+    out = {}
+    for factor_from in (10 ** 9, 1):
+        monkeypatch.setattr(implicit, "FACTOR_FROM", factor_from)
+        sim = Simulation(sc.resolve("clot_quick", ["clot.stiffness_factor=1",
+                                                   "flow.inflow=poiseuille",
+                                                   "clot.implicit_rtol=1e-10"]))
+        X0 = sim.clot.net.X.copy()
+        its = 0
+        for _ in range(40):
+            sim.step()
+            its += sim.integrator.coupling("clot").marker_solve.iterations
+        solve = sim.integrator.coupling("clot").marker_solve
+        out[factor_from] = (sim.clot.net.X.copy(), its, solve._lu is not None)
+    assert out[1][2] and not out[10 ** 9][2]
+    assert out[1][1] == out[10 ** 9][1]
+    moved = np.abs(out[1][0] - X0).max()
+    assert moved > 0.1 * sim.grid.hx
+    assert np.abs(out[1][0] - out[10 ** 9][0]).max() <= 1e-9 * moved

@@ -108,6 +108,11 @@ DENSE_CONDENSE_MAX = 1e9
 #: (their upper triangles, csrc/linalg.pyx) and applied on every rank; from here on the
 #: product with CA is split by rows across ranks
 SPLIT_FROM = 256
+#: dense mode: from this many markers the lagged inverse is kept as the LU factors of
+#: I + N C (two triangular solves a direction, replicated on every rank) instead of the
+#: dense CA, whose forming costs a further 2 (2 n)^3 -- more than the product N C and
+#: the factorisation together -- at every rebuild
+FACTOR_FROM = 1000
 #: GMRES restart length and iteration limit
 RESTART, MAX_ITERATIONS = 400, 2000
 #: weights of the kept solutions (oldest first) in the extrapolation that gives a step's
@@ -306,6 +311,7 @@ class ImplicitForce:
         self._its_ref = None    # Krylov mode: iterations of the first solve after a rebuild
         self._cycle = None      # the last FlexibleArnoldi, whose arrays the next reuses
         self._rows = self._maps = None
+        self._lu = None         # dense mode, many markers: the LU factors of I + N C
         self._sum_root = None   # the one rank that holds all of J's columns (or None)
         self.iterations, self.residual = 0, 0.0
         #: dense mode: the relative residual the lagged inverse left after its first
@@ -442,7 +448,7 @@ class ImplicitForce:
                 self._build_N(fluid, X, ids)
             self._make_CA()
         else:
-            self.N = self._CA = self._maps = None
+            self.N = self._CA = self._maps = self._lu = None
             self._build_preconditioner(self._Ks, *self._all_columns(X), fluid, X)
             self._its_ref = its_ref
 
@@ -530,8 +536,15 @@ class ImplicitForce:
 
     def _make_CA(self):
         """CA = C (I + N C)^{-1} from the lagged N and this stiffness's C, and the maps
-        that apply CA and N."""
+        that apply CA and N; from ``FACTOR_FROM`` markers the LU factors of I + N C
+        instead."""
         n = self.n
+        if n >= FACTOR_FROM:
+            self._CA = self._maps = self._rows = None
+            self._lu = la.lu_factor(np.eye(2 * n) + self.N @ self.C, overwrite_a=True,
+                                    check_finite=False)
+            return
+        self._lu = None
         self._CA = np.ascontiguousarray(
             la.solve((np.eye(2 * n) + self.N @ self.C).T, self.C.T).T)
         self._rows = None   # the row split of _apply_CA, for this n
@@ -551,7 +564,10 @@ class ImplicitForce:
         return self.interpolate(self._du, self._dv)
 
     def _lagged_step(self, r):
-        """(d, C d) with d = (I + N_lag C)^{-1} r = r - N_lag CA r."""
+        """(d, C d) with d = (I + N_lag C)^{-1} r = r - N_lag CA r (or by the factors)."""
+        if self._lu is not None:
+            d = la.lu_solve(self._lu, r, check_finite=False)
+            return d, self.C @ d
         n2 = 2 * self.n
         Cd, Nd = np.empty(n2), np.empty(n2)
         if self._maps is not None:

@@ -16,20 +16,24 @@ gradients (the divergence is -G^*), P has the symbol
     P_ab(k) = delta_ab - g_a conj(g_b) / (|g_x|^2 + |g_y|^2),     a, b in {u, v},
 
 so its lattice kernel P_ab(di, dj) -- the response at face (i, j) of family a to a unit
-impulse at face (i - di, j - dj) of family b -- is one inverse FFT per family pair.  A
-no-flux wall is a mirror for the projection: the pressure is even across it, the normal
-velocity odd, the tangential even.  The channel's walls (y = 0 and y = ly, where the
-projection's v vanishes) and its inflow face (x = 0, where u does) make the box
-[0, Lb] x [0, ly] a quarter of a periodic cell of 2 Lb x 2 ly, and the box's projection is
-the periodic one applied to the field extended by the four mirror images:
+impulse at face (i - di, j - dj) of family b -- is one inverse FFT per family pair.  Each
+end of the channel is a mirror for the projection.  Across a no-flux end (the no-slip
+walls, where the projection's v vanishes, and the inflow face, where u does) the
+pressure is even, the normal velocity odd and the tangential even; across the outflow
+face, where p = 0, the pressure is odd, the normal velocity even and the tangential odd.
+So the channel is one cell of a periodic grid of twice its height and twice its length
+(four times where its two x ends differ in kind, as the inflow and the outflow do), and
+its projection is the periodic one applied to a force and its mirror images:
 
-    P_box(f, f') = sum over mirrors m of s_m P(f - m(f')),   s_m = +/-1 by family.
+    P_box(f, f') = sum over images m of s_m P(f - m(f')),   s_m = +/-1 by family and end.
 
-The channel's own projection closes the box at its outflow face, so with Lb = lx this is
-the solver's P exactly (to round-off: tests/test_mobility.py compares it with N measured
-by projections).  Closing the box one channel height beyond the rightmost marker instead
-changes N by about 1e-5 of its norm (docs/benchmarks/mobility.md) and keeps the tables
-small on a long channel.
+With the whole channel as the box this is the solver's P itself (to round-off:
+tests/test_mobility.py compares it with N measured by projections).  The projection's
+influence decays like exp(-pi x / ly) along a channel, so where the markers stay more
+than a channel height from an end the box is closed that far beyond them instead, by a
+fictitious end of the other end's kind (N changes by about 1e-5 of its norm,
+docs/benchmarks/mobility.md): a long channel keeps small tables, and a box with ends of
+one kind twice, not four times, its length.
 
 Cost: the tables are three FFTs of the periodic cell; N is then read off them over the
 union S of the markers' stencils, N_ab = J_a P_box,ab[S, S] J_b^T, which costs |S|^2

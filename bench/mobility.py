@@ -1,0 +1,129 @@
+"""The dense marker solve's mobility N = J P J^T read off the projection's lattice
+Green's function (clot_petsc.ib.mobility) against N probed by projections: time and
+agreement, and the cost of a rebuild in projections (the payback rule's
+``KERNEL_REBUILD_SCALE``).
+
+    .venv/bin/python bench/mobility.py                 # -> docs/benchmarks/mobility.md
+    .venv/bin/python bench/mobility.py --cases 500x100:100,1000x200:500   # a look
+
+Each case (grid : boundary beads) is the scene of bench/marker_iterations.py (the thesis
+clot, Re 346, factor 1e5, developed Poiseuille inflow) after one step, in its own
+process.  Timed there: one projection of the coupling (spread, pressure solve,
+interpolate; the median of five), N from the tables (the box's tables and the look-ups),
+the dense lagged inverse CA = C (I + N C)^{-1} made from it, and N probed (2 n
+projections) where that takes less than ``--probe-max`` seconds by the projection's
+time; the relative difference of the two N (Frobenius).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+import provenance
+from marker_iterations import overrides
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = ("500x100:100,500x100:500,500x100:2000,1000x200:100,1000x200:500,1000x200:2000,"
+         "2000x400:500,2000x400:2000,4000x800:640,4000x800:2000")
+
+
+def worker(spec):
+    from clot_petsc import scene as sc
+    from clot_petsc.ib.implicit import KERNEL_REBUILD_MIN, KERNEL_REBUILD_SCALE
+    from clot_petsc.ib.mobility import BoxMobility
+    from clot_petsc.simulation import Simulation
+    sim = Simulation(sc.resolve("thesis_re346_f1e5", spec["overrides"]))
+    sim.step()
+    imp = sim.integrator.coupling("clot").marker_solve
+    fluid, g, n2 = sim.stepper, sim.grid, 2 * imp.n
+    rng = np.random.default_rng(1)
+    tp = []
+    for _ in range(5):
+        w = rng.standard_normal(n2)
+        t = time.perf_counter()
+        imp.apply_N(w, fluid)
+        tp.append(time.perf_counter() - t)
+    t_proj = float(np.median(tp))
+    Ju, Jv = imp._all_columns(imp._X)
+    faces = len(np.unique(Ju.indices)) + len(np.unique(Jv.indices))
+    t = time.perf_counter()
+    Nk = BoxMobility(g.nx, g.ny, g.hx, g.hy).matrix(Ju, Jv)
+    t_kernel = time.perf_counter() - t
+    imp.N = Nk
+    t = time.perf_counter()
+    imp._make_CA()
+    t_ca = time.perf_counter() - t
+    rel = t_probe = None
+    if n2 * t_proj <= spec["probe_max"]:
+        t = time.perf_counter()
+        Np = imp._probe_columns(np.arange(n2), fluid)
+        t_probe = time.perf_counter() - t
+        Np = 0.5 * (Np + Np.T)
+        rel = float(np.linalg.norm(Nk - Np) / np.linalg.norm(Np))
+    rule = max(KERNEL_REBUILD_MIN, n2 ** 3 / (KERNEL_REBUILD_SCALE * g.nx * g.ny))
+    print("RESULT " + json.dumps(dict(
+        markers=int(imp.n), points=int(len(imp.marker_positions)), faces=int(faces),
+        t_proj=t_proj, t_kernel=t_kernel, t_ca=t_ca, t_probe=t_probe, rel=rel,
+        rule=float(rule))), flush=True)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", default=CASES, help="grid:boundary beads, comma-separated")
+    ap.add_argument("--probe-max", type=float, default=120.0,
+                    help="probe N only where its 2 n projections take at most this (s)")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks" / "mobility.md"))
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.worker:
+        return worker(json.loads(a.worker))
+    rows = []
+    for case in a.cases.split(","):
+        grid, nb = case.split(":")
+        spec = dict(overrides=overrides(grid, int(nb), "dense"), probe_max=a.probe_max)
+        p = subprocess.run([sys.executable, __file__, "--worker", json.dumps(spec)],
+                           capture_output=True, text=True, cwd=ROOT)
+        line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
+        if p.returncode or not line:
+            err = (p.stderr.strip().splitlines() or ["?"])[-1]
+            rows.append(dict(grid=grid, nb=int(nb), error=err))
+        else:
+            rows.append(dict(grid=grid, nb=int(nb), **json.loads(line[0][7:])))
+        print(rows[-1], flush=True)
+    L = ["# The markers' mobility N from the projection's lattice Green's function", "",
+         f"Made by `bench/mobility.py --cases {a.cases}` on "
+         f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, commit {provenance.commit()}, "
+         "1 rank (a shared 2-core machine: times are indicative).  The scene of "
+         "marker_iterations.md after one step.  *faces*: the faces the markers' "
+         "stencils touch (both families; the look-ups grow as their square); *rebuild*: "
+         "N from the tables and CA from N, in projections of the grid (measured, and "
+         "the payback rule's (2 n)^3 / (KERNEL_REBUILD_SCALE nx ny)); *probed*: N by "
+         "2 n projections (measured where at most --probe-max s, else 2 n times the "
+         "projection); *difference*: |N_tables - N_probed| / |N_probed|.", "",
+         "| grid | boundary beads | IB points | faces | projection ms | N from tables s "
+         "| CA s | rebuild in projections: measured | rule | N probed s | difference |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "error" in r:
+            L.append(f"| {r['grid']} | {r['nb']} | error: {r['error']} | | | | | | | | |")
+            continue
+        probed = (f"{r['t_probe']:.1f}" if r["t_probe"] is not None
+                  else f"({2 * r['markers'] * r['t_proj']:.0f})")
+        diff = f"{r['rel']:.1e}" if r["rel"] is not None else "-"
+        L.append(f"| {r['grid']} | {r['markers']} | {r['points']} | {r['faces']:,} | "
+                 f"{1e3 * r['t_proj']:.1f} | {r['t_kernel']:.2f} | {r['t_ca']:.2f} | "
+                 f"{(r['t_kernel'] + r['t_ca']) / r['t_proj']:.0f} | {r['rule']:.0f} | "
+                 f"{probed} | {diff} |")
+    Path(a.out).write_text("\n".join(L) + "\n")
+    print("\n".join(L))
+
+
+if __name__ == "__main__":
+    main()
