@@ -40,21 +40,23 @@ A rebuild therefore changes the cost of a step, never its answer beyond ``rtol``
 Each rank builds the columns of its owned faces from the replicated marker positions and
 applies them; marker-space vectors are summed over ranks (or broadcast from the one rank
 that owns every column, where one does: the same sums).  The Krylov preconditioner's
-J J^T needs all columns: every rank builds those too, in the natural numbering, at a
-rebuild.
+J J^T and the dense mode's N need all columns: every rank builds those too, in the
+natural numbering, at a rebuild (so every rank makes the same N).
 
 Two ways to solve the marker system (``solver``)
 ------------------------------------------------
-``'dense'``: the lagged inverse is dense: N is built column by column (2 n projections)
-at a rebuild, and CA = C (I + N C)^{-1} is one dense matrix (remade, without
-projections, when only K changed).  Each step is GMRES right-preconditioned with the
+``'dense'``: the lagged inverse is dense: N is read off the projection's lattice
+Green's function at a rebuild (:mod:`.mobility`: no projection; ``mobility = 'probe'``
+builds it column by column instead, 2 n projections), and CA = C (I + N C)^{-1} is one
+dense matrix (remade when only K changed; from ``FACTOR_FROM`` markers the LU factors
+of I + N C instead).  Each step is GMRES right-preconditioned with the
 lagged inverse, one projection per direction, each direction's projected increment kept
 so that the flow receives the solution without a further solve.  The first direction of
 a step comes from the last steps' solutions (``_first_direction``): the lagged inverse
 then acts only on the part of the right-hand side the extrapolation did not foresee, and
-one or two directions a step suffice however stale the inverse has become.  Cheap per
-step, but a rebuild costs 2 n pressure solves and O(n^3) arithmetic: fine for
-the thesis clot (100 boundary beads), prohibitive for thousands on a fine grid.
+a few directions a step suffice however stale the inverse has become, on any grid and
+for any number of markers (docs/benchmarks/marker_iterations.md).  Cheap per step, but
+N and the inverse take (2 n)^2 memory and a rebuild O(n^3) arithmetic.
 
 ``'krylov'``: no N at all.  (I + N C) U = z is solved by right-preconditioned GMRES, each
 product with N being one projection (spread, project, interpolate).  The
@@ -96,11 +98,11 @@ SOLVERS = ("auto", "dense", "krylov")
 #: how the dense mode's N is made: read off the lattice Green's function of the
 #: projection (:mod:`.mobility`, no pressure solve) or probed, one projection per column
 MOBILITIES = ("kernel", "probe")
-#: a kernel-made N's rebuild, in projections, for the payback rule: the dense
-#: arithmetic of a rebuild ((2 n)^3 / KERNEL_REBUILD_SCALE projections of a grid of
-#: nx ny cells: the LU factorisation and the CA solve against one projection's time,
-#: measured in docs/benchmarks/mobility.md), and at least KERNEL_REBUILD_MIN
-KERNEL_REBUILD_SCALE, KERNEL_REBUILD_MIN = 200.0, 8
+#: a kernel-made N's rebuild in projections, for the payback rule: reading N off the
+#: tables costs about KERNEL_REBUILD_TABLES projections on every grid (both grow with
+#: the grid), the dense arithmetic (the product N C and its factorisation, or CA)
+#: (2 n)^3 / (KERNEL_REBUILD_SCALE nx ny) (docs/benchmarks/mobility.md)
+KERNEL_REBUILD_TABLES, KERNEL_REBUILD_SCALE = 25, 1000.0
 #: Krylov mode: the condensed stiffness is formed densely (2 nb interior solves) when
 #: 2 nb x 2 ni is at most this; else it stays a sparse block system
 DENSE_CONDENSE_MAX = 1e9
@@ -489,8 +491,8 @@ class ImplicitForce:
         if self.mobility == "probe":
             return 2 * self.n
         g = self.grid
-        return max(KERNEL_REBUILD_MIN,
-                   (2 * self.n) ** 3 / (KERNEL_REBUILD_SCALE * g.nx * g.ny))
+        return (KERNEL_REBUILD_TABLES
+                + (2 * self.n) ** 3 / (KERNEL_REBUILD_SCALE * g.nx * g.ny))
 
     def _probe_columns(self, cols, fluid):
         """(2 n, len(cols)): the columns J P J^T e_k of the marker components ``cols``,
@@ -723,13 +725,17 @@ class ImplicitForce:
                     # for the next steps), or the iteration stalls; rebuilt below, at
                     # these markers
                     # -- the first only once the directions spent beyond one a step
-                    # since the last rebuild have paid for a rebuild's 2 n probes (so
-                    # rebuilds never cost more than twice what a poor inverse wastes:
-                    # a fast-deforming clot would otherwise rebuild every few steps)
+                    # since the last rebuild have paid for a rebuild (_rebuild_cost, in
+                    # projections: so rebuilds never cost more than twice what a poor
+                    # inverse wastes; a fast-deforming clot would otherwise rebuild
+                    # every few steps), the stall as well unless the step has spent
+                    # half its directions (a stale inverse still converges, in more
+                    # directions, and a rebuild of many markers costs hundreds)
+                    paid = (self._spent + its - 1 >= self.payback * self._rebuild_cost())
                     rebuild = not fresh and (
-                        (first and ratio > self.rebuild
-                         and self._spent >= self.payback * self._rebuild_cost())
-                        or (not done and ratio > 0.5))
+                        (first and ratio > self.rebuild and paid)
+                        or (not done and ratio > 0.5
+                            and (paid or its >= MAX_DENSE_ITERATIONS // 2)))
                 # one decision for all ranks: each projection is collective
                 done, floor, rebuild = self.agree((done, floor, rebuild))
                 if done or floor or rebuild or cyc.full or its >= MAX_DENSE_ITERATIONS:
