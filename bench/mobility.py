@@ -1,7 +1,7 @@
 """The dense marker solve's mobility N = J P J^T read off the projection's lattice
 Green's function (clot_petsc.ib.mobility) against N probed by projections: time and
 agreement, and the cost of a rebuild in projections (the payback rule's
-``KERNEL_REBUILD_SCALE``).
+``KERNEL_REBUILD_TABLES``, ``KERNEL_REBUILD_SCALE``).
 
     .venv/bin/python bench/mobility.py                 # -> docs/benchmarks/mobility.md
     .venv/bin/python bench/mobility.py --cases 500x100:100,1000x200:500   # a look
@@ -10,7 +10,8 @@ Each case (grid : boundary beads) is the scene of bench/marker_iterations.py (th
 clot, Re 346, factor 1e5, developed Poiseuille inflow) after one step, in its own
 process.  Timed there: one projection of the coupling (spread, pressure solve,
 interpolate; the median of five), N from the tables (the box's tables and the look-ups),
-the dense lagged inverse CA = C (I + N C)^{-1} made from it, and N probed (2 n
+the dense lagged inverse made from it (CA = C (I + N C)^{-1}, or the LU factors of
+I + N C from ``FACTOR_FROM`` markers), and N probed (2 n
 projections) where that takes less than ``--probe-max`` seconds by the projection's
 time; the relative difference of the two N (Frobenius).
 """
@@ -36,7 +37,6 @@ CASES = ("500x100:100,500x100:500,500x100:2000,1000x200:100,1000x200:500,1000x20
 
 def worker(spec):
     from clot_petsc import scene as sc
-    from clot_petsc.ib.implicit import KERNEL_REBUILD_MIN, KERNEL_REBUILD_SCALE
     from clot_petsc.ib.mobility import BoxMobility
     from clot_petsc.simulation import Simulation
     sim = Simulation(sc.resolve("thesis_re346_f1e5", spec["overrides"]))
@@ -67,7 +67,7 @@ def worker(spec):
         t_probe = time.perf_counter() - t
         Np = 0.5 * (Np + Np.T)
         rel = float(np.linalg.norm(Nk - Np) / np.linalg.norm(Np))
-    rule = max(KERNEL_REBUILD_MIN, n2 ** 3 / (KERNEL_REBUILD_SCALE * g.nx * g.ny))
+    rule = imp._rebuild_cost()       # (the kernel's: the scene's default mobility)
     print("RESULT " + json.dumps(dict(
         markers=int(imp.n), points=int(len(imp.marker_positions)), faces=int(faces),
         t_proj=t_proj, t_kernel=t_kernel, t_ca=t_ca, t_probe=t_probe, rel=rel,
@@ -103,8 +103,9 @@ def main():
          "1 rank (a shared 2-core machine: times are indicative).  The scene of "
          "marker_iterations.md after one step.  *faces*: the faces the markers' "
          "stencils touch (both families; the look-ups grow as their square); *rebuild*: "
-         "N from the tables and CA from N, in projections of the grid (measured, and "
-         "the payback rule's (2 n)^3 / (KERNEL_REBUILD_SCALE nx ny)); *probed*: N by "
+         "N from the tables and CA (or the LU factors of I + N C) from N, in projections "
+         "of the grid (measured, and the payback rule's estimate, "
+         "`ImplicitForce._rebuild_cost`); *probed*: N by "
          "2 n projections (measured where at most --probe-max s, else 2 n times the "
          "projection); *difference*: |N_tables - N_probed| / |N_probed|.", "",
          "| grid | boundary beads | IB points | faces | projection ms | N from tables s "

@@ -203,7 +203,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                        "(N built at a rebuild, see implicit_mobility; "
                                        "n^2 memory, n^3 arithmetic), krylov (GMRES, one projection per "
                                        "iteration, nothing of size n^2 beyond K), auto "
-                                       "(dense up to 1000 boundary beads)"),
+                                       "(dense up to 2500 boundary beads)"),
         "implicit_mobility": _choice("kernel", "probe",
                                      doc="how the dense marker solve makes the markers' "
                                          "mobility N = J P J^T: kernel (read off the "

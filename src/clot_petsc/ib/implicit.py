@@ -92,8 +92,11 @@ from ..errors import SimulationError
 from ..timing import phases
 from .kernels import get_kernel
 
-#: 'auto' solves the marker system densely up to this many markers, by GMRES above
-AUTO_DENSE_MAX = 1000
+#: 'auto' solves the marker system densely up to this many markers, by GMRES above:
+#: with 2000 boundary beads the dense solve takes 5-10 s to build and then a fifth to
+#: a half of the Krylov solve's time a step, with 5000 a minute to build (each rebuild
+#: as long) and 4 GB (docs/benchmarks/marker_iterations.md, marker_iterations_krylov.md)
+AUTO_DENSE_MAX = 2500
 SOLVERS = ("auto", "dense", "krylov")
 #: how the dense mode's N is made: read off the lattice Green's function of the
 #: projection (:mod:`.mobility`, no pressure solve) or probed, one projection per column
@@ -728,14 +731,11 @@ class ImplicitForce:
                     # since the last rebuild have paid for a rebuild (_rebuild_cost, in
                     # projections: so rebuilds never cost more than twice what a poor
                     # inverse wastes; a fast-deforming clot would otherwise rebuild
-                    # every few steps), the stall as well unless the step has spent
-                    # half its directions (a stale inverse still converges, in more
-                    # directions, and a rebuild of many markers costs hundreds)
-                    paid = (self._spent + its - 1 >= self.payback * self._rebuild_cost())
+                    # every few steps)
                     rebuild = not fresh and (
-                        (first and ratio > self.rebuild and paid)
-                        or (not done and ratio > 0.5
-                            and (paid or its >= MAX_DENSE_ITERATIONS // 2)))
+                        (first and ratio > self.rebuild
+                         and self._spent >= self.payback * self._rebuild_cost())
+                        or (not done and ratio > 0.5))
                 # one decision for all ranks: each projection is collective
                 done, floor, rebuild = self.agree((done, floor, rebuild))
                 if done or floor or rebuild or cyc.full or its >= MAX_DENSE_ITERATIONS:
