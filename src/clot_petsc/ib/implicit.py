@@ -133,6 +133,14 @@ MAX_DENSE_ITERATIONS = 50
 CYCLE, STORE_BYTES = 10, 256 * 2**20
 
 
+def _directions_to_go(est, target, ratio):
+    """Directions a solve still needs to bring its residual ``est`` to ``target`` if each
+    keeps reducing it by ``ratio`` (infinite for a ratio of 1 or more)."""
+    if ratio >= 1.0:
+        return np.inf
+    return np.log(target / est) / np.log(ratio)
+
+
 class FlexibleArnoldi:
     """One cycle of flexible GMRES (Saad 1993) in marker space.
 
@@ -669,7 +677,8 @@ class ImplicitForce:
         Where the lagged inverse's first direction leaves more than ``rebuild`` of the
         residual it was given and the directions it wasted since the last rebuild have
         paid for one (``payback``), or where a direction fails to halve the residual
-        before the solve is done, the cycle ends and N is rebuilt here, at this step's
+        before the solve is done and the directions still to go at that rate would cost
+        more than a rebuild, the cycle ends and N is rebuilt here, at this step's
         markers; a solve not yet done goes on in a new cycle from the residual, with the
         fresh inverse (with which a residual that no longer halves is the system's
         round-off floor).
@@ -731,11 +740,16 @@ class ImplicitForce:
                     # since the last rebuild have paid for a rebuild (_rebuild_cost, in
                     # projections: so rebuilds never cost more than twice what a poor
                     # inverse wastes; a fast-deforming clot would otherwise rebuild
-                    # every few steps)
+                    # every few steps); the stall once the directions still to go at
+                    # this rate would cost more than a rebuild and the two or three a
+                    # fresh inverse then needs
+                    cost = self._rebuild_cost()
                     rebuild = not fresh and (
                         (first and ratio > self.rebuild
-                         and self._spent >= self.payback * self._rebuild_cost())
-                        or (not done and ratio > 0.5))
+                         and self._spent >= self.payback * cost)
+                        or (not done and ratio > 0.5
+                            and (_directions_to_go(est, target, ratio) > cost + 3
+                                 or its >= MAX_DENSE_ITERATIONS // 2)))
                 # one decision for all ranks: each projection is collective
                 done, floor, rebuild = self.agree((done, floor, rebuild))
                 if done or floor or rebuild or cyc.full or its >= MAX_DENSE_ITERATIONS:
