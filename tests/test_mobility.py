@@ -79,27 +79,30 @@ def test_projection_tables_are_a_projection():
     assert np.abs(div).max() < 1e-11 * np.abs(u).max() / hx
 
 
+def soft_clot_run(steps, *overrides):
+    """The soft clot_quick clot after ``steps`` steps (marker solve to 1e-10): its start,
+    its beads, its marker solve and the directions it took in all."""
+    sim = Simulation(sc.resolve("clot_quick", ["clot.stiffness_factor=1",
+                                               "flow.inflow=poiseuille",
+                                               "clot.implicit_rtol=1e-10", *overrides]))
+    X0 = sim.clot.net.X.copy()
+    its = 0
+    for _ in range(steps):
+        sim.step()
+        its += sim.integrator.coupling("clot").marker_solve.iterations
+    return X0, sim.clot.net.X.copy(), sim.integrator.coupling("clot").marker_solve, its
+
+
 def test_kernel_and_probed_dense_solves_give_the_same_clot():
     # the default (kernel) and the probed mobility make the same lagged inverse to
     # round-off, and each solve iterates to clot.implicit_rtol: the same clot, in as
     # many directions; the kernel's rebuilds cost no projection
-    out = {}
-    for mobility in ("kernel", "probe"):
-        sim = Simulation(sc.resolve("clot_quick", ["clot.stiffness_factor=1",
-                                                   "flow.inflow=poiseuille",
-                                                   "clot.implicit_rtol=1e-10",
-                                                   f"clot.implicit_mobility={mobility}"]))
-        X0 = sim.clot.net.X.copy()
-        its = 0
-        for _ in range(60):
-            sim.step()
-            its += sim.integrator.coupling("clot").marker_solve.iterations
-        solve = sim.integrator.coupling("clot").marker_solve
-        out[mobility] = (sim.clot.net.X.copy(), solve.probes, solve.rebuilds, its)
-    assert out["kernel"][1] == 0 and out["probe"][1] > 0
-    moved = np.abs(out["probe"][0] - X0).max()
-    assert moved > 0.1 * sim.grid.hx
-    assert np.abs(out["kernel"][0] - out["probe"][0]).max() <= 1e-7 * moved
+    out = {m: soft_clot_run(60, f"clot.implicit_mobility={m}") for m in ("kernel", "probe")}
+    assert out["kernel"][2].probes == 0 and out["probe"][2].probes > 0
+    X0, hx = out["probe"][0], out["probe"][2].grid.hx
+    moved = np.abs(out["probe"][1] - X0).max()
+    assert moved > 0.1 * hx
+    assert np.abs(out["kernel"][1] - out["probe"][1]).max() <= 1e-7 * moved
     # an inverse as good as the probed one: no more directions
     assert out["kernel"][3] <= 1.05 * out["probe"][3], out
 
@@ -117,18 +120,10 @@ def test_factored_lagged_inverse_gives_the_same_clot(monkeypatch):
     out = {}
     for factor_from in (10 ** 9, 1):
         monkeypatch.setattr(implicit, "FACTOR_FROM", factor_from)
-        sim = Simulation(sc.resolve("clot_quick", ["clot.stiffness_factor=1",
-                                                   "flow.inflow=poiseuille",
-                                                   "clot.implicit_rtol=1e-10"]))
-        X0 = sim.clot.net.X.copy()
-        its = 0
-        for _ in range(40):
-            sim.step()
-            its += sim.integrator.coupling("clot").marker_solve.iterations
-        solve = sim.integrator.coupling("clot").marker_solve
-        out[factor_from] = (sim.clot.net.X.copy(), its, solve._lu is not None)
-    assert out[1][2] and not out[10 ** 9][2]
-    assert out[1][1] == out[10 ** 9][1]
-    moved = np.abs(out[1][0] - X0).max()
-    assert moved > 0.1 * sim.grid.hx
-    assert np.abs(out[1][0] - out[10 ** 9][0]).max() <= 1e-9 * moved
+        out[factor_from] = soft_clot_run(40)
+    assert out[1][2]._lu is not None and out[10 ** 9][2]._lu is None
+    assert out[1][3] == out[10 ** 9][3]
+    X0 = out[1][0]
+    moved = np.abs(out[1][1] - X0).max()
+    assert moved > 0.1 * out[1][2].grid.hx
+    assert np.abs(out[1][1] - out[10 ** 9][1]).max() <= 1e-9 * moved
