@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -29,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 import provenance
+from worker import run_worker
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -78,16 +77,9 @@ def main():
                              for g in a.grids.split(",") for b in a.beads.split(",")):
         spec = dict(overrides=overrides(grid, nb, solver), steps=a.steps)
         t0 = time.perf_counter()
-        p = subprocess.run([sys.executable, __file__, "--worker", json.dumps(spec)],
-                           capture_output=True, text=True, cwd=ROOT)
-        line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
-        if p.returncode or not line:
-            err = (p.stderr.strip().splitlines() or ["?"])[-1]
-            rows.append(dict(grid=grid, nb=nb, solver=solver, error=err))
-        else:
-            r = json.loads(line[0][7:])
-            r.update(grid=grid, nb=nb, solver=solver, wall=time.perf_counter() - t0)
-            rows.append(r)
+        r = run_worker(__file__, spec, ROOT)
+        r.update(grid=grid, nb=nb, solver=solver, wall=time.perf_counter() - t0)
+        rows.append(r)
         print(grid, nb, {k: v for k, v in rows[-1].items() if k not in ("ms",)},
               flush=True)
     commit = provenance.commit()

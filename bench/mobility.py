@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -29,6 +27,7 @@ import numpy as np
 
 import provenance
 from marker_iterations import overrides
+from worker import run_worker
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ("500x100:100,500x100:500,500x100:2000,1000x200:100,1000x200:500,1000x200:2000,"
@@ -88,14 +87,7 @@ def main():
     for case in a.cases.split(","):
         grid, nb = case.split(":")
         spec = dict(overrides=overrides(grid, int(nb), "dense"), probe_max=a.probe_max)
-        p = subprocess.run([sys.executable, __file__, "--worker", json.dumps(spec)],
-                           capture_output=True, text=True, cwd=ROOT)
-        line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
-        if p.returncode or not line:
-            err = (p.stderr.strip().splitlines() or ["?"])[-1]
-            rows.append(dict(grid=grid, nb=int(nb), error=err))
-        else:
-            rows.append(dict(grid=grid, nb=int(nb), **json.loads(line[0][7:])))
+        rows.append(dict(grid=grid, nb=int(nb), **run_worker(__file__, spec, ROOT)))
         print(rows[-1], flush=True)
     L = ["# The markers' mobility N from the projection's lattice Green's function", "",
          f"Made by `bench/mobility.py --cases {a.cases}` on "
