@@ -42,8 +42,6 @@ the length of the clot's outline in cells, not with the number of markers.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import scipy.fft as sfft
 import scipy.sparse as sp
@@ -102,9 +100,10 @@ class BoxMobility:
         The grid's cells.
     hx, hy : float
         Its cell sizes.
-    box : int, optional
-        The box's length in cells (default: :func:`box_length` at the markers of each
-        :meth:`matrix`).
+    ends : ((x, kind), (x, kind)), optional
+        The box's ends in x, in cells, each ``NEUMANN`` or ``DIRICHLET`` (default:
+        :func:`box_ends` at the markers of each :meth:`matrix`).  The tables are kept
+        while the box's period stays the same (a clot that stays where it is).
     """
 
     def __init__(self, nx, ny, hx, hy, ends=None):
