@@ -307,7 +307,7 @@ class ImplicitForce:
         #: dense mode: directions spent beyond one a step since N was last built
         self._spent = 0
         #: dense mode: a poor lagged inverse is rebuilt once those directions reach this
-        #: fraction of a rebuild's 2 n probes (0: as soon as it is poor)
+        #: fraction of a rebuild's cost (_rebuild_cost; 0: as soon as it is poor)
         self.payback = 1.0
         #: how many of the last steps' solutions the first direction of a step is
         #: extrapolated from (0: a zero start; keys of EXTRAPOLATION)
@@ -498,7 +498,8 @@ class ImplicitForce:
 
     def _rebuild_cost(self):
         """A rebuild of the dense mode's N and CA, in projections (the payback rule):
-        2 n probes, or the kernel's dense arithmetic (``KERNEL_REBUILD_SCALE``)."""
+        2 n probes, or the kernel's tables and dense arithmetic (``KERNEL_REBUILD_TABLES``,
+        ``KERNEL_REBUILD_SCALE``)."""
         if self.mobility == "probe":
             return 2 * self.n
         g = self.grid
