@@ -156,17 +156,21 @@ class BoxMobility:
                 images = [(ii, np.where(ii == ib, 0.0, sg) if k else sg)
                           for k, (ii, sg) in enumerate(images)]
                 jm, sy = ((-1 - jb, 1.0) if b == 0 else (-2 - jb, -1.0))
-                tab = T[("uu", "uv", "vv")[a + b]]
+                # (the tables read by flat index: a row's offset plus a column)
+                tab = T[("uu", "uv", "vv")[a + b]].ravel()
                 Nab = np.empty((len(ia), Jb.shape[0]))
                 step = max(1, BLOCK // max(len(ib), 1))
                 for lo_ in range(0, len(ia), step):
                     ti, tj = ia[lo_:lo_ + step, None], ja[lo_:lo_ + step, None]
+                    row = ((tj - jb[None, :]) % my) * mx
+                    row_m = ((tj - jm[None, :]) % my) * mx
                     Pb = 0.0
                     for ii, sg in images:
-                        sgv = np.asarray(sg)[None, ...] if np.ndim(sg) else sg
-                        Pb = Pb + sgv * (tab[(tj - jb[None, :]) % my, (ti - ii[None, :]) % mx]
-                                         + sy * tab[(tj - jm[None, :]) % my,
-                                                    (ti - ii[None, :]) % mx])
+                        col = (ti - ii[None, :]) % mx
+                        term = tab.take(row + col)
+                        term += sy * tab.take(row_m + col)
+                        Pb = Pb + (np.asarray(sg)[None, ...] * term if np.ndim(sg)
+                                   else sg * term)
                     Nab[lo_:lo_ + step] = (Jb @ Pb.T).T
                 blk = Ja @ Nab
                 N[a::2, b::2] = blk
