@@ -563,6 +563,7 @@ def report(a):
                 L += ["", f"Largest stretch over the run: {one['max_stretch']:.6f} (1 rank), "
                       f"{two['max_stretch']:.6f} (2 ranks).", ""]
     if "network" in a.study_list or a.tabulate:
+        earlier = {}   # rule -> (grid, its rows): the last grid written, for the pairs
         for ng, ell, lG in ((g, e, r) for g in a.network_grids.split(",")
                             for e, r in a.rules):
             grid, ranks = _grid_name(ng)
@@ -610,6 +611,9 @@ def report(a):
                     L.append(f"| {nb} | {len(sub)} | " + " | ".join(cells) + " |")
                 L.append("")
                 L += _ensemble_lines(rows)
+                if (ell, lG) in earlier:
+                    L += _paired_lines(rows, *earlier[(ell, lG)])
+                earlier[(ell, lG)] = (ng, rows)
     from clot_petsc.io.atomic import write_csv, write_text
     write_text(OUT / "snap_convergence.md", "\n".join(L).rstrip() + "\n")
     rows = []
@@ -665,6 +669,25 @@ def _ensemble_lines(rows):
         for line in _orders(means, [f"n_boundary {nb}" for nb in have]):
             out.append(f"- {text}, mean over the interiors, over {line}")
     return out + [""] if out else []
+
+
+def _paired_lines(rows, other_grid, other):
+    """The same interiors (n_boundary and seed) on this grid against ``other_grid``'s
+    runs ``other``: for each n_boundary the mean, min and max of the relative change of
+    the half-shed time (a grid's effect on each network, free of the interiors'
+    scatter)."""
+    at = {(r["n_boundary"], r.get("seed", 0)): _value(r, "half_shed") for r in other}
+    parts = []
+    for nb in dict.fromkeys(r["n_boundary"] for r in rows):
+        d = [_value(r, "half_shed") / at[(nb, r.get("seed", 0))] - 1.0 for r in rows
+             if r["n_boundary"] == nb and _value(r, "half_shed") is not None
+             and at.get((nb, r.get("seed", 0))) is not None]
+        if d:
+            plural = "s" if len(d) > 1 else ""
+            parts.append(f"n_boundary {nb}: {np.mean(d):+.2%} ({len(d)} interior{plural}, "
+                         f"{min(d):+.1%} .. {max(d):+.1%})")
+    return ([f"- half shed, the same interiors against {other_grid}: " + "; ".join(parts),
+             ""] if parts else [])
 
 
 def _value(r, name):

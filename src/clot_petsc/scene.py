@@ -201,8 +201,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "implicit_solver": _choice("auto", "dense", "krylov",
                                    doc="marker system of the implicit coupling: dense "
                                        "(N built at a rebuild, see implicit_mobility; "
-                                       "n^2 memory, n^3 arithmetic), krylov (GMRES, one projection per "
-                                       "iteration, nothing of size n^2 beyond K), auto "
+                                       "n^2 memory, n^3 arithmetic), krylov (GMRES, one "
+                                       "projection per iteration, nothing of size n^2 "
+                                       "beyond K), auto "
                                        "(dense up to 2500 boundary beads)"),
         "implicit_mobility": _choice("kernel", "probe",
                                      doc="how the dense marker solve makes the markers' "

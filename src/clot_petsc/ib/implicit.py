@@ -91,11 +91,13 @@ from .. import _ib_transfer, _linalg
 from ..errors import SimulationError
 from ..timing import phases
 from .kernels import get_kernel
+from .mobility import BoxMobility
 
 #: 'auto' solves the marker system densely up to this many markers, by GMRES above:
-#: with 2000 boundary beads the dense solve takes 5-10 s to build and then a fifth to
-#: a half of the Krylov solve's time a step, with 5000 a minute to build (each rebuild
-#: as long) and 4 GB (docs/benchmarks/marker_iterations.md, marker_iterations_krylov.md)
+#: with 2000 boundary beads the dense solve takes 5-15 s to build and then a fifth to
+#: a half of the Krylov solve's time a step, with 5000 about a minute to build (each
+#: rebuild as long) and 0.8 GB per dense (2 n)^2 matrix
+#: (docs/benchmarks/marker_iterations.md, marker_iterations_krylov.md)
 AUTO_DENSE_MAX = 2500
 SOLVERS = ("auto", "dense", "krylov")
 #: how the dense mode's N is made: read off the lattice Green's function of the
@@ -282,8 +284,9 @@ class ImplicitForce:
             raise ValueError(f"implicit mobility must be one of {MOBILITIES}, "
                              f"not {mobility!r}")
         self.mobility = mobility
-        self._box = None        # kernel mobility: the projection's lattice tables
         self.grid, self.kernel = grid, get_kernel(kernel)
+        #: kernel mobility: N from the projection's lattice tables (made at first use)
+        self._box = BoxMobility(grid.nx, grid.ny, grid.hx, grid.hy)
         self.rebuild = float(rebuild)
         self.solver, self.rtol, self.dense_max = solver, float(rtol), int(dense_max)
         self._mpi = grid.comm.tompi4py()
@@ -467,13 +470,12 @@ class ImplicitForce:
 
     # ---------------------------------------------------------------- dense mode
     def _build_N(self, fluid, X, ids=None, step=None):
-        """N = J P J^T at markers X (J built there), one projection per marker
-        component; ``ids``: the markers' identities (kept with N); ``step``: the flow's
-        step these markers are of (default: its step count now).
-
-        A loop over marker components, each iteration a full distributed pressure solve:
-        the Python overhead is negligible beside the solve.
-        """
+        """N = J P J^T at markers X (J built there): read off the projection's tables
+        (``mobility = 'kernel'``), or one projection per marker component (``'probe'``:
+        a loop over the components, each a full distributed pressure solve, beside which
+        the Python overhead is negligible); ``ids``: the markers' identities (kept with
+        N); ``step``: the flow's step these markers are of (default: its step count
+        now)."""
         if self.mobility == "kernel":
             self.N = self._kernel_N(X)
         else:
@@ -490,10 +492,6 @@ class ImplicitForce:
         """N at markers X read off the projection's lattice Green's function
         (:class:`.mobility.BoxMobility`): no projection; the same numbers on every rank
         (every rank reads the same replicated J)."""
-        from .mobility import BoxMobility
-        g = self.grid
-        if self._box is None:
-            self._box = BoxMobility(g.nx, g.ny, g.hx, g.hy)
         return self._box.matrix(*self._all_columns(X))
 
     def _rebuild_cost(self):
@@ -553,14 +551,13 @@ class ImplicitForce:
         that apply CA and N; from ``FACTOR_FROM`` markers the LU factors of I + N C
         instead."""
         n = self.n
+        A = np.eye(2 * n) + self.N @ self.C
         if n >= FACTOR_FROM:
             self._CA = self._maps = self._rows = None
-            self._lu = la.lu_factor(np.eye(2 * n) + self.N @ self.C, overwrite_a=True,
-                                    check_finite=False)
+            self._lu = la.lu_factor(A, overwrite_a=True, check_finite=False)
             return
         self._lu = None
-        self._CA = np.ascontiguousarray(
-            la.solve((np.eye(2 * n) + self.N @ self.C).T, self.C.T).T)
+        self._CA = np.ascontiguousarray(la.solve(A.T, self.C.T).T)
         self._rows = None   # the row split of _apply_CA, for this n
         # few markers: CA = C (I + N C)^{-1} = (I + C N)^{-1} C is symmetric (C and N
         # are), so its upper triangle suffices: half the bytes read a step

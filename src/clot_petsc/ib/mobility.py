@@ -31,7 +31,7 @@ With the whole channel as the box this is the solver's P itself (to round-off:
 tests/test_mobility.py compares it with N measured by projections).  The projection's
 influence decays like exp(-pi x / ly) along a channel, so where the markers stay more
 than a channel height from an end the box is closed that far beyond them instead, by a
-fictitious end of the other end's kind (N changes by about 1e-5 of its norm,
+fictitious end of the other end's kind (N changes by less than 1e-5 of its norm,
 docs/benchmarks/mobility.md): a long channel keeps small tables, and a box with ends of
 one kind twice, not four times, its length.
 
