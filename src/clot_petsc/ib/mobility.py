@@ -37,14 +37,18 @@ one kind twice, not four times, its length.
 
 Cost: the tables are three FFTs of the periodic cell; N is then read off them over the
 union S of the markers' stencils, N_ab = J_a P_box,ab[S, S] J_b^T, which costs |S|^2
-look-ups per family pair.  Markers denser than the grid share faces, so |S| grows with
-the length of the clot's outline in cells, not with the number of markers.
+look-ups per family pair and image (the kernel ``clot_petsc._mobility.box_block``, in
+blocks of target faces), then the sparse products with J.  Markers denser than the grid
+share faces, so |S| grows with the length of the clot's outline in cells, not with the
+number of markers.
 """
 from __future__ import annotations
 
 import numpy as np
 import scipy.fft as sfft
 import scipy.sparse as sp
+
+from .. import _mobility
 
 #: a fictitious end of the box lies one channel height and this many cells beyond the
 #: markers' faces (the delta kernels' widest support is three cells)
@@ -126,7 +130,8 @@ class BoxMobility:
         fam = []
         for J in (Ju, Jv):
             faces = np.unique(J.indices)
-            fam.append((faces % self.nx, faces // self.nx, sp.csr_matrix(J[:, faces])))
+            fam.append(((faces % self.nx).astype(np.int64),
+                        (faces // self.nx).astype(np.int64), sp.csr_matrix(J[:, faces])))
         cols = np.concatenate([f[0] for f in fam])
         lo, hi = (int(cols.min()), int(cols.max())) if len(cols) else (0, 0)
         (xl, kl), (xr, kr) = self.ends or box_ends(self.nx, self.ny, lo, hi)
@@ -153,26 +158,22 @@ class BoxMobility:
                     images += [(mirror(ib, xr, b), kr[b]),
                                (mirror(mirror(ib, xl, b), xr, b), kl[b] * kr[b])]
                 # (a u face on the outflow line is its own mirror: counted once)
-                images = [(ii, np.where(ii == ib, 0.0, sg) if k else sg)
-                          for k, (ii, sg) in enumerate(images)]
+                si = np.array([ii for ii, _ in images], dtype=np.int64)
+                sg = np.array([np.where(ii == ib, 0.0, sign) if k else
+                               np.full(len(ib), sign)
+                               for k, (ii, sign) in enumerate(images)])
                 jm, sy = ((-1 - jb, 1.0) if b == 0 else (-2 - jb, -1.0))
-                # (the tables read by flat index: a row's offset plus a column)
-                tab = T[("uu", "uv", "vv")[a + b]].ravel()
-                Nab = np.empty((len(ia), Jb.shape[0]))
+                tab = T[("uu", "uv", "vv")[a + b]]
+                # N_ab = J_a P J_b^T = J_a (J_b P^T)^T, P^T made in blocks of target
+                # faces (source-major: J_b multiplies it as it comes)
+                JPt = np.empty((n, len(ia)))
                 step = max(1, BLOCK // max(len(ib), 1))
                 for lo_ in range(0, len(ia), step):
-                    ti, tj = ia[lo_:lo_ + step, None], ja[lo_:lo_ + step, None]
-                    row = ((tj - jb[None, :]) % my) * mx
-                    row_m = ((tj - jm[None, :]) % my) * mx
-                    Pb = 0.0
-                    for ii, sg in images:
-                        col = (ti - ii[None, :]) % mx
-                        term = tab.take(row + col)
-                        term += sy * tab.take(row_m + col)
-                        Pb = Pb + (np.asarray(sg)[None, ...] * term if np.ndim(sg)
-                                   else sg * term)
-                    Nab[lo_:lo_ + step] = (Jb @ Pb.T).T
-                blk = Ja @ Nab
+                    rows = slice(lo_, lo_ + step)
+                    Pt = np.empty((len(ib), len(ia[rows])))
+                    _mobility.box_block(tab, ia[rows], ja[rows], si, sg, jb, jm, sy, Pt)
+                    JPt[:, rows] = Jb @ Pt
+                blk = Ja @ np.ascontiguousarray(JPt.T)
                 N[a::2, b::2] = blk
                 if a != b:
                     N[b::2, a::2] = blk.T
