@@ -1,7 +1,8 @@
 """The dense marker solve's mobility N = J P J^T read off the projection's lattice
 Green's function (clot_petsc.ib.mobility) against N probed by projections: time and
 agreement, and the cost of a rebuild in projections (the payback rule's
-``KERNEL_REBUILD_TABLES``, ``KERNEL_REBUILD_SCALE``).
+``KERNEL_REBUILD_TABLES``, ``KERNEL_REBUILD_ASSEMBLY``, ``KERNEL_REBUILD_SCALE``,
+``FACTOR_REBUILD_SCALE``).
 
     .venv/bin/python bench/mobility.py                 # -> docs/benchmarks/mobility.md
     .venv/bin/python bench/mobility.py --cases 500x100:100,1000x200:500   # a look
@@ -10,8 +11,9 @@ Each case (grid : boundary beads) is the scene of bench/marker_iterations.py (th
 clot, Re 346, factor 1e5, developed Poiseuille inflow) after one step, in its own
 process.  Timed there: one projection of the coupling (spread, pressure solve,
 interpolate; the median of five), N from the tables (the box's tables and the look-ups),
-the dense lagged inverse made from it (CA = C (I + N C)^{-1}, or the LU factors of
-I + N C from ``FACTOR_FROM`` markers), and N probed (2 n
+N again with the tables kept (a rebuild), the dense lagged inverse made from it in
+both forms (CA = C (I + N C)^{-1}, and the factors: ImplicitForce._factorise), and N
+probed (2 n
 projections) where that takes less than ``--probe-max`` seconds by the projection's
 time; the relative difference of the two N (Frobenius).
 """
@@ -52,13 +54,22 @@ def worker(spec):
     t_proj = float(np.median(tp))
     Ju, Jv = imp._all_columns(imp._X)
     faces = len(np.unique(Ju.indices)) + len(np.unique(Jv.indices))
+    box = BoxMobility(g.nx, g.ny, g.hx, g.hy)
     t = time.perf_counter()
-    Nk = BoxMobility(g.nx, g.ny, g.hx, g.hy).matrix(Ju, Jv)
+    Nk = box.matrix(Ju, Jv)
     t_kernel = time.perf_counter() - t
-    imp.N = Nk
     t = time.perf_counter()
-    imp._make_CA()
-    t_ca = time.perf_counter() - t
+    box.matrix(Ju, Jv)             # (a rebuild: the box's tables kept)
+    t_lookup = time.perf_counter() - t
+    imp.N = Nk
+    t_inv, rule = {}, {}
+    for form, factored in (("maps", False), ("factors", True)):
+        t = time.perf_counter()
+        imp._make_CA(factored=factored)
+        t_inv[form] = time.perf_counter() - t
+        imp._eager = factored   # (the rule's estimate for a rebuild in that form)
+        rule[form] = float(imp._rebuild_cost())
+    imp._eager = False
     rel = t_probe = None
     if n2 * t_proj <= spec["probe_max"]:
         t = time.perf_counter()
@@ -66,11 +77,10 @@ def worker(spec):
         t_probe = time.perf_counter() - t
         Np = 0.5 * (Np + Np.T)
         rel = float(np.linalg.norm(Nk - Np) / np.linalg.norm(Np))
-    rule = imp._rebuild_cost()       # (the kernel's: the scene's default mobility)
     print("RESULT " + json.dumps(dict(
         markers=int(imp.n), points=int(len(imp.marker_positions)), faces=int(faces),
-        t_proj=t_proj, t_kernel=t_kernel, t_ca=t_ca, t_probe=t_probe, rel=rel,
-        rule=float(rule))), flush=True)
+        t_proj=t_proj, t_kernel=t_kernel, t_lookup=t_lookup, t_inv=t_inv,
+        cholesky=imp._chol is not None, t_probe=t_probe, rel=rel, rule=rule)), flush=True)
 
 
 def main():
@@ -94,26 +104,36 @@ def main():
          f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, commit {provenance.commit()}, "
          "1 rank (a shared 2-core machine: times are indicative).  The scene of "
          "marker_iterations.md after one step.  *faces*: the faces the markers' "
-         "stencils touch (both families; the look-ups grow as their square); *rebuild*: "
-         "N from the tables and CA (or the LU factors of I + N C) from N, in projections "
-         "of the grid (measured, and the payback rule's estimate, "
-         "`ImplicitForce._rebuild_cost`); *probed*: N by "
+         "stencils touch (both families; the look-ups grow as their square); *N from "
+         "tables*: the box's tables (FFTs) and the look-ups, *again*: the look-ups alone "
+         "(a rebuild: the tables kept); *CA* and *factors*: the lagged inverse in its two "
+         "forms (CA = C (I + N C)^{-1}, or the Cholesky factor of C^{-1} + N -- marked "
+         "LU where C was not positive definite enough and the LU factors of I + N C were "
+         "made instead); *rebuild*: the look-ups and the inverse in projections of the "
+         "grid, measured and as the payback rule estimates it "
+         "(`ImplicitForce._rebuild_cost`), in each form; *probed*: N by "
          "2 n projections (measured where at most --probe-max s, else 2 n times the "
          "projection); *difference*: |N_tables - N_probed| / |N_probed|.", "",
          "| grid | boundary beads | IB points | faces | projection ms | N from tables s "
-         "| CA s | rebuild in projections: measured | rule | N probed s | difference |",
-         "|---|---|---|---|---|---|---|---|---|---|---|"]
+         "| again s | CA s | factors s | rebuild with CA: measured / rule "
+         "| rebuild with factors: measured / rule | N probed s | difference |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "error" in r:
-            L.append(f"| {r['grid']} | {r['nb']} | error: {r['error']} | | | | | | | | |")
+            L.append(f"| {r['grid']} | {r['nb']} | error: {r['error']} | | | | | | | | | "
+                     "| |")
             continue
         probed = (f"{r['t_probe']:.1f}" if r["t_probe"] is not None
                   else f"({2 * r['markers'] * r['t_proj']:.0f})")
         diff = f"{r['rel']:.1e}" if r["rel"] is not None else "-"
+        def rebuild(form):
+            return (f"{(r['t_lookup'] + r['t_inv'][form]) / r['t_proj']:.1f} / "
+                    f"{r['rule'][form]:.1f}")
         L.append(f"| {r['grid']} | {r['markers']} | {r['points']} | {r['faces']:,} | "
-                 f"{1e3 * r['t_proj']:.1f} | {r['t_kernel']:.2f} | {r['t_ca']:.2f} | "
-                 f"{(r['t_kernel'] + r['t_ca']) / r['t_proj']:.0f} | {r['rule']:.0f} | "
-                 f"{probed} | {diff} |")
+                 f"{1e3 * r['t_proj']:.1f} | {r['t_kernel']:.2f} | {r['t_lookup']:.2f} | "
+                 f"{r['t_inv']['maps']:.2f} | {r['t_inv']['factors']:.2f}"
+                 f"{'' if r['cholesky'] else ' (LU)'} | {rebuild('maps')} | "
+                 f"{rebuild('factors')} | {probed} | {diff} |")
     Path(a.out).write_text("\n".join(L) + "\n")
     print("\n".join(L))
 

@@ -12,9 +12,10 @@ import subprocess
 import sys
 
 
-def run_worker(script, spec, cwd):
-    """The result dict of ``script --worker json(spec)`` run in ``cwd``."""
-    p = subprocess.run([sys.executable, str(script), "--worker", json.dumps(spec)],
+def run_worker(script, spec, cwd, python=None):
+    """The result dict of ``script --worker json(spec)`` run in ``cwd`` (by the Python
+    ``python``: this one's by default)."""
+    p = subprocess.run([python or sys.executable, str(script), "--worker", json.dumps(spec)],
                        capture_output=True, text=True, cwd=cwd)
     line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
     if p.returncode or not line:

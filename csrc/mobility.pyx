@@ -17,7 +17,8 @@ import numpy as np
 
 def box_block(const double[:, ::1] tab, const long[::1] ti, const long[::1] tj,
               const long[:, ::1] si, const double[:, ::1] sg, const long[::1] sj,
-              const long[::1] sjm, double sy, double[:, ::1] out):
+              const long[::1] sjm, double sy, double[:, ::1] out,
+              Py_ssize_t upper_from=-1):
     """out[q, p] = sum_m sg[m, q] (T[tj_p - sj_q, ti_p - si[m, q]]
     + sy T[tj_p - sjm_q, ti_p - si[m, q]]), indices taken periodically: the projection
     at target face p of a unit source at face q and its images.
@@ -39,10 +40,15 @@ def box_block(const double[:, ::1] tab, const long[::1] ti, const long[::1] tj,
         wall, whose sign is ``sy``.
     out : (ns, nt) float64
         Overwritten.
+    upper_from : int, optional
+        Where targets and sources are one set of faces (a block of the symmetric
+        P_box[S, S]) and target p is source ``upper_from + p``: only the entries with
+        q >= upper_from + p are made, the diagonal's halved, the others set to zero
+        (then J P J^T = X + X^T, X = J out^T J^T: half the reads).
     """
     cdef Py_ssize_t my = tab.shape[0], mx = tab.shape[1]
     cdef Py_ssize_t nt = ti.shape[0], ns = sj.shape[0], nimg = si.shape[0]
-    cdef Py_ssize_t p, q, m, r0, r1, c, sjq, sjmq
+    cdef Py_ssize_t p, q, m, r0, r1, c, sjq, sjmq, pend
     cdef double acc
     cdef long col[8]
     cdef double sgn[8]
@@ -57,7 +63,12 @@ def box_block(const double[:, ::1] tab, const long[::1] ti, const long[::1] tj,
             sjq, sjmq = sj[q], sjm[q]
             for m in range(nimg):
                 col[m], sgn[m] = si[m, q], sg[m, q]
-            for p in range(nt):
+            pend = nt
+            if upper_from >= 0:
+                pend = min(nt, max(0, q - upper_from + 1))
+                for p in range(pend, nt):
+                    out[q, p] = 0.0
+            for p in range(pend):
                 # (periodic indices by adding or removing periods: every offset lies
                 # within a few periods, and a division would cost more than the reads)
                 r0 = tj[p] - sjq
@@ -79,4 +90,6 @@ def box_block(const double[:, ::1] tab, const long[::1] ti, const long[::1] tj,
                         while c >= mx:
                             c = c - mx
                         acc = acc + sgn[m] * (tab[r0, c] + sy * tab[r1, c])
+                if upper_from >= 0 and q == upper_from + p:
+                    acc = 0.5 * acc
                 out[q, p] = acc

@@ -114,16 +114,74 @@ def test_unknown_mobility_is_refused():
 
 
 def test_factored_lagged_inverse_gives_the_same_clot(monkeypatch):
-    # many markers keep the lagged inverse as the LU factors of I + N C instead of CA:
-    # the same preconditioner, so the same directions and the same clot to round-off
+    # many markers keep the lagged inverse as factors instead of CA: the Cholesky factor
+    # of C^{-1} + N where C is positive definite (this anchored clot), else the LU
+    # factors of I + N C -- the same preconditioner, so the same directions and the same
+    # clot to round-off
     from clot_petsc.ib import implicit
     out = {}
-    for factor_from in (10 ** 9, 1):
+    for form, factor_from, rcond in (("maps", 10 ** 9, 1e-10), ("chol", 1, 1e-10),
+                                     ("lu", 1, 2.0)):
         monkeypatch.setattr(implicit, "FACTOR_FROM", factor_from)
-        out[factor_from] = soft_clot_run(40)
-    assert out[1][2]._lu is not None and out[10 ** 9][2]._lu is None
-    assert out[1][3] == out[10 ** 9][3]
-    X0 = out[1][0]
-    moved = np.abs(out[1][1] - X0).max()
-    assert moved > 0.1 * out[1][2].grid.hx
-    assert np.abs(out[1][1] - out[10 ** 9][1]).max() <= 1e-9 * moved
+        monkeypatch.setattr(implicit, "CHOLESKY_MIN_RCOND", rcond)
+        out[form] = soft_clot_run(40)
+    imp = {f: o[2] for f, o in out.items()}
+    assert not imp["maps"]._factored and imp["maps"]._CA is not None
+    assert imp["chol"]._chol is not None and imp["chol"]._lu is None
+    assert imp["lu"]._lu is not None and imp["lu"]._chol is None
+    X0 = out["maps"][0]
+    moved = np.abs(out["maps"][1] - X0).max()
+    assert moved > 0.1 * imp["maps"].grid.hx
+    for form in ("chol", "lu"):
+        assert out[form][3] == out["maps"][3], form
+        assert np.abs(out[form][1] - out["maps"][1]).max() <= 1e-9 * moved, form
+
+
+def _forced_refresh(monkeypatch, cost=None):
+    """Make the dense solve refresh N before every step's first direction (as after a
+    lagged inverse that failed within a step), recording (step, eager after the
+    refresh's test) each time; ``cost``: the rebuild's cost the test weighs."""
+    from clot_petsc.ib import implicit
+    seen = []
+    original = implicit.ImplicitForce._refresh
+
+    def refresh(self, z, fluid, step):
+        self._eager, before = True, self.rebuilds
+        original(self, z, fluid, step)
+        seen.append((step, self.rebuilds > before, self._eager))
+    monkeypatch.setattr(implicit.ImplicitForce, "_refresh", refresh)
+    if cost is not None:
+        monkeypatch.setattr(implicit.ImplicitForce, "_rebuild_cost", lambda self: cost)
+    return seen
+
+
+def test_refresh_before_the_first_direction_gives_the_same_clot(monkeypatch):
+    # N made anew at each step's markers before its first direction (the refresh a
+    # failed lagged inverse switches on): each step's solve still iterates to
+    # clot.implicit_rtol, so the same clot; with an inverse made at the step's own
+    # markers no step needs more directions than with the lagged one
+    lagged = soft_clot_run(40)
+    seen = _forced_refresh(monkeypatch)
+    fresh = soft_clot_run(40)
+    assert sum(made for _, made, _ in seen) >= 39
+    X0 = lagged[0]
+    moved = np.abs(lagged[1] - X0).max()
+    assert moved > 0.1 * lagged[2].grid.hx
+    assert np.abs(fresh[1] - lagged[1]).max() <= 1e-7 * moved
+    assert fresh[3] <= lagged[3], (fresh[3], lagged[3])
+    assert fresh[2].rebuilds >= 40 > lagged[2].rebuilds
+
+
+def test_refresh_stays_on_only_while_a_lagged_inverse_would_cost_more(monkeypatch):
+    # the refresh's test weighs the directions the replaced inverse would need (its
+    # error's largest gain, measured in marker space) against a rebuild's cost: with a
+    # free rebuild it stays on, with a prohibitive one it turns itself off
+    on = _forced_refresh(monkeypatch, cost=0.0)
+    soft_clot_run(5, "clot.stiffness_factor=1e4")
+    assert sum(made for _, made, _ in on) >= 4
+    assert all(eager for _, made, eager in on if made)
+    monkeypatch.undo()
+    off = _forced_refresh(monkeypatch, cost=1e9)
+    soft_clot_run(5, "clot.stiffness_factor=1e4")
+    assert sum(made for _, made, _ in off) >= 4
+    assert not any(eager for _, made, eager in off if made)

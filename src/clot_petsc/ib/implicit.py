@@ -35,7 +35,11 @@ one interpolation.  The lagged inverse is rebuilt when it has become a poor one,
 accuracy, not by a distance: when its first step leaves a relative residual above
 ``rebuild`` (dense mode; the number of iterations per step then stays near one), or when
 GMRES needs twice the iterations it needed right after the last rebuild (Krylov mode).
-A rebuild therefore changes the cost of a step, never its answer beyond ``rtol``.
+A dense-mode inverse that failed within a step is made anew at the start of the next
+steps, before their first direction, while a measured estimate of the replaced one's
+error says lagging it would cost more directions than a rebuild
+(:meth:`ImplicitForce._refresh`).  A rebuild therefore changes the cost of a step, never
+its answer beyond ``rtol``.
 
 Each rank builds the columns of its owned faces from the replicated marker positions and
 applies them; marker-space vectors are summed over ranks (or broadcast from the one rank
@@ -48,8 +52,8 @@ Two ways to solve the marker system (``solver``)
 ``'dense'``: the lagged inverse is dense: N is read off the projection's lattice
 Green's function at a rebuild (:mod:`.mobility`: no projection; ``mobility = 'probe'``
 builds it column by column instead, 2 n projections), and CA = C (I + N C)^{-1} is one
-dense matrix (remade when only K changed; from ``FACTOR_FROM`` markers the LU factors
-of I + N C instead).  Each step is GMRES right-preconditioned with the
+dense matrix (remade when only K changed; from ``FACTOR_FROM`` markers, or where N is
+refreshed every step, factors instead: ``_factorise``).  Each step is GMRES right-preconditioned with the
 lagged inverse, one projection per direction, each direction's projected increment kept
 so that the flow receives the solution without a further solve.  The first direction of
 a step comes from the last steps' solutions (``_first_direction``): the lagged inverse
@@ -103,11 +107,15 @@ SOLVERS = ("auto", "dense", "krylov")
 #: how the dense mode's N is made: read off the lattice Green's function of the
 #: projection (:mod:`.mobility`, no pressure solve) or probed, one projection per column
 MOBILITIES = ("kernel", "probe")
-#: a kernel-made N's rebuild in projections, for the payback rule: reading N off the
-#: tables costs about KERNEL_REBUILD_TABLES projections on every grid (both grow with
-#: the grid), the dense arithmetic (the product N C and its factorisation, or CA)
-#: (2 n)^3 / (KERNEL_REBUILD_SCALE nx ny) (docs/benchmarks/mobility.md)
-KERNEL_REBUILD_TABLES, KERNEL_REBUILD_SCALE = 25, 1000.0
+#: a kernel-made N's rebuild in projections, for the payback rule (fit to
+#: docs/benchmarks/mobility.md): the look-ups in the tables cost about
+#: KERNEL_REBUILD_TABLES projections on every grid (both grow with the grid's area for
+#: a given clot), assembling the dense N (2 n)^2 / (KERNEL_REBUILD_ASSEMBLY nx ny), and
+#: the inverse (2 n)^3 / (SCALE nx ny), SCALE = KERNEL_REBUILD_SCALE for CA (the product
+#: N C, its factorisation and CA's 2 n right-hand sides) and FACTOR_REBUILD_SCALE for the
+#: factored form (one Cholesky factorisation)
+KERNEL_REBUILD_TABLES, KERNEL_REBUILD_ASSEMBLY = 3.0, 1.1
+KERNEL_REBUILD_SCALE, FACTOR_REBUILD_SCALE = 240.0, 2500.0
 #: Krylov mode: the condensed stiffness is formed densely (2 nb interior solves) when
 #: 2 nb x 2 ni is at most this; else it stays a sparse block system
 DENSE_CONDENSE_MAX = 1e9
@@ -120,6 +128,13 @@ SPLIT_FROM = 256
 #: dense CA, whose forming costs a further 2 (2 n)^3 -- more than the product N C and
 #: the factorisation together -- at every rebuild
 FACTOR_FROM = 1000
+#: dense mode, the refresh test (ImplicitForce._refresh): power steps that estimate the
+#: largest gain of the lagged inverse's error, and their start's seed (the same on
+#: every rank and after a restart)
+REFRESH_POWER_STEPS, REFRESH_SEED = 8, 20261218
+#: dense mode, factored form: the Cholesky form C^{-1} + N is taken where C's condition
+#: (estimated from its Cholesky factor's diagonal) is at most 1 / this
+CHOLESKY_MIN_RCOND = 1e-10
 #: GMRES restart length and iteration limit
 RESTART, MAX_ITERATIONS = 400, 2000
 #: weights of the kept solutions (oldest first) in the extrapolation that gives a step's
@@ -327,7 +342,17 @@ class ImplicitForce:
         self._its_ref = None    # Krylov mode: iterations of the first solve after a rebuild
         self._cycle = None      # the last FlexibleArnoldi, whose arrays the next reuses
         self._rows = self._maps = None
-        self._lu = None         # dense mode, many markers: the LU factors of I + N C
+        #: dense mode, many markers: the Cholesky factor of C^{-1} + N, or the LU
+        #: factors of I + N C (_factorise), and the C whose inverse C^{-1} is
+        self._lu = self._chol = None
+        self._Cinv = self._Cinv_of = None
+        #: dense mode: CA (or the factors) not yet made for the current N and C (made
+        #: at first use, so that a new stiffness and a new N in one step cost one)
+        self._inverse_stale = False
+        self._factored = False  # (whether it is kept as factors: _make_CA)
+        #: dense mode: make N anew at the start of each step (_refresh: the lagged one
+        #: proved too poor within a step)
+        self._eager = False
         self._sum_root = None   # the one rank that holds all of J's columns (or None)
         self.iterations, self.residual = 0, 0.0
         #: dense mode: the relative residual the lagged inverse left after its first
@@ -462,9 +487,9 @@ class ImplicitForce:
                 self._extend_N(fluid, X, ids)
             elif not same:
                 self._build_N(fluid, X, ids)
-            self._make_CA()
+            self._inverse_stale = True     # (made at its first use: _lagged_step)
         else:
-            self.N = self._CA = self._maps = self._lu = None
+            self.N = self._CA = self._maps = self._lu = self._chol = None
             self._build_preconditioner(self._Ks, *self._all_columns(X), fluid, X)
             self._its_ref = its_ref
 
@@ -495,14 +520,18 @@ class ImplicitForce:
         return self._box.matrix(*self._all_columns(X))
 
     def _rebuild_cost(self):
-        """A rebuild of the dense mode's N and CA, in projections (the payback rule):
-        2 n probes, or the kernel's tables and dense arithmetic (``KERNEL_REBUILD_TABLES``,
-        ``KERNEL_REBUILD_SCALE``)."""
+        """A rebuild of the dense mode's N and its inverse, in projections (the payback
+        rule): 2 n probes, or the look-ups in the kernel's tables, N's assembly and the
+        dense arithmetic of the form :meth:`_make_CA` will take
+        (``KERNEL_REBUILD_TABLES``, ``KERNEL_REBUILD_ASSEMBLY``, ``KERNEL_REBUILD_SCALE``,
+        ``FACTOR_REBUILD_SCALE``)."""
         if self.mobility == "probe":
             return 2 * self.n
-        g = self.grid
-        return (KERNEL_REBUILD_TABLES
-                + (2 * self.n) ** 3 / (KERNEL_REBUILD_SCALE * g.nx * g.ny))
+        cells, m = self.grid.nx * self.grid.ny, 2 * self.n
+        scale = (FACTOR_REBUILD_SCALE if self.n >= FACTOR_FROM or self._eager
+                 else KERNEL_REBUILD_SCALE)
+        return (KERNEL_REBUILD_TABLES + m ** 2 / (KERNEL_REBUILD_ASSEMBLY * cells)
+                + m ** 3 / (scale * cells))
 
     def _probe_columns(self, cols, fluid):
         """(2 n, len(cols)): the columns J P J^T e_k of the marker components ``cols``,
@@ -546,17 +575,22 @@ class ImplicitForce:
         self._N_step = None
         self.extensions += 1
 
-    def _make_CA(self):
+    def _make_CA(self, factored=None):
         """CA = C (I + N C)^{-1} from the lagged N and this stiffness's C, and the maps
-        that apply CA and N; from ``FACTOR_FROM`` markers the LU factors of I + N C
-        instead."""
+        that apply CA and N; from ``FACTOR_FROM`` markers, or where N is made on every
+        step (``_eager``), factors instead (:meth:`_factorise`).  ``factored`` overrides
+        the choice (a restart makes the form it was made in)."""
         n = self.n
-        A = np.eye(2 * n) + self.N @ self.C
-        if n >= FACTOR_FROM:
+        self._inverse_stale = False
+        if factored is None:
+            factored = n >= FACTOR_FROM or self._eager
+        self._factored = bool(factored)
+        if factored:
             self._CA = self._maps = self._rows = None
-            self._lu = la.lu_factor(A, overwrite_a=True, check_finite=False)
+            self._factorise()
             return
-        self._lu = None
+        self._lu = self._chol = None
+        A = np.eye(2 * n) + self.N @ self.C
         self._CA = np.ascontiguousarray(la.solve(A.T, self.C.T).T)
         self._rows = None   # the row split of _apply_CA, for this n
         # few markers: CA = C (I + N C)^{-1} = (I + C N)^{-1} C is symmetric (C and N
@@ -565,6 +599,33 @@ class ImplicitForce:
         self._maps = ((_linalg.SymmetricMap(0.5 * (self._CA + self._CA.T)),
                        _linalg.SymmetricMap(self.N))
                       if n < SPLIT_FROM else None)
+
+    def _factorise(self):
+        """The lagged inverse as factors, none of them a product with a dense matrix:
+        where C is positive definite (a clot held by its anchors), the Cholesky factor
+        of C^{-1} + N (C^{-1} made once a stiffness), so that C d = (C^{-1} + N)^{-1} r
+        and d = r - N C d; else the LU factors of I + N C (whose product N C costs
+        twice the factorisation)."""
+        if self._Cinv_of is not self.C:
+            self._Cinv_of, self._Cinv = self.C, None
+            try:
+                cf = la.cho_factor(self.C, check_finite=False)
+                dg = np.abs(np.diag(cf[0]))
+                # (a C near singular -- free pieces' rigid modes -- would swamp N in
+                # C^{-1} + N: then the LU form)
+                if (dg.min() / dg.max()) ** 2 >= CHOLESKY_MIN_RCOND:
+                    self._Cinv = la.cho_solve(cf, np.eye(len(self.C)), check_finite=False)
+            except la.LinAlgError:      # (C singular or indefinite)
+                pass
+        self._lu = self._chol = None
+        if self._Cinv is not None:
+            try:
+                self._chol = la.cho_factor(self._Cinv + self.N, check_finite=False)
+                return
+            except la.LinAlgError:
+                pass
+        self._lu = la.lu_factor(np.eye(2 * self.n) + self.N @ self.C, overwrite_a=True,
+                                check_finite=False)
 
     def apply_N(self, w, fluid):
         """N w = J P J^T w: spread, project (a probe: the flow's state is untouched),
@@ -576,6 +637,11 @@ class ImplicitForce:
 
     def _lagged_step(self, r):
         """(d, C d) with d = (I + N_lag C)^{-1} r = r - N_lag CA r (or by the factors)."""
+        if self._inverse_stale:
+            self._make_CA()
+        if self._chol is not None:
+            Cd = la.cho_solve(self._chol, r, check_finite=False)
+            return r - self.N @ Cd, Cd
         if self._lu is not None:
             d = la.lu_solve(self._lu, r, check_finite=False)
             return d, self.C @ d
@@ -643,18 +709,60 @@ class ImplicitForce:
         the extrapolation error of the operator's drift as the markers move -- both far
         below M's error on z itself, so that one direction often suffices.
         """
-        hist = self._history[-self.extrapolation:] if self.extrapolation else []
-        if not hist or len(hist[-1][1]) != 2 * self.n:
+        ext = self._extrapolation()
+        if ext is None:
             return None
-        w = EXTRAPOLATION[len(hist)]
-        Ue = sum(c * U for c, (_, U, _) in zip(w, hist))
-        ze = sum(c * zk for c, (_, _, zk) in zip(w, hist))
+        Ue, ze = ext
         if self.mode == "dense":
             d, Cd = self._lagged_step(z - ze)
             return Ue + d, self.C @ Ue + Cd
         d, Cd = self._precondition(z - ze)
         CUe = self.C @ Ue if self.C is not None else self.c * (self._Ks @ Ue)
         return Ue + d, CUe + Cd
+
+    def _extrapolation(self):
+        """(U_e, z_e): the last steps' solutions and right-hand sides extrapolated to
+        this step (``EXTRAPOLATION``), or None where there are none of this marker set."""
+        hist = self._history[-self.extrapolation:] if self.extrapolation else []
+        if not hist or len(hist[-1][1]) != 2 * self.n:
+            return None
+        w = EXTRAPOLATION[len(hist)]
+        return (sum(c * U for c, (_, U, _) in zip(w, hist)),
+                sum(c * zk for c, (_, _, zk) in zip(w, hist)))
+
+    def _refresh(self, z, fluid, step):
+        """Make N anew at this step's markers before the step's first direction, where
+        the lagged inverse failed within a recent step (``_eager``) and is not this
+        step's.
+
+        A stale inverse that fails within a step is rebuilt there anyway, after its
+        first directions were spent for little; made first, the step needs the one or
+        two directions of a fresh inverse.  Whether the next step should do the same is
+        measured here, in marker space: preconditioned by the inverse just replaced,
+        this step's operator would be I + E, E = (N - N_lag) C (I + N C)^{-1} (to first
+        order), and GMRES stalls on the modes E amplifies (a projection per direction
+        for little), so its largest gain ``rho`` (a few seeded power steps, dense
+        products only) rates the lagged inverse.  The next steps refresh while a solve
+        reducing its residual by ``rho`` a direction would need more directions than a
+        rebuild and the two or three of a fresh inverse cost (the stall rule of
+        :meth:`_dense_solve`), and lag N again once it would not.
+        """
+        if not self._eager or self._N_step == step:
+            return
+        N_lag = self.N
+        self._build_N(fluid, self._X, step=step)
+        self._make_CA()
+        dN = self.N - N_lag
+        v = np.random.default_rng(REFRESH_SEED).standard_normal(len(z))
+        rho = 0.0
+        for _ in range(REFRESH_POWER_STEPS):
+            v /= np.linalg.norm(v)
+            v = dN @ self._lagged_step(v)[1]
+            rho = float(np.linalg.norm(v))
+            if rho == 0.0:
+                break
+        self._eager = self.agree(rho > 0.0 and _directions_to_go(
+            1.0, self.rtol, rho) > self._rebuild_cost() + 3)
 
     def _dense_solve(self, z, fluid, step, base=None):
         """(I + N C) U = z for this step's J: GMRES right-preconditioned with the lagged
@@ -701,6 +809,8 @@ class ImplicitForce:
         r, res, its, last = z, bnorm, 0, np.inf
         floor, lag_seen = False, False
         self.lag_residual = 0.0
+        if base is None:
+            self._refresh(z, fluid, step)
         guess = self._first_direction(z) if base is None else None
         while True:
             cyc = self._arnoldi(r, self._cycle_length())
@@ -761,6 +871,10 @@ class ImplicitForce:
             if rebuild:
                 self._build_N(fluid, self._X, step=step)
                 self._make_CA()
+                # (an inverse that failed within one step: the next steps make theirs
+                # before their first direction, while that pays: _refresh; a probed N,
+                # 2 n projections, never pays)
+                self._eager = self.mobility == "kernel"
             # the flow's own residual decides (it carries the round-off of the sums)
             done = self.agree(res <= target)
             if done or floor or its >= MAX_DENSE_ITERATIONS or res == 0.0:
@@ -1000,7 +1114,8 @@ class ImplicitForce:
             return {}
         st = {"N_at": self._N_at, "rebuilds": int(self.rebuilds),
               "extensions": int(self.extensions), "probes": int(self.probes),
-              "spent": int(self._spent)}
+              "spent": int(self._spent), "eager": bool(self._eager),
+              "factored": bool(self._factored)}
         if self.mode == "krylov" and self._N_lay is not None:
             st["N_edges"] = self._N_lay
         if self.mode == "dense":
@@ -1046,7 +1161,8 @@ class ImplicitForce:
         self.probes = int(st.get("probes", 0))
         self._spent = int(st.get("spent", 0))
         self._take_stiffness(K, dt, "dense")
-        self._make_CA()
+        self._eager = bool(st.get("eager", False))
+        self._make_CA(factored=st.get("factored"))
 
     def _take_stiffness(self, K, dt, mode):
         """K (a dense array or a CondensedStiffness; the object identifies it, see

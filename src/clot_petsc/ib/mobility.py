@@ -165,15 +165,19 @@ class BoxMobility:
                 jm, sy = ((-1 - jb, 1.0) if b == 0 else (-2 - jb, -1.0))
                 tab = T[("uu", "uv", "vv")[a + b]]
                 # N_ab = J_a P J_b^T = J_a (J_b P^T)^T, P^T made in blocks of target
-                # faces (source-major: J_b multiplies it as it comes)
+                # faces (source-major: J_b multiplies it as it comes); of a diagonal
+                # block (symmetric) only the upper triangle, N_aa = X + X^T
                 JPt = np.empty((n, len(ia)))
                 step = max(1, BLOCK // max(len(ib), 1))
                 for lo_ in range(0, len(ia), step):
                     rows = slice(lo_, lo_ + step)
                     Pt = np.empty((len(ib), len(ia[rows])))
-                    _mobility.box_block(tab, ia[rows], ja[rows], si, sg, jb, jm, sy, Pt)
+                    _mobility.box_block(tab, ia[rows], ja[rows], si, sg, jb, jm, sy, Pt,
+                                        lo_ if a == b else -1)
                     JPt[:, rows] = Jb @ Pt
                 blk = Ja @ np.ascontiguousarray(JPt.T)
+                if a == b:
+                    blk = blk + blk.T
                 N[a::2, b::2] = blk
                 if a != b:
                     N[b::2, a::2] = blk.T
