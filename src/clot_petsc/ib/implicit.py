@@ -88,6 +88,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg as la
+from scipy.linalg import lapack
 import scipy.sparse as sp
 from mpi4py import MPI
 
@@ -608,15 +609,17 @@ class ImplicitForce:
         twice the factorisation)."""
         if self._Cinv_of is not self.C:
             self._Cinv_of, self._Cinv = self.C, None
-            try:
-                cf = la.cho_factor(self.C, check_finite=False)
-                dg = np.abs(np.diag(cf[0]))
-                # (a C near singular -- free pieces' rigid modes -- would swamp N in
-                # C^{-1} + N: then the LU form)
-                if (dg.min() / dg.max()) ** 2 >= CHOLESKY_MIN_RCOND:
-                    self._Cinv = la.cho_solve(cf, np.eye(len(self.C)), check_finite=False)
-            except la.LinAlgError:      # (C singular or indefinite)
-                pass
+            # C^{-1} from C's Cholesky factor (LAPACK potrf, potri: (2 n)^3 flops in all,
+            # half a solve with the identity's)
+            L, info = lapack.dpotrf(self.C, lower=1)
+            dg = np.abs(np.diag(L))
+            # (a C near singular -- free pieces' rigid modes -- would swamp N in
+            # C^{-1} + N: then the LU form)
+            if info == 0 and (dg.min() / dg.max()) ** 2 >= CHOLESKY_MIN_RCOND:
+                Ci, info = lapack.dpotri(L, lower=1)
+                if info == 0:
+                    Ci = np.tril(Ci)
+                    self._Cinv = Ci + np.tril(Ci, -1).T
         self._lu = self._chol = None
         if self._Cinv is not None:
             try:
