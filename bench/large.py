@@ -50,8 +50,8 @@ CASES = [
     ("three clots", "three_clots", [], 2, [], 10),
     ("4000x800", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=krylov"], 1, [], 2),
     ("4000x800", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=krylov"], 2, [], 2),
-    ("4000x800", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=dense"], 1, [], 5),
-    ("4000x800", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=dense"], 2, [], 5),
+    ("4000x800", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=dense"], 1, [], 20),
+    ("4000x800", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=dense"], 2, [], 20),
 ]
 
 

@@ -38,3 +38,8 @@ def test_transfer_two_ranks_match_one_rank():
 @pytest.mark.mpi
 def test_implicit_marker_sums_broadcast_or_summed_as_on_one_rank():
     _check_on_two_ranks("marker_sum_check.py")
+
+
+@pytest.mark.mpi
+def test_mobility_tables_shared_by_two_ranks_give_one_ranks_N():
+    _check_on_two_ranks("mobility_ranks_check.py")

@@ -516,9 +516,9 @@ class ImplicitForce:
 
     def _kernel_N(self, X):
         """N at markers X read off the projection's lattice Green's function
-        (:class:`.mobility.BoxMobility`): no projection; the same numbers on every rank
-        (every rank reads the same replicated J)."""
-        return self._box.matrix(*self._all_columns(X))
+        (:class:`.mobility.BoxMobility`): no projection; every rank reads its share of
+        the tables at the same replicated J, and every rank gets the sum."""
+        return self._box.matrix(*self._all_columns(X), comm=self._mpi)
 
     def _rebuild_cost(self):
         """A rebuild of the dense mode's N and its inverse, in projections (the payback

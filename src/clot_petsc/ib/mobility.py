@@ -47,6 +47,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.fft as sfft
 import scipy.sparse as sp
+from mpi4py import MPI
 
 from .. import _mobility
 
@@ -121,10 +122,15 @@ class BoxMobility:
             self._period = mx
         return self._tables
 
-    def matrix(self, Ju, Jv):
+    def matrix(self, Ju, Jv, comm=None):
         """The dense, symmetric N (2 n, 2 n), bead-major ((x, y) of marker 0, then 1,
         ...), of the markers whose rows of J over all faces are ``Ju``, ``Jv`` (scipy
-        sparse (n, nx ny), column j nx + i for face (i, j) of the grid's MAC layout)."""
+        sparse (n, nx ny), column j nx + i for face (i, j) of the grid's MAC layout).
+
+        ``comm`` (an mpi4py communicator whose ranks all call this with the same J)
+        shares the work: each rank reads its share of the blocks of target faces, and
+        the sum of the parts is reduced and broadcast (the same N, bit for bit, on every
+        rank; to round-off the N of one rank)."""
         Ju, Jv = sp.csr_matrix(Ju), sp.csr_matrix(Jv)
         n = Ju.shape[0]
         fam = []
@@ -143,6 +149,8 @@ class BoxMobility:
             # face index of the mirror image about the line x (cells): u faces lie at
             # x = i + 1, v faces at i + 1/2
             return 2 * x - i - (2 if fam == 0 else 1)
+        rank, size = (0, 1) if comm is None else (comm.Get_rank(), comm.Get_size())
+        job = 0     # (the blocks of target faces, dealt round the ranks)
         N = np.zeros((2 * n, 2 * n))
         for a in range(2):
             ia, ja, Ja = fam[a]
@@ -167,9 +175,12 @@ class BoxMobility:
                 # N_ab = J_a P J_b^T = J_a (J_b P^T)^T, P^T made in blocks of target
                 # faces (source-major: J_b multiplies it as it comes); of a diagonal
                 # block (symmetric) only the upper triangle, N_aa = X + X^T
-                JPt = np.empty((n, len(ia)))
+                JPt = np.zeros((n, len(ia)))
                 step = max(1, BLOCK // max(len(ib), 1))
                 for lo_ in range(0, len(ia), step):
+                    job += 1
+                    if (job - 1) % size != rank:
+                        continue
                     rows = slice(lo_, lo_ + step)
                     Pt = np.empty((len(ib), len(ia[rows])))
                     _mobility.box_block(tab, ia[rows], ja[rows], si, sg, jb, jm, sy, Pt,
@@ -181,4 +192,11 @@ class BoxMobility:
                 N[a::2, b::2] = blk
                 if a != b:
                     N[b::2, a::2] = blk.T
+        if size > 1:
+            # (reduced onto one rank and broadcast, not allreduced: every rank must hold
+            # the same bits, which an allreduce's rank-dependent order of sums may not)
+            total = np.empty_like(N) if rank == 0 else None
+            comm.Reduce(N, total, op=MPI.SUM, root=0)
+            N = total if rank == 0 else N
+            comm.Bcast(N, root=0)
         return 0.5 * (N + N.T)
