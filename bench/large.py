@@ -5,7 +5,10 @@ rank beside the estimate that `check` prints.
 Each case runs in its own process (under run/mpiexec -n P for P > 1): the scene is built
 (set-up), one step is taken (it builds the implicit solve: N in the dense mode, the
 preconditioner in the Krylov mode, the condensed stiffness, the first SNES Jacobian),
-then STEPS more steps are timed (median).  Peak memory is VmHWM of /proc/self/status,
+then a case's warm-up steps run untimed (the first steps of a stiff clot from rest on a
+fine grid, whose markers move a good part of a cell a step before it settles: the
+dense solve then makes N anew every step), then its timed steps (the median; the phases
+are their means).  Peak memory is VmHWM of /proc/self/status,
 the largest over the ranks.  The machine is a shared 2-core box: timings are noisy.
 
     .venv/bin/python bench/large.py           # -> docs/benchmarks/large.{md,json}
@@ -34,7 +37,7 @@ T1E5_1000 = ["domain.nx=1000", "domain.ny=200", "clot.n_boundary=500",
              "clot.interior_spacing=0.5"]
 G4000 = ["domain.nx=4000", "domain.ny=800", "clot.n_boundary=640", "time.dt=5e-4"]
 
-#: (case, scene, overrides, ranks, PETSc options, timed steps)
+#: (case, scene, overrides, ranks, PETSc options, timed steps[, warm-up steps])
 CASES = [
     ("1e4 beads", "thesis_re346_f1e5", T1E4_500 + ["clot.implicit_solver=dense"], 1, [], STEPS),
     ("1e4 beads", "thesis_re346_f1e5", T1E4_500 + ["clot.implicit_solver=krylov"], 1, [], STEPS),
@@ -52,6 +55,10 @@ CASES = [
     ("4000x800", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=krylov"], 2, [], 2),
     ("4000x800", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=dense"], 1, [], 20),
     ("4000x800", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=dense"], 2, [], 20),
+    ("4000x800 settled", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=dense"], 1,
+     [], 20, 40),
+    ("4000x800 settled", "thesis_re346_f1e4", G4000 + ["clot.implicit_solver=dense"], 2,
+     [], 20, 40),
 ]
 
 
@@ -79,6 +86,8 @@ def worker(spec):
     comm.Barrier()
     first = time.perf_counter() - t0
     clot, imp = sim.clot, sim.integrator.coupling("clot").marker_solve
+    for _ in range(spec["warm"]):
+        sim.step()
     for timers in (sim.stepper.timers, sim.integrator.timers, imp.timers):
         timers.clear()
     times, its = [], []
@@ -104,9 +113,9 @@ def worker(spec):
             estimated_beads=est.get("beads"))), flush=True)
 
 
-def run(k, case, scene, overrides, P, petsc, steps, tmp):
+def run(k, case, scene, overrides, P, petsc, steps, tmp, warm=0):
     out = tmp / f"X_{k}.npy"
-    spec = dict(scene=scene, overrides=overrides, steps=steps, out=str(out))
+    spec = dict(scene=scene, overrides=overrides, steps=steps, warm=warm, out=str(out))
     cmd = [sys.executable, __file__, "--worker", json.dumps(spec)] + petsc
     if P > 1:
         cmd = [str(ROOT / "run" / "mpiexec"), "-n", str(P)] + cmd
@@ -116,7 +125,7 @@ def run(k, case, scene, overrides, P, petsc, steps, tmp):
     if p.returncode or not line:
         raise SystemExit(f"case {k} failed: {p.stderr[-3000:]}")
     r = json.loads(line[0][7:])
-    r.update(case=case, scene=scene, overrides=overrides, ranks=P, petsc=petsc,
+    r.update(case=case, scene=scene, overrides=overrides, ranks=P, petsc=petsc, warm=warm,
              grid="x".join(o.split("=")[1] for o in overrides if o.startswith("domain.n"))
              or "250x50", wall_s=time.perf_counter() - t, X=str(out))
     return r
@@ -124,7 +133,7 @@ def run(k, case, scene, overrides, P, petsc, steps, tmp):
 
 def table(rows):
     head = ["case", "grid", "beads", "boundary beads", "ranks", "marker solve", "set-up s",
-            "first step s", "ms/step", "GMRES its a step", "fluid ms", "marker ms",
+            "first step s", "warm-up steps", "ms/step", "GMRES its a step", "fluid ms", "marker ms",
             "peak RSS MiB/rank", "check's estimate", "est./peak"]
     L = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
@@ -137,7 +146,7 @@ def table(rows):
         L.append("| " + " | ".join([
             r["case"], r["grid"], f"{r['beads']:,}", str(r["boundary"]), str(r["ranks"]),
             r["mode"], f"{r['construct_s']:.1f}", f"{r['first_step_s']:.1f}",
-            f"{r['ms_per_step']:.0f}", f"{r['gmres_its']:.1f}",
+            str(r.get("warm", 0)), f"{r['ms_per_step']:.0f}", f"{r['gmres_its']:.1f}",
             f"{fluid:.0f}", f"{marker:.0f}", f"{r['peak_mib']:.0f}", f"{r['estimate_mib']:.0f}",
             f"{r['estimate_mib'] / r['peak_mib']:.2f}"]) + " |")
     return L
@@ -156,12 +165,12 @@ def main():
     t0 = time.perf_counter()
     rows = []
     for k, c in enumerate(CASES):
-        r = run(k, *c, tmp)
+        r = run(k, *c[:6], tmp, *c[6:])
         rows.append(r)
         print({key: v for key, v in r.items() if key not in ("phases", "X")}, flush=True)
     for r in rows:          # 2 ranks against 1 rank, same scene
         base = [b for b in rows if b["ranks"] == 1 and b["scene"] == r["scene"]
-                and b["overrides"] == r["overrides"]]
+                and b["overrides"] == r["overrides"] and b["warm"] == r["warm"]]
         r["max_bead_diff_vs_1rank"] = (float(np.abs(np.load(r["X"]) - np.load(base[0]["X"])).max())
                                        if r["ranks"] > 1 and base else None)
     total = time.perf_counter() - t0
@@ -198,15 +207,21 @@ def main():
               f"needs {kk['gmres_its']:.0f} projections a step ({kk['ms_per_step']:.0f} ms).  "
               f"`clot.implicit_solver = 'auto'` keeps the dense mode up to {AUTO_DENSE_MAX} "
               "boundary beads."]
-    g1 = by.get(("4000x800", "4000x800", 1, "dense"))
-    if g1:
-        ph = g1["phases"]
-        fluid = sum(ph.get(k, 0) for k in ("advection", "velocity solve", "pressure solve",
-                                           "correction")) - ph.get("clot spread", 0)
-        marker = sum(v for k, v in ph.items() if k.startswith("clot"))
-        L += ["", f"At 4000 x 800 with {g1['boundary']} boundary beads on 1 rank the dense "
-              f"mode's clot work is {marker / fluid:.2f} times the fluid step's "
-              f"({marker:.0f} against {fluid:.0f} ms a step)."]
+    for case, when in (("4000x800", "over the first steps"),
+                       ("4000x800 settled", "once the clot has settled (after 40 steps)")):
+        for P in (1, 2):
+            g = by.get((case, "4000x800", P, "dense"))
+            if not g:
+                continue
+            ph = g["phases"]
+            fluid = sum(ph.get(k, 0) for k in ("advection", "velocity solve",
+                                               "pressure solve", "correction")) \
+                - ph.get("clot spread", 0)
+            marker = sum(v for k, v in ph.items() if k.startswith("clot"))
+            L += ["", f"At 4000 x 800 with {g['boundary']} boundary beads on {P} "
+                  f"rank{'s' if P > 1 else ''}, {when}, the dense mode's clot work is "
+                  f"{marker / fluid:.2f} times the fluid step's ({marker:.0f} against "
+                  f"{fluid:.0f} ms a step)."]
     (ROOT / "docs" / "benchmarks" / "large.json").write_text(
         json.dumps([{k: v for k, v in r.items() if k != "X"} for r in rows], indent=1) + "\n")
     md = ROOT / "docs" / "benchmarks" / "large.md"

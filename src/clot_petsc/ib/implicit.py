@@ -817,7 +817,7 @@ class ImplicitForce:
         guess = self._first_direction(z) if base is None else None
         while True:
             cyc = self._arnoldi(r, self._cycle_length())
-            rebuild = False
+            rebuild = stall = False
             while True:
                 # the first direction of a step from the last steps' solutions
                 # (flexible GMRES: a direction need not be M v_k); the others are the
@@ -832,7 +832,7 @@ class ImplicitForce:
                 its += 1
                 before, last = last, est
                 done = est <= target or hn == 0.0
-                floor = rebuild = False
+                floor = rebuild = stall = False
                 if not trial:
                     fresh = self._N_step == step
                     ratio = est / min(before, bnorm)
@@ -855,14 +855,13 @@ class ImplicitForce:
                     # this rate would cost more than a rebuild and the two or three a
                     # fresh inverse then needs
                     cost = self._rebuild_cost()
-                    rebuild = not fresh and (
-                        (first and ratio > self.rebuild
-                         and self._spent >= self.payback * cost)
-                        or (not done and ratio > 0.5
-                            and (_directions_to_go(est, target, ratio) > cost + 3
-                                 or its >= MAX_DENSE_ITERATIONS // 2)))
+                    stall = not fresh and not done and ratio > 0.5 and (
+                        _directions_to_go(est, target, ratio) > cost + 3
+                        or its >= MAX_DENSE_ITERATIONS // 2)
+                    rebuild = stall or (not fresh and first and ratio > self.rebuild
+                                        and self._spent >= self.payback * cost)
                 # one decision for all ranks: each projection is collective
-                done, floor, rebuild = self.agree((done, floor, rebuild))
+                done, floor, rebuild, stall = self.agree((done, floor, rebuild, stall))
                 if done or floor or rebuild or cyc.full or its >= MAX_DENSE_ITERATIONS:
                     break
             y, dU, dCU = cyc.solution()
@@ -874,10 +873,11 @@ class ImplicitForce:
             if rebuild:
                 self._build_N(fluid, self._X, step=step)
                 self._make_CA()
-                # (an inverse that failed within one step: the next steps make theirs
+                # (an inverse that failed within one step -- the solve stalled, not only
+                # a poor one that paid for its rebuild: the next steps make theirs
                 # before their first direction, while that pays: _refresh; a probed N,
                 # 2 n projections, never pays)
-                self._eager = self.mobility == "kernel"
+                self._eager = stall and self.mobility == "kernel"
             # the flow's own residual decides (it carries the round-off of the sums)
             done = self.agree(res <= target)
             if done or floor or its >= MAX_DENSE_ITERATIONS or res == 0.0:
