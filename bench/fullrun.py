@@ -37,6 +37,8 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+import provenance
+
 ROOT = Path(__file__).resolve().parents[1]
 FLUID = ("advection", "velocity solve", "pressure solve", "correction")
 STAGE = re.compile(r"^\s*\d+:\s+(.+?):\s+([0-9.]+e[+-]\d+)\s+([0-9.]+)%")
@@ -119,8 +121,7 @@ def main():
                             text=True, cwd=ROOT).stdout.strip()
     dirty = subprocess.run(["git", "status", "--porcelain", "src", "csrc"],
                            capture_output=True, text=True, cwd=ROOT).stdout.strip()
-    cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo")
-                if ln.startswith("model name")), "?")
+    cpu = provenance.cpu()
     walls = [w for w, _, _ in runs]
     loops = [lw for _, lw, _ in runs]
     parts = [split_phases(ph) for _, _, ph in runs]

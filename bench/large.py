@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+import provenance
+
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = 3
 
@@ -174,8 +176,7 @@ def main():
         r["max_bead_diff_vs_1rank"] = (float(np.abs(np.load(r["X"]) - np.load(base[0]["X"])).max())
                                        if r["ranks"] > 1 and base else None)
     total = time.perf_counter() - t0
-    cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo")
-                if ln.startswith("model name")), "?")
+    cpu = provenance.cpu()
     from petsc4py import PETSc
     pv = ".".join(map(str, PETSc.Sys.getVersion()))
     by = {(r["case"], r["grid"], r["ranks"], r["mode"]): r for r in rows}

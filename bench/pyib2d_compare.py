@@ -117,8 +117,7 @@ def main():
                                                   r["directions"] for r in rs)}
                                              if code == "clot_petsc" else {})}
                                        for code, rs in runs.items()}))
-    cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo")
-                if ln.startswith("model name")), "?")
+    cpu = provenance.cpu()
     L = ["# clot_petsc against pyIB2d: a step's wall time at about 2000 markers", "",
          f"Made by `bench/pyib2d_compare.py --grids {a.grids} --beads {a.beads} --steps "
          f"{a.steps} --repeats {a.repeats}` on {datetime.now(timezone.utc):%Y-%m-%d %H:%M} "

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+import provenance
+
 ROOT = Path(__file__).resolve().parents[1]
 WARM, STEPS = 3, 20
 #: interleaved repeats of the 1- and 2-rank runs (the 4-rank and weak runs: once)
@@ -146,8 +148,7 @@ def main():
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo")
-                if ln.startswith("model name")), "?")
+    cpu = provenance.cpu()
     L = ["# Parallel scaling with a clot", "",
          f"Made by `bench/scaling.py` on {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC "
          f"({cpu}, 2 cores; 4 ranks are oversubscribed: correctness only).  Thesis scene, "

@@ -19,6 +19,8 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+import provenance
+
 ROOT = Path(__file__).resolve().parents[1]
 CASES = [f"thesis_re{re}_f{f}" for re in (100, 346, 360, 444) for f in ("1e4", "1e5")]
 
@@ -81,8 +83,7 @@ def write(rows, a):
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
-    cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo")
-                if ln.startswith("model name")), "?")
+    cpu = provenance.cpu()
     lines = [
         "# The thesis's eight cases",
         "",
