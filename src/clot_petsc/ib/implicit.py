@@ -602,11 +602,11 @@ class ImplicitForce:
                       if n < SPLIT_FROM else None)
 
     def _factorise(self):
-        """The lagged inverse as factors, none of them a product with a dense matrix:
-        where C is positive definite (a clot held by its anchors), the Cholesky factor
-        of C^{-1} + N (C^{-1} made once a stiffness), so that C d = (C^{-1} + N)^{-1} r
-        and d = r - N C d; else the LU factors of I + N C (whose product N C costs
-        twice the factorisation)."""
+        """The lagged inverse as factors: where C is positive definite (a clot held by
+        its anchors), the Cholesky factor of C^{-1} + N (C^{-1} made once a stiffness),
+        so that C d = (C^{-1} + N)^{-1} r and d = r - N C d -- a factorisation and no
+        dense product; else the LU factors of I + N C (the product N C alone costs three
+        times the LU factorisation)."""
         if self._Cinv_of is not self.C:
             self._Cinv_of, self._Cinv = self.C, None
             # C^{-1} from C's Cholesky factor (LAPACK potrf, potri: (2 n)^3 flops in all,
