@@ -185,3 +185,44 @@ def test_refresh_stays_on_only_while_a_lagged_inverse_would_cost_more(monkeypatc
     soft_clot_run(5, "clot.stiffness_factor=1e4")
     assert sum(made for _, made, _ in off) >= 4
     assert not any(eager for _, made, eager in off if made)
+
+
+@pytest.mark.parametrize("cost", [0.0, 1e9])
+def test_restart_with_the_refresh_continues_bit_for_bit(monkeypatch, tmp_path, cost):
+    # whether the refresh is on, and the form of the inverse it made, are part of the
+    # checkpoint: a run stopped with the refresh on (a free rebuild: its own test keeps
+    # it on for this stiff clot), or after it has turned itself off leaving a factored
+    # inverse (a prohibitive rebuild: off after the first refresh, and never rebuilt
+    # again), continues exactly as the uninterrupted one
+    from clot_petsc.ib import implicit
+    monkeypatch.setattr(implicit.ImplicitForce, "_rebuild_cost", lambda self: cost)
+    overrides = ["clot.stiffness_factor=1e4", "flow.inflow=poiseuille",
+                 "clot.implicit_rtol=1e-10"]
+
+    def simulation(refresh_on):
+        sim = Simulation(sc.resolve("clot_quick", overrides))
+        sim.integrator.coupling("clot").marker_solve._eager = refresh_on
+        return sim
+    part = simulation(True)
+    imp = part.integrator.coupling("clot").marker_solve
+    for stop in range(1, 11):
+        part.step()
+        # (stopped where the state is the one to carry over: on at step 10, or the
+        # first step after the refresh turned itself off, before a new stiffness remakes
+        # the inverse as CA)
+        if (imp._eager if cost == 0.0 else not imp._eager) and imp._factored and (
+                cost != 0.0 or stop == 10):
+            break
+    assert imp._factored and imp._eager == (cost == 0.0)
+    full = simulation(True)
+    for _ in range(stop + 10):
+        full.step()
+    part.save_checkpoint(tmp_path)
+    again = simulation(False)      # (on only where the checkpoint says so)
+    again.restore(tmp_path / "checkpoint.h5")
+    restored = again.integrator.coupling("clot").marker_solve
+    assert restored._eager == imp._eager and restored._factored
+    for _ in range(10):
+        again.step()
+    assert np.array_equal(again.clot.net.X, full.clot.net.X)
+    assert np.array_equal(again.stepper.u.getArray(), full.stepper.u.getArray())
