@@ -197,13 +197,14 @@ class Stepper:
         phi.set(0.0)
         self._project(du, dv, phi, "pressure (IB probe)")
 
-    def add_projected(self, du, dv, phi):
-        """u += du, v += dv, p~ += phi: apply an increment already made divergence-free by
-        :meth:`project_probe` (or a linear combination of such, with the same combination
-        of their pressures) -- what :meth:`project_increment` does, without its solve."""
-        self.u.axpy(1.0, du)
-        self.v.axpy(1.0, dv)
-        self.p.axpy(1.0, phi)
+    def add_projected(self, coeffs, probes):
+        """u += sum_k c_k du_k, v and p~ likewise: apply a linear combination of
+        increments already made divergence-free by :meth:`project_probe` -- what
+        :meth:`project_increment` does, without its solve; ``probes`` the (du, dv, phi)
+        of each, ``coeffs`` the c_k (one pass over each field, no sum made first)."""
+        c = [float(v) for v in coeffs]
+        for field, i in ((self.u, 0), (self.v, 1), (self.p, 2)):
+            field.maxpy(c, [pr[i] for pr in probes])
 
     def _project(self, du, dv, phi, what):
         d = self._rp

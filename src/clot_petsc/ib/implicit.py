@@ -315,7 +315,6 @@ class ImplicitForce:
                       _ib_transfer.MarkerMap(kid, grid.hx, grid.hy, grid.nx, grid.ny,
                                              0, grid.nx, 0, grid.ny))
         self._du, self._dv = grid.create_vec(), grid.create_vec()
-        self._phi_sum = grid.create_vec()
         self._store = []        # dense mode: the GMRES directions' grid vectors
         self._history = []      # (step, U, z) of the last steps (_remember)
         #: dense mode: the identities of N's markers, the step N was wholly built in
@@ -685,11 +684,7 @@ class ImplicitForce:
         """u^{n+1} -= sum_k y_k P J^T C p_k (and its pressure), from the stored
         projected increments of the cycle's directions; returns J u^{n+1}."""
         with self._ph["ib projection"]:
-            du, dv, phi = self._du, self._dv, self._phi_sum
-            for acc, i in ((du, 0), (dv, 1), (phi, 2)):
-                acc.set(0.0)
-                acc.maxpy([-float(c) for c in y], [s[i] for s in self._store[:len(y)]])
-            fluid.add_projected(du, dv, phi)
+            fluid.add_projected([-float(c) for c in y], self._store[:len(y)])
         return self.interpolate(fluid.u, fluid.v)
 
     def _remember(self, U, z, step):
