@@ -133,18 +133,22 @@ def run(k, case, scene, overrides, P, petsc, steps, tmp, warm=0):
     return r
 
 
+def fluid_and_marker(ph):
+    """(fluid, marker) ms a step from a run's phases: 'clot spread' runs inside the
+    stepper's 'advection', 'ib projection' inside 'clot implicit': each is counted once,
+    as marker work."""
+    fluid = sum(ph.get(k, 0) for k in ("advection", "velocity solve", "pressure solve",
+                                       "correction")) - ph.get("clot spread", 0)
+    return fluid, sum(v for k, v in ph.items() if k.startswith("clot"))
+
+
 def table(rows):
     head = ["case", "grid", "beads", "boundary beads", "ranks", "marker solve", "set-up s",
-            "first step s", "warm-up steps", "ms/step", "GMRES its a step", "fluid ms", "marker ms",
-            "peak RSS MiB/rank", "check's estimate", "est./peak"]
+            "first step s", "warm-up steps", "ms/step", "GMRES its a step", "fluid ms",
+            "marker ms", "peak RSS MiB/rank", "check's estimate", "est./peak"]
     L = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
-        ph = r["phases"]
-        # 'clot spread' runs inside the stepper's 'advection', 'ib projection' inside
-        # 'clot implicit': each is counted once, as marker work
-        fluid = sum(ph.get(k, 0) for k in ("advection", "velocity solve", "pressure solve",
-                                           "correction")) - ph.get("clot spread", 0)
-        marker = sum(v for k, v in ph.items() if k.startswith("clot"))
+        fluid, marker = fluid_and_marker(r["phases"])
         L.append("| " + " | ".join([
             r["case"], r["grid"], f"{r['beads']:,}", str(r["boundary"]), str(r["ranks"]),
             r["mode"], f"{r['construct_s']:.1f}", f"{r['first_step_s']:.1f}",
@@ -214,11 +218,7 @@ def main():
             g = by.get((case, "4000x800", P, "dense"))
             if not g:
                 continue
-            ph = g["phases"]
-            fluid = sum(ph.get(k, 0) for k in ("advection", "velocity solve",
-                                               "pressure solve", "correction")) \
-                - ph.get("clot spread", 0)
-            marker = sum(v for k, v in ph.items() if k.startswith("clot"))
+            fluid, marker = fluid_and_marker(g["phases"])
             L += ["", f"At 4000 x 800 with {g['boundary']} boundary beads on {P} "
                   f"rank{'s' if P > 1 else ''}, {when}, the dense mode's clot work is "
                   f"{marker / fluid:.2f} times the fluid step's ({marker:.0f} against "

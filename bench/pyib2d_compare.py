@@ -108,15 +108,14 @@ def main():
             bad = [r["error"] for r in rs if "error" in r]
             if bad:
                 raise SystemExit(f"{code} at {grid} failed: {bad[0]}")
-        rows.append(dict(grid=grid, **{code: {k: statistics.median(r[k] for r in rs)
-                                              for k in ("ms_per_step", "setup_s",
-                                                        "first_step_s")}
-                                       | {"markers": rs[0]["markers"],
-                                          **({"mode": rs[0]["mode"],
-                                              "directions": statistics.median(
-                                                  r["directions"] for r in rs)}
-                                             if code == "clot_petsc" else {})}
-                                       for code, rs in runs.items()}))
+        row = {"grid": grid}
+        for code, rs in runs.items():
+            # (the medians over the repeats; the marker count and mode as run)
+            keys = ["ms_per_step", "setup_s", "first_step_s"]
+            row[code] = {k: statistics.median(r[k] for r in rs)
+                         for k in keys + (["directions"] if code == "clot_petsc" else [])}
+            row[code].update({k: rs[0][k] for k in ("markers", "mode") if k in rs[0]})
+        rows.append(row)
     cpu = provenance.cpu()
     L = ["# clot_petsc against pyIB2d: a step's wall time at about 2000 markers", "",
          f"Made by `bench/pyib2d_compare.py --grids {a.grids} --beads {a.beads} --steps "

@@ -145,9 +145,9 @@ def _forced_refresh(monkeypatch, cost=None):
     seen = []
     original = implicit.ImplicitForce._refresh
 
-    def refresh(self, z, fluid, step):
+    def refresh(self, fluid, step):
         self._eager, before = True, self.rebuilds
-        original(self, z, fluid, step)
+        original(self, fluid, step)
         seen.append((step, self.rebuilds > before, self._eager))
     monkeypatch.setattr(implicit.ImplicitForce, "_refresh", refresh)
     if cost is not None:

@@ -99,9 +99,9 @@ from .kernels import get_kernel
 from .mobility import BoxMobility
 
 #: 'auto' solves the marker system densely up to this many markers, by GMRES above:
-#: with 2000 boundary beads the dense solve takes 5-15 s to build and then a fifth to
-#: a half of the Krylov solve's time a step, with 5000 about a minute to build (each
-#: rebuild as long) and 0.8 GB per dense (2 n)^2 matrix
+#: with 2000 boundary beads the dense solve takes 5-7 s to build and then, where both
+#: were measured, a fifth of the Krylov solve's time a step, with 5000 about a minute to
+#: build (each rebuild as long) and 0.8 GB per dense (2 n)^2 matrix
 #: (docs/benchmarks/marker_iterations.md, marker_iterations_krylov.md)
 AUTO_DENSE_MAX = 2500
 SOLVERS = ("auto", "dense", "krylov")
@@ -707,10 +707,12 @@ class ImplicitForce:
         the extrapolation error of the operator's drift as the markers move -- both far
         below M's error on z itself, so that one direction often suffices.
         """
-        ext = self._extrapolation()
-        if ext is None:
+        hist = self._history[-self.extrapolation:] if self.extrapolation else []
+        if not hist or len(hist[-1][1]) != 2 * self.n:
             return None
-        Ue, ze = ext
+        w = EXTRAPOLATION[len(hist)]
+        Ue = sum(c * U for c, (_, U, _) in zip(w, hist))
+        ze = sum(c * zk for c, (_, _, zk) in zip(w, hist))
         if self.mode == "dense":
             d, Cd = self._lagged_step(z - ze)
             return Ue + d, self.C @ Ue + Cd
@@ -718,17 +720,7 @@ class ImplicitForce:
         CUe = self.C @ Ue if self.C is not None else self.c * (self._Ks @ Ue)
         return Ue + d, CUe + Cd
 
-    def _extrapolation(self):
-        """(U_e, z_e): the last steps' solutions and right-hand sides extrapolated to
-        this step (``EXTRAPOLATION``), or None where there are none of this marker set."""
-        hist = self._history[-self.extrapolation:] if self.extrapolation else []
-        if not hist or len(hist[-1][1]) != 2 * self.n:
-            return None
-        w = EXTRAPOLATION[len(hist)]
-        return (sum(c * U for c, (_, U, _) in zip(w, hist)),
-                sum(c * zk for c, (_, _, zk) in zip(w, hist)))
-
-    def _refresh(self, z, fluid, step):
+    def _refresh(self, fluid, step):
         """Make N anew at this step's markers before the step's first direction, where
         the lagged inverse failed within a recent step (``_eager``) and is not this
         step's.
@@ -751,7 +743,7 @@ class ImplicitForce:
         self._build_N(fluid, self._X, step=step)
         self._make_CA()
         dN = self.N - N_lag
-        v = np.random.default_rng(REFRESH_SEED).standard_normal(len(z))
+        v = np.random.default_rng(REFRESH_SEED).standard_normal(2 * self.n)
         rho = 0.0
         for _ in range(REFRESH_POWER_STEPS):
             v /= np.linalg.norm(v)
@@ -808,7 +800,7 @@ class ImplicitForce:
         floor, lag_seen = False, False
         self.lag_residual = 0.0
         if base is None:
-            self._refresh(z, fluid, step)
+            self._refresh(fluid, step)
         guess = self._first_direction(z) if base is None else None
         while True:
             cyc = self._arnoldi(r, self._cycle_length())
