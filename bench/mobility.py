@@ -15,7 +15,10 @@ N again with the tables kept (a rebuild), the dense lagged inverse made from it 
 both forms (CA = C (I + N C)^{-1}, and the factors: ImplicitForce._factorise), and N
 probed (2 n
 projections) where that takes less than ``--probe-max`` seconds by the projection's
-time; the relative difference of the two N (Frobenius).
+time; the relative difference of the two N (Frobenius).  A second table: the same N
+kept in the markers' faces (``BoxMobility.faces``), its Woodbury inverse, a rebuild's
+cost in that form (``FACE_PRODUCT_SCALE``, ``FACE_REBUILD_SCALE``) and one direction's
+marker-space work in both forms.
 """
 from __future__ import annotations
 
@@ -32,12 +35,13 @@ from marker_iterations import overrides
 from worker import run_worker
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = ("500x100:100,500x100:500,500x100:2000,1000x200:100,1000x200:500,1000x200:2000,"
+CASES = ("256x64:2000,1024x256:2000,500x100:100,500x100:500,500x100:2000,1000x200:100,1000x200:500,1000x200:2000,"
          "2000x400:500,2000x400:2000,4000x800:640,4000x800:2000")
 
 
 def worker(spec):
     from clot_petsc import scene as sc
+    from clot_petsc.ib import implicit
     from clot_petsc.ib.mobility import BoxMobility
     from clot_petsc.simulation import Simulation
     sim = Simulation(sc.resolve("thesis_re346_f1e5", spec["overrides"]))
@@ -69,7 +73,30 @@ def worker(spec):
         t_inv[form] = time.perf_counter() - t
         imp._eager = factored   # (the rule's estimate for a rebuild in that form)
         rule[form] = float(imp._rebuild_cost())
+        cholesky = imp._chol is not None if factored else None
     imp._eager = False
+    # the same N kept in the markers' faces (J_S P_S J_S^T) and its Woodbury inverse
+    t = time.perf_counter()
+    face = box.faces(Ju, Jv)
+    t_faces = time.perf_counter() - t
+    imp.N = face
+    t = time.perf_counter()
+    imp._make_CA()
+    t_inv["faces"] = time.perf_counter() - t
+    rule["faces"] = float(imp._rebuild_cost())
+    rel_faces = float(np.linalg.norm(face.toarray() - Nk) / np.linalg.norm(Nk))
+    # a direction's marker-space work (the lagged inverse's step) in each form
+    t_dir = {}
+    for form, setup in (("factors", lambda: (setattr(imp, "N", Nk), imp._make_CA(True))),
+                        ("faces", lambda: (setattr(imp, "N", face), imp._make_CA()))):
+        setup()
+        ts = []
+        for _ in range(5):
+            t = time.perf_counter()
+            imp._lagged_step(rng.standard_normal(n2))
+            ts.append(time.perf_counter() - t)
+        t_dir[form] = float(np.median(ts))
+    imp.N = Nk
     rel = t_probe = None
     if n2 * t_proj <= spec["probe_max"]:
         t = time.perf_counter()
@@ -80,7 +107,9 @@ def worker(spec):
     print("RESULT " + json.dumps(dict(
         markers=int(imp.n), points=int(len(imp.marker_positions)), faces=int(faces),
         t_proj=t_proj, t_kernel=t_kernel, t_lookup=t_lookup, t_inv=t_inv,
-        cholesky=imp._chol is not None, t_probe=t_probe, rel=rel, rule=rule)), flush=True)
+        cholesky=cholesky, t_probe=t_probe, rel=rel, rule=rule, t_faces=t_faces,
+        rel_faces=rel_faces, t_dir=t_dir,
+        face_form=bool(faces <= implicit.FACE_FORM_MAX * n2))), flush=True)
 
 
 def main():
@@ -134,6 +163,28 @@ def main():
                  f"{r['t_inv']['maps']:.2f} | {r['t_inv']['factors']:.2f}"
                  f"{'' if r['cholesky'] else ' (LU)'} | {rebuild('maps')} | "
                  f"{rebuild('factors')} | {probed} | {diff} |")
+    L += ["", "## N kept in the markers' faces", "",
+          "The same N as J_S P_S J_S^T over the union S of the markers' stencil faces "
+          "(`BoxMobility.faces`), its lagged inverse by Woodbury's identity in |S| "
+          "unknowns (`ImplicitForce._face_inverse`).  *form*: the one the dense mode "
+          "takes (faces where |S| <= FACE_FORM_MAX 2 n); *P_S*: its look-ups (tables "
+          "kept); *inverse*: J_S^T C and the factorisation; *rebuild*: both in "
+          "projections, measured / the rule's; *direction*: one step of the lagged "
+          "inverse (the marker-space work of a GMRES direction), with the Cholesky "
+          "factors of the bead-space N and with the face-kept one; *difference*: "
+          "|N_faces - N| / |N|.", "",
+          "| grid | boundary beads | 2 n | faces | form | P_S s | inverse s "
+          "| rebuild: measured / rule | direction ms: factors / faces | difference |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "error" in r:
+            continue
+        L.append(f"| {r['grid']} | {r['markers']} | {2 * r['markers']:,} | "
+                 f"{r['faces']:,} | {'faces' if r['face_form'] else 'beads'} | "
+                 f"{r['t_faces']:.3f} | {r['t_inv']['faces']:.3f} | "
+                 f"{(r['t_faces'] + r['t_inv']['faces']) / r['t_proj']:.1f} / "
+                 f"{r['rule']['faces']:.1f} | {1e3 * r['t_dir']['factors']:.1f} / "
+                 f"{1e3 * r['t_dir']['faces']:.1f} | {r['rel_faces']:.1e} |")
     Path(a.out).write_text("\n".join(L) + "\n")
     print("\n".join(L))
 

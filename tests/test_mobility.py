@@ -6,7 +6,8 @@ import pytest
 
 from clot_petsc import scene as sc
 from clot_petsc.ib.implicit import ImplicitForce
-from clot_petsc.ib.mobility import DIRICHLET, NEUMANN, BoxMobility, box_ends, projection_tables
+from clot_petsc.ib.mobility import (DIRICHLET, NEUMANN, BoxMobility, FaceMobility, box_ends,
+                                    projection_tables)
 from clot_petsc.simulation import Simulation
 
 
@@ -42,6 +43,28 @@ def test_kernel_mobility_is_the_projections_mobility(overrides):
     # solver's projection itself, to round-off
     assert np.abs(Na - N).max() <= 1e-10 * np.abs(N).max()
     assert np.array_equal(Na, Na.T)
+
+
+def test_mobility_kept_in_the_faces_is_the_dense_one():
+    # N = J_S P_S J_S^T over the union S of the markers' stencil faces is the dense N
+    # (to round-off), its product too; J_S reads u faces into x rows, v faces into y rows
+    sim = Simulation(sc.resolve("channel_quick", []))
+    g = sim.grid
+    X = markers(g)
+    imp = ImplicitForce(g, solver="dense")
+    imp.follow(X)
+    box = BoxMobility(g.nx, g.ny, g.hx, g.hy)
+    Ju, Jv = imp._all_columns(X)
+    N, face = box.matrix(Ju, Jv), box.faces(Ju, Jv)
+    m = len(np.unique(Ju.indices)) + len(np.unique(Jv.indices))
+    assert face.PS.shape == (m, m) and face.shape == N.shape
+    assert np.array_equal(face.PS, face.PS.T)
+    assert np.abs(face.toarray() - N).max() <= 1e-13 * np.abs(N).max()
+    w = np.random.default_rng(0).standard_normal(len(N))
+    assert np.abs(face @ w - N @ w).max() <= 1e-13 * np.abs(N @ w).max()
+    nu = len(np.unique(Ju.indices))
+    JS = face.JS.tocoo()
+    assert np.all((JS.row % 2 == 0) == (JS.col < nu))
 
 
 def test_box_closed_beyond_the_markers_changes_N_little():
@@ -223,6 +246,49 @@ def test_restart_with_the_refresh_continues_bit_for_bit(monkeypatch, tmp_path, c
     restored = again.integrator.coupling("clot").marker_solve
     assert restored._eager == imp._eager and restored._factored
     for _ in range(10):
+        again.step()
+    assert np.array_equal(again.clot.net.X, full.clot.net.X)
+    assert np.array_equal(again.stepper.u.getArray(), full.stepper.u.getArray())
+
+
+def _face_form(monkeypatch, on):
+    """Keep the kernel N in the markers' faces always (on) or never."""
+    from clot_petsc.ib import implicit
+    monkeypatch.setattr(implicit, "FACE_FORM_MAX", 1e9 if on else 0.0)
+
+
+def test_face_kept_lagged_inverse_gives_the_same_clot(monkeypatch):
+    # the lagged inverse by Woodbury's identity in the markers' faces is the same
+    # preconditioner as the bead-space one (exactly, in exact arithmetic): the same
+    # directions and the same clot to round-off
+    out = {}
+    for on in (False, True):
+        _face_form(monkeypatch, on)
+        out[on] = soft_clot_run(40)
+    assert out[True][2]._face is not None and out[False][2]._face is None
+    X0 = out[False][0]
+    moved = np.abs(out[False][1] - X0).max()
+    assert moved > 0.1 * out[False][2].grid.hx
+    assert out[True][3] == out[False][3]
+    assert np.abs(out[True][1] - out[False][1]).max() <= 1e-9 * moved
+
+
+def test_restart_with_the_face_kept_inverse_continues_bit_for_bit(monkeypatch, tmp_path):
+    # the face-kept N (J_S, P_S) is part of the checkpoint, and the inverse made from it
+    # on restart is the one the run had
+    _face_form(monkeypatch, True)
+    overrides = ["clot.stiffness_factor=1e4", "flow.inflow=poiseuille"]
+    part = Simulation(sc.resolve("clot_quick", overrides))
+    full = Simulation(sc.resolve("clot_quick", overrides))
+    for _ in range(8):
+        part.step()
+    for _ in range(16):
+        full.step()
+    part.save_checkpoint(tmp_path)
+    again = Simulation(sc.resolve("clot_quick", overrides))
+    again.restore(tmp_path / "checkpoint.h5")
+    assert isinstance(again.integrator.coupling("clot").marker_solve.N, FaceMobility)
+    for _ in range(8):
         again.step()
     assert np.array_equal(again.clot.net.X, full.clot.net.X)
     assert np.array_equal(again.stepper.u.getArray(), full.stepper.u.getArray())

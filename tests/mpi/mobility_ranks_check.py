@@ -5,7 +5,8 @@ Run as ``run/mpiexec -n 2 python tests/mpi/mobility_ranks_check.py``
 (tests/test_ib_parallel.py does).  Markers near the bottom wall and the inflow of a
 channel, sparse rows of J drawn from the same seed on both ranks, blocks made small
 (``mobility.BLOCK``) so that each family pair has several; N must agree with one rank's
-to 1e-14 of its largest entry and be identical on both ranks; any failure makes every
+to 1e-14 of its largest entry and be identical on both ranks, and so must the same N
+kept in the markers' faces (``BoxMobility.faces``); any failure makes every
 rank exit with status 1.
 """
 import numpy as np
@@ -46,6 +47,17 @@ def checks(comm, log):
     other = comm.sendrecv(two, dest=1 - comm.rank, source=1 - comm.rank)
     if not np.array_equal(other, two):
         log("the two ranks hold different N")
+        fails += 1
+    # the same N kept in the markers' faces (J_S P_S J_S^T), read by two ranks
+    face = box.faces(Ju, Jv, comm=comm)
+    err = np.abs(face.toarray() - one).max() / np.abs(one).max()
+    if not err <= 1e-14:
+        log(f"N kept in its faces, read by two ranks, differs from one rank's N by "
+            f"{err:.2e}")
+        fails += 1
+    other = comm.sendrecv(face.PS, dest=1 - comm.rank, source=1 - comm.rank)
+    if not np.array_equal(other, face.PS):
+        log("the two ranks hold different P_S")
         fails += 1
     return fails
 

@@ -96,7 +96,7 @@ from .. import _ib_transfer, _linalg
 from ..errors import SimulationError
 from ..timing import phases
 from .kernels import get_kernel
-from .mobility import BoxMobility
+from .mobility import BoxMobility, FaceMobility
 
 #: 'auto' solves the marker system densely up to this many markers, by GMRES above:
 #: with 2000 boundary beads the dense solve takes 5-7 s to build and then, where both
@@ -117,6 +117,10 @@ MOBILITIES = ("kernel", "probe")
 #: factored form (one Cholesky factorisation)
 KERNEL_REBUILD_TABLES, KERNEL_REBUILD_ASSEMBLY = 3.0, 1.1
 KERNEL_REBUILD_SCALE, FACTOR_REBUILD_SCALE = 240.0, 2500.0
+#: an N kept in its faces S: J_S^T C costs nnz(J_S) 2 n / (FACE_PRODUCT_SCALE nx ny)
+#: projections, the Woodbury factorisation |S|^3 / (FACE_REBUILD_SCALE nx ny)
+#: (docs/benchmarks/mobility.md)
+FACE_PRODUCT_SCALE, FACE_REBUILD_SCALE = 50.0, 300.0
 #: Krylov mode: the condensed stiffness is formed densely (2 nb interior solves) when
 #: 2 nb x 2 ni is at most this; else it stays a sparse block system
 DENSE_CONDENSE_MAX = 1e9
@@ -129,6 +133,12 @@ SPLIT_FROM = 256
 #: dense CA, whose forming costs a further 2 (2 n)^3 -- more than the product N C and
 #: the factorisation together -- at every rebuild
 FACTOR_FROM = 1000
+#: dense mode, kernel mobility: N is kept in the markers' faces S (J_S P_S J_S^T, and
+#: its inverse by Woodbury's identity in |S| unknowns) where |S| is at most this
+#: fraction of the 2 n marker components -- markers closer together than the grid's
+#: faces; the direction's cost is then one product with the dense C instead of two or
+#: three dense (2 n)^2 maps, and a rebuild has no (2 n)^3 arithmetic
+FACE_FORM_MAX = 0.4
 #: dense mode, the refresh test (ImplicitForce._refresh): power steps that estimate the
 #: largest gain of the lagged inverse's error, and their start's seed (the same on
 #: every rank and after a restart)
@@ -346,6 +356,9 @@ class ImplicitForce:
         #: factors of I + N C (_factorise), and the C whose inverse C^{-1} is
         self._lu = self._chol = None
         self._Cinv = self._Cinv_of = None
+        #: dense mode, N kept in its faces: J_S^T C and the LU factors of I + J_S^T C
+        #: J_S P_S (_face_inverse)
+        self._face = None
         #: dense mode: CA (or the factors) not yet made for the current N and C (made
         #: at first use, so that a new stiffness and a new N in one step cost one)
         self._inverse_stale = False
@@ -489,7 +502,7 @@ class ImplicitForce:
                 self._build_N(fluid, X, ids)
             self._inverse_stale = True     # (made at its first use: _lagged_step)
         else:
-            self.N = self._CA = self._maps = self._lu = self._chol = None
+            self.N = self._CA = self._maps = self._lu = self._chol = self._face = None
             self._build_preconditioner(self._Ks, *self._all_columns(X), fluid, X)
             self._its_ref = its_ref
 
@@ -516,18 +529,31 @@ class ImplicitForce:
     def _kernel_N(self, X):
         """N at markers X read off the projection's lattice Green's function
         (:class:`.mobility.BoxMobility`): no projection; every rank reads its share of
-        the tables at the same replicated J, and every rank gets the sum."""
-        return self._box.matrix(*self._all_columns(X), comm=self._mpi)
+        the tables at the same replicated J, and every rank gets the sum.  Kept in the
+        markers' faces (a :class:`.mobility.FaceMobility`) where they are fewer than
+        ``FACE_FORM_MAX`` of the marker components, else as the dense (2 n)^2 N."""
+        Ju, Jv = self._all_columns(X)
+        faces = len(np.unique(Ju.indices)) + len(np.unique(Jv.indices))
+        if faces <= FACE_FORM_MAX * 2 * self.n:
+            return self._box.faces(Ju, Jv, comm=self._mpi)
+        return self._box.matrix(Ju, Jv, comm=self._mpi)
 
     def _rebuild_cost(self):
         """A rebuild of the dense mode's N and its inverse, in projections (the payback
         rule): 2 n probes, or the look-ups in the kernel's tables, N's assembly and the
         dense arithmetic of the form :meth:`_make_CA` will take
         (``KERNEL_REBUILD_TABLES``, ``KERNEL_REBUILD_ASSEMBLY``, ``KERNEL_REBUILD_SCALE``,
-        ``FACTOR_REBUILD_SCALE``)."""
+        ``FACTOR_REBUILD_SCALE``; for an N kept in its faces the |S|^2 look-ups, the
+        sparse product J_S^T C and the |S|^3 factorisation, ``FACE_PRODUCT_SCALE``,
+        ``FACE_REBUILD_SCALE``)."""
         if self.mobility == "probe":
             return 2 * self.n
         cells, m = self.grid.nx * self.grid.ny, 2 * self.n
+        if isinstance(self.N, FaceMobility):   # (the form the rebuild will likely take)
+            faces, nnz = self.N.PS.shape[0], self.N.JS.nnz
+            return (KERNEL_REBUILD_TABLES + faces ** 2 / (KERNEL_REBUILD_ASSEMBLY * cells)
+                    + nnz * m / (FACE_PRODUCT_SCALE * cells)
+                    + faces ** 3 / (FACE_REBUILD_SCALE * cells))
         scale = (FACTOR_REBUILD_SCALE if self.n >= FACTOR_FROM or self._eager
                  else KERNEL_REBUILD_SCALE)
         return (KERNEL_REBUILD_TABLES + m ** 2 / (KERNEL_REBUILD_ASSEMBLY * cells)
@@ -582,6 +608,12 @@ class ImplicitForce:
         the choice (a restart makes the form it was made in)."""
         n = self.n
         self._inverse_stale = False
+        if isinstance(self.N, FaceMobility):
+            self._CA = self._maps = self._rows = self._lu = self._chol = None
+            self._factored = False
+            self._face_inverse()
+            return
+        self._face = None
         if factored is None:
             factored = n >= FACTOR_FROM or self._eager
         self._factored = bool(factored)
@@ -599,6 +631,20 @@ class ImplicitForce:
         self._maps = ((_linalg.SymmetricMap(0.5 * (self._CA + self._CA.T)),
                        _linalg.SymmetricMap(self.N))
                       if n < SPLIT_FROM else None)
+
+    def _face_inverse(self):
+        """The lagged inverse of a face-kept N = J_S P_S J_S^T (Woodbury's identity):
+
+            (I + N C)^{-1} r = r - J_S P_S (I + J_S^T C J_S P_S)^{-1} J_S^T C r,
+
+        an LU factorisation in the |S| faces, with J_S^T C kept dense (|S| x 2 n) for
+        the direction's C d.  No (2 n)^3 arithmetic: the set-up is the sparse product
+        J_S^T C and the |S|^3 factorisation."""
+        JS, PS = self.N.JS, self.N.PS
+        JtC = np.ascontiguousarray(JS.T @ self.C)          # (C symmetric: (C J_S)^T)
+        G = np.asarray(JS.T @ JtC.T)
+        A = np.eye(len(PS)) + G @ PS
+        self._face = (JtC, la.lu_factor(A, overwrite_a=True, check_finite=False))
 
     def _factorise(self):
         """The lagged inverse as factors: where C is positive definite (a clot held by
@@ -641,6 +687,12 @@ class ImplicitForce:
         """(d, C d) with d = (I + N_lag C)^{-1} r = r - N_lag CA r (or by the factors)."""
         if self._inverse_stale:
             self._make_CA()
+        if self._face is not None:      # (N kept in its faces: _face_inverse)
+            JtC, lu = self._face
+            Cr = np.empty(2 * self.n)
+            _linalg.matvec(self.C, r, Cr)
+            Py = self.N.PS @ la.lu_solve(lu, self.N.JS.T @ Cr, check_finite=False)
+            return r - self.N.JS @ Py, Cr - JtC.T @ Py
         if self._chol is not None:
             Cd = la.cho_solve(self._chol, r, check_finite=False)
             return r - self.N @ Cd, Cd
@@ -742,12 +794,15 @@ class ImplicitForce:
         N_lag = self.N
         self._build_N(fluid, self._X, step=step)
         self._make_CA()
-        dN = self.N - N_lag
+        if isinstance(self.N, np.ndarray) and isinstance(N_lag, np.ndarray):
+            dN = (self.N - N_lag).__matmul__
+        else:   # (either kept in its faces: two sparse-and-small products)
+            dN = lambda w: self.N @ w - N_lag @ w       # noqa: E731
         v = np.random.default_rng(REFRESH_SEED).standard_normal(2 * self.n)
         rho = 0.0
         for _ in range(REFRESH_POWER_STEPS):
             v /= np.linalg.norm(v)
-            v = dN @ self._lagged_step(v)[1]
+            v = dN(self._lagged_step(v)[1])
             rho = float(np.linalg.norm(v))
             if rho == 0.0:
                 break
@@ -1111,7 +1166,10 @@ class ImplicitForce:
         if self.mode == "dense":
             # N itself: after extensions it was made at several steps' markers, which
             # no single rebuild repeats (and loading it costs no probes)
-            st["N"] = self.N
+            if isinstance(self.N, FaceMobility):
+                st.update(self.N.state("N_face_"))
+            else:
+                st["N"] = self.N
             if self._N_ids is not None:
                 st["N_ids"] = self._N_ids
         if self.mode == "krylov" and self._its_ref is not None:
@@ -1126,7 +1184,7 @@ class ImplicitForce:
         """Rebuild the lagged inverse where :meth:`state` says it was built (a restart
         continues bit for bit); ``layout_at(X, edges)``: the marker layout at positions
         X with the given edges."""
-        if "N" in st:
+        if "N" in st or "N_face_PS" in st:
             self._restore_dense(st, K, dt)
         elif "N_at" in st:
             at = np.array(st["N_at"])
@@ -1141,8 +1199,9 @@ class ImplicitForce:
 
     def _restore_dense(self, st, K, dt):
         """The dense mode's lagged N as checkpointed, and CA made from it with K."""
-        self.N = np.array(st["N"], dtype=float)
-        self.n = len(self.N) // 2
+        self.N = (np.array(st["N"], dtype=float) if "N" in st
+                  else FaceMobility.from_state(st, "N_face_"))
+        self.n = self.N.shape[0] // 2
         self._N_at = np.array(st["N_at"], dtype=float)
         self._N_ids = np.array(st["N_ids"], dtype=np.int64) if "N_ids" in st else None
         self._N_step = None

@@ -122,17 +122,10 @@ class BoxMobility:
             self._period = mx
         return self._tables
 
-    def matrix(self, Ju, Jv, comm=None):
-        """The dense, symmetric N (2 n, 2 n), bead-major ((x, y) of marker 0, then 1,
-        ...), of the markers whose rows of J over all faces are ``Ju``, ``Jv`` (scipy
-        sparse (n, nx ny), column j nx + i for face (i, j) of the grid's MAC layout).
-
-        ``comm`` (an mpi4py communicator whose ranks all call this with the same J)
-        shares the work: each rank reads its share of the blocks of target faces, and
-        the sum of the parts is reduced and broadcast (the same N, bit for bit, on every
-        rank; to round-off the N of one rank)."""
+    def _families(self, Ju, Jv):
+        """Per family (u, v): the union of the markers' stencil faces (their columns,
+        rows) and J restricted to them; and the box's period and ends for them."""
         Ju, Jv = sp.csr_matrix(Ju), sp.csr_matrix(Jv)
-        n = Ju.shape[0]
         fam = []
         for J in (Ju, Jv):
             faces = np.unique(J.indices)
@@ -140,22 +133,30 @@ class BoxMobility:
                         (faces // self.nx).astype(np.int64), sp.csr_matrix(J[:, faces])))
         cols = np.concatenate([f[0] for f in fam])
         lo, hi = (int(cols.min()), int(cols.max())) if len(cols) else (0, 0)
-        (xl, kl), (xr, kr) = self.ends or box_ends(self.nx, self.ny, lo, hi)
+        ends = self.ends or box_ends(self.nx, self.ny, lo, hi)
+        (xl, kl), (xr, kr) = ends
         mx = 2 * (xr - xl) * (1 if kl == kr else 2)
-        my = 2 * self.ny
-        T = self._tables_for(mx)
+        return fam, ends, self._tables_for(mx)
+
+    @staticmethod
+    def _blocks(fam, ends, T, comm):
+        """The blocks of P_box between the families' faces this rank reads, as
+        (a, b, rows, Pt): Pt = P_box[S_a[rows], S_b]^T (source-major), for the family
+        pairs a <= b; of a diagonal block (symmetric) only the upper triangle, the
+        diagonal halved (P_aa = X + X^T).  The blocks of target faces are dealt round
+        the ranks of ``comm`` (None: all here)."""
+        (xl, kl), (xr, kr) = ends
 
         def mirror(i, x, fam):
             # face index of the mirror image about the line x (cells): u faces lie at
             # x = i + 1, v faces at i + 1/2
             return 2 * x - i - (2 if fam == 0 else 1)
         rank, size = (0, 1) if comm is None else (comm.Get_rank(), comm.Get_size())
-        job = 0     # (the blocks of target faces, dealt round the ranks)
-        N = np.zeros((2 * n, 2 * n))
+        job = 0
         for a in range(2):
-            ia, ja, Ja = fam[a]
+            ia, ja, _ = fam[a]
             for b in range(a, 2):
-                ib, jb, Jb = fam[b]
+                ib, jb, _ = fam[b]
                 # the source faces' images: about the box's ends in x (the second
                 # end's mirror of the first's where the ends differ in kind: the
                 # period is then four box lengths), and about the bottom wall in y
@@ -172,10 +173,6 @@ class BoxMobility:
                                for k, (ii, sign) in enumerate(images)])
                 jm, sy = ((-1 - jb, 1.0) if b == 0 else (-2 - jb, -1.0))
                 tab = T[("uu", "uv", "vv")[a + b]]
-                # N_ab = J_a P J_b^T = J_a (J_b P^T)^T, P^T made in blocks of target
-                # faces (source-major: J_b multiplies it as it comes); of a diagonal
-                # block (symmetric) only the upper triangle, N_aa = X + X^T
-                JPt = np.zeros((n, len(ia)))
                 step = max(1, BLOCK // max(len(ib), 1))
                 for lo_ in range(0, len(ia), step):
                     job += 1
@@ -185,18 +182,113 @@ class BoxMobility:
                     Pt = np.empty((len(ib), len(ia[rows])))
                     _mobility.box_block(tab, ia[rows], ja[rows], si, sg, jb, jm, sy, Pt,
                                         lo_ if a == b else -1)
-                    JPt[:, rows] = Jb @ Pt
-                blk = Ja @ np.ascontiguousarray(JPt.T)
-                if a == b:
-                    blk = blk + blk.T
-                N[a::2, b::2] = blk
-                if a != b:
-                    N[b::2, a::2] = blk.T
-        if size > 1:
-            # (reduced onto one rank and broadcast, not allreduced: every rank must hold
-            # the same bits, which an allreduce's rank-dependent order of sums may not)
-            total = np.empty_like(N) if rank == 0 else None
-            comm.Reduce(N, total, op=MPI.SUM, root=0)
-            N = total if rank == 0 else N
-            comm.Bcast(N, root=0)
+                    yield a, b, rows, Pt
+
+    @staticmethod
+    def _summed(A, comm):
+        """The sum over the ranks of ``comm`` of each rank's part A, on every rank (the
+        same bits on every rank: reduced onto one and broadcast, since an allreduce's
+        rank-dependent order of sums may differ in the last bit)."""
+        if comm is None or comm.Get_size() == 1:
+            return A
+        total = np.empty_like(A) if comm.Get_rank() == 0 else None
+        comm.Reduce(A, total, op=MPI.SUM, root=0)
+        A = total if comm.Get_rank() == 0 else A
+        comm.Bcast(A, root=0)
+        return A
+
+    def matrix(self, Ju, Jv, comm=None):
+        """The dense, symmetric N (2 n, 2 n), bead-major ((x, y) of marker 0, then 1,
+        ...), of the markers whose rows of J over all faces are ``Ju``, ``Jv`` (scipy
+        sparse (n, nx ny), column j nx + i for face (i, j) of the grid's MAC layout).
+
+        ``comm`` (an mpi4py communicator whose ranks all call this with the same J)
+        shares the work: each rank reads its share of the blocks of target faces, and
+        the sum of the parts is reduced and broadcast (the same N, bit for bit, on every
+        rank; to round-off the N of one rank)."""
+        fam, ends, T = self._families(Ju, Jv)
+        n = fam[0][2].shape[0]
+        # N_ab = J_a P J_b^T = J_a (J_b P^T)^T, P^T made in blocks of target faces
+        # (source-major: J_b multiplies it as it comes); N_aa = X + X^T
+        JPt = {(a, b): np.zeros((n, len(fam[a][0]))) for a in range(2) for b in range(a, 2)}
+        for a, b, rows, Pt in self._blocks(fam, ends, T, comm):
+            JPt[a, b][:, rows] = fam[b][2] @ Pt
+        N = np.zeros((2 * n, 2 * n))
+        for (a, b), X in JPt.items():
+            blk = fam[a][2] @ np.ascontiguousarray(X.T)
+            if a == b:
+                blk = blk + blk.T
+            N[a::2, b::2] = blk
+            if a != b:
+                N[b::2, a::2] = blk.T
+        N = self._summed(N, comm)
         return 0.5 * (N + N.T)
+
+    def faces(self, Ju, Jv, comm=None):
+        """N in the markers' faces: the :class:`FaceMobility` J_S P_S J_S^T of the
+        markers whose J over all faces is ``Ju``, ``Jv`` (as in :meth:`matrix`), S the
+        union of their stencil faces -- exactly the N of :meth:`matrix` (to round-off),
+        with |S|^2 numbers instead of (2 n)^2, fewer where markers lie closer than the
+        grid's faces.  ``comm``: as in :meth:`matrix`."""
+        fam, ends, T = self._families(Ju, Jv)
+        n = fam[0][2].shape[0]
+        mu, mv = len(fam[0][0]), len(fam[1][0])
+        P = np.zeros((mu + mv, mu + mv))
+        at = (0, mu)
+        for a, b, rows, Pt in self._blocks(fam, ends, T, comm):
+            r = slice(at[a] + rows.start, at[a] + rows.start + Pt.shape[1])
+            P[at[b]:at[b] + Pt.shape[0], r] = Pt      # (P_ba, or the upper half of P_aa)
+        P = self._summed(P, comm)
+        # the diagonal blocks from their halves, the u-v block from the v-u one
+        for a, m in ((0, slice(0, mu)), (1, slice(mu, mu + mv))):
+            P[m, m] += P[m, m].T.copy()
+        P[:mu, mu:] = P[mu:, :mu].T
+        # J_S: the x components of the markers read the u faces, the y components the v
+        # faces (bead-major rows)
+        Ju_S, Jv_S = fam[0][2].tocoo(), fam[1][2].tocoo()
+        JS = sp.csr_matrix((np.concatenate([Ju_S.data, Jv_S.data]),
+                            (np.concatenate([2 * Ju_S.row, 2 * Jv_S.row + 1]),
+                             np.concatenate([Ju_S.col, mu + Jv_S.col]))),
+                           shape=(2 * n, mu + mv))
+        return FaceMobility(JS, 0.5 * (P + P.T))
+
+
+class FaceMobility:
+    """A marker mobility kept in the markers' faces: N = J_S P_S J_S^T.
+
+    Parameters
+    ----------
+    JS : scipy.sparse (2 n, m)
+        The markers' interpolation from the m faces S of their stencils (bead-major
+        rows: x components on the u faces, y components on the v faces).
+    PS : (m, m) float64
+        The projection between those faces (symmetric).
+    """
+
+    def __init__(self, JS, PS):
+        self.JS, self.PS = sp.csr_matrix(JS), np.ascontiguousarray(PS)
+        self.shape = (self.JS.shape[0],) * 2
+
+    def __matmul__(self, w):
+        """N w (w (2 n,) or (2 n, k))."""
+        return self.JS @ (self.PS @ (self.JS.T @ w))
+
+    def toarray(self):
+        """N as a dense (2 n, 2 n) array."""
+        N = np.asarray(self.JS @ (self.JS @ self.PS).T)
+        return 0.5 * (N + N.T)
+
+    def state(self, prefix):
+        """{prefix + name: array} that :meth:`from_state` makes it again from."""
+        J = self.JS
+        return {prefix + "PS": self.PS, prefix + "JS_data": J.data,
+                prefix + "JS_indices": J.indices, prefix + "JS_indptr": J.indptr,
+                prefix + "JS_shape": np.array(J.shape, dtype=np.int64)}
+
+    @classmethod
+    def from_state(cls, st, prefix):
+        J = sp.csr_matrix((np.array(st[prefix + "JS_data"]),
+                           np.array(st[prefix + "JS_indices"]),
+                           np.array(st[prefix + "JS_indptr"])),
+                          shape=tuple(int(k) for k in st[prefix + "JS_shape"]))
+        return cls(J, np.array(st[prefix + "PS"], dtype=float))
