@@ -86,6 +86,8 @@ Krylov solve above (docs/benchmarks/large.md measured where the crossover is).
 """
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 import scipy.linalg as la
 from scipy.linalg import lapack
@@ -120,7 +122,7 @@ KERNEL_REBUILD_SCALE, FACTOR_REBUILD_SCALE = 240.0, 2500.0
 #: an N kept in its faces S: J_S^T C costs nnz(J_S) 2 n / (FACE_PRODUCT_SCALE nx ny)
 #: projections, the Woodbury factorisation |S|^3 / (FACE_REBUILD_SCALE nx ny)
 #: (docs/benchmarks/mobility.md)
-FACE_PRODUCT_SCALE, FACE_REBUILD_SCALE = 50.0, 300.0
+FACE_PRODUCT_SCALE, FACE_REBUILD_SCALE = 30.0, 300.0
 #: Krylov mode: the condensed stiffness is formed densely (2 nb interior solves) when
 #: 2 nb x 2 ni is at most this; else it stays a sparse block system
 DENSE_CONDENSE_MAX = 1e9
@@ -136,9 +138,11 @@ FACTOR_FROM = 1000
 #: dense mode, kernel mobility: N is kept in the markers' faces S (J_S P_S J_S^T, and
 #: its inverse by Woodbury's identity in |S| unknowns) where |S| is at most this
 #: fraction of the 2 n marker components -- markers closer together than the grid's
-#: faces; the direction's cost is then one product with the dense C instead of two or
-#: three dense (2 n)^2 maps, and a rebuild has no (2 n)^3 arithmetic
-FACE_FORM_MAX = 0.4
+#: faces; a direction's marker-space work is then one product with the dense C and
+#: |S|-sized ones instead of the factors' two triangular solves and N's product, and a
+#: rebuild has |S|^3 arithmetic instead of (2 n)^3 (below this fraction the face form is
+#: the cheaper both to make and to apply: docs/benchmarks/mobility.md)
+FACE_FORM_MAX = 0.6
 #: dense mode, the refresh test (ImplicitForce._refresh): power steps that estimate the
 #: largest gain of the lagged inverse's error, and their start's seed (the same on
 #: every rank and after a restart)
@@ -159,6 +163,11 @@ MAX_DENSE_ITERATIONS = 50
 #: dense mode: GMRES directions per cycle, and the bytes a rank may keep for their
 #: projected increments (three grid vectors each); a cycle ends by applying its sum
 CYCLE, STORE_BYTES = 10, 256 * 2**20
+
+
+#: a solved step of the marker system, kept for the next steps' first direction: its
+#: solution U of (I + N C) U = z, z, C U and the version of the C it was made with
+_Solved = namedtuple("_Solved", "step U z CU C")
 
 
 def _directions_to_go(est, target, ratio):
@@ -326,7 +335,10 @@ class ImplicitForce:
                                              0, grid.nx, 0, grid.ny))
         self._du, self._dv = grid.create_vec(), grid.create_vec()
         self._store = []        # dense mode: the GMRES directions' grid vectors
-        self._history = []      # (step, U, z) of the last steps (_remember)
+        self._history = []      # _Solved of the last steps (_remember)
+        #: the stiffness C's version (one more at each new C): a kept C U is this C's
+        #: only where it has this version
+        self._C_version = 0
         #: dense mode: the identities of N's markers, the step N was wholly built in
         #: (None where it was extended from a lagged one: then never fresh)
         self._N_ids = self._N_step = None
@@ -739,13 +751,15 @@ class ImplicitForce:
             fluid.add_projected([-float(c) for c in y], self._store[:len(y)])
         return self.interpolate(fluid.u, fluid.v)
 
-    def _remember(self, U, z, step):
-        """Keep this step's solution U of (I + N C) U = z for the next steps' first
-        direction (the last ``extrapolation`` steps in a row, this marker set)."""
+    def _remember(self, U, z, CU, step):
+        """Keep this step's solution U of (I + N C) U = z, and its C U, for the next
+        steps' first direction (the last ``extrapolation`` steps in a row, this marker
+        set)."""
         hist = self._history
-        if hist and (hist[-1][0] != step - 1 or len(hist[-1][1]) != len(U)):
+        if hist and (hist[-1].step != step - 1 or len(hist[-1].U) != len(U)):
             hist.clear()
-        hist.append((int(step), np.array(U, dtype=float), np.array(z, dtype=float)))
+        hist.append(_Solved(int(step), np.array(U, dtype=float), np.array(z, dtype=float),
+                            np.array(CU, dtype=float), self._C_version))
         del hist[:-max(1, self.extrapolation)]
 
     def _first_direction(self, z):
@@ -760,16 +774,17 @@ class ImplicitForce:
         below M's error on z itself, so that one direction often suffices.
         """
         hist = self._history[-self.extrapolation:] if self.extrapolation else []
-        if not hist or len(hist[-1][1]) != 2 * self.n:
+        if not hist or len(hist[-1].U) != 2 * self.n:
             return None
         w = EXTRAPOLATION[len(hist)]
-        Ue = sum(c * U for c, (_, U, _) in zip(w, hist))
-        ze = sum(c * zk for c, (_, _, zk) in zip(w, hist))
-        if self.mode == "dense":
-            d, Cd = self._lagged_step(z - ze)
-            return Ue + d, self.C @ Ue + Cd
-        d, Cd = self._precondition(z - ze)
-        CUe = self.C @ Ue if self.C is not None else self.c * (self._Ks @ Ue)
+        Ue = sum(c * h.U for c, h in zip(w, hist))
+        ze = sum(c * h.z for c, h in zip(w, hist))
+        # C U_e from the kept C U (a dense product saved) where they are this C's
+        if all(h.C == self._C_version for h in hist):
+            CUe = sum(c * h.CU for c, h in zip(w, hist))
+        else:
+            CUe = self.C @ Ue if self.C is not None else self.c * (self._Ks @ Ue)
+        d, Cd = (self._lagged_step if self.mode == "dense" else self._precondition)(z - ze)
         return Ue + d, CUe + Cd
 
     def _refresh(self, fluid, step):
@@ -840,7 +855,7 @@ class ImplicitForce:
         if bnorm == 0.0:                # markers at rest in u_p: no force, no correction
             self.iterations, self.residual, self.lag_residual = 0, 0.0, 0.0
             if base is None:
-                self._remember(U, z, step)
+                self._remember(U, z, CU, step)
                 return U, CU, z.copy()
             return U, CU, base + z
         # (a correction within the step: to the step's accuracy, not its own, which may
@@ -927,7 +942,7 @@ class ImplicitForce:
         self.iterations, self.residual = its, res / target * self.rtol
         self._spent += max(its - 1, 0)
         if base is None:
-            self._remember(U, z, step)
+            self._remember(U, z, CU, step)
         if res > target and not floor:
             raise SimulationError(
                 f"step {step}: implicit marker solve stopped after {its} "
@@ -1037,7 +1052,7 @@ class ImplicitForce:
                 break
         self.iterations, self.residual = its, res / target * self.rtol
         if base is None:
-            self._remember(U, z, step)
+            self._remember(U, z, CU, step)
         if res > target:
             raise SimulationError(
                 f"step {step}: implicit marker solve (GMRES) stopped after "
@@ -1148,8 +1163,9 @@ class ImplicitForce:
         self.U, self.CU = self.U + dU, self.CU + dCU
         self.iterations += its   # (the step's projections, all its solves)
         hist = self._history
-        if hist and hist[-1][0] == step:
-            hist[-1] = (step, self.U.copy(), hist[-1][2] + z)
+        if hist and hist[-1].step == step:
+            hist[-1] = hist[-1]._replace(U=self.U.copy(), z=hist[-1].z + z,
+                                         CU=self.CU.copy())
         return Ue.reshape(-1, 2)
 
     def state(self):
@@ -1175,9 +1191,12 @@ class ImplicitForce:
         if self.mode == "krylov" and self._its_ref is not None:
             st["its_ref"] = int(self._its_ref)
         if self._history:   # (the next steps' first direction: a restart repeats it)
-            st["U_steps"] = np.array([k for k, _, _ in self._history], dtype=np.int64)
-            st["U_history"] = np.array([U for _, U, _ in self._history])
-            st["z_history"] = np.array([zk for _, _, zk in self._history])
+            hist = self._history
+            st["U_steps"] = np.array([h.step for h in hist], dtype=np.int64)
+            st["U_history"] = np.array([h.U for h in hist])
+            st["z_history"] = np.array([h.z for h in hist])
+            st["CU_history"] = np.array([h.CU for h in hist])
+            st["CU_current"] = np.array([h.C == self._C_version for h in hist])
         return st
 
     def set_state(self, st, K, dt, fluid, layout_at=None):
@@ -1193,9 +1212,15 @@ class ImplicitForce:
                 lay = layout_at(at, np.array(st["N_edges"], dtype=np.int64).reshape(-1, 2))
             self.prepare(at, K, dt, fluid, its_ref=st.get("its_ref"), layout=lay)
             self.rebuilds = int(st.get("rebuilds", self.rebuilds))
-        self._history = [(int(k), np.array(U, dtype=float), np.array(zk, dtype=float))
-                         for k, U, zk in zip(st.get("U_steps", ()), st.get("U_history", ()),
-                                             st.get("z_history", ()))]
+        # (a checkpoint without the kept C U: C U_e is made anew from C)
+        steps = st.get("U_steps", ())
+        CU = st.get("CU_history", [np.zeros(0)] * len(steps))
+        current = st.get("CU_current", [False] * len(steps))
+        self._history = [_Solved(int(k), np.array(U, dtype=float), np.array(zk, dtype=float),
+                                 np.array(cu, dtype=float),
+                                 self._C_version if ok else -1)
+                         for k, U, zk, cu, ok in zip(steps, st.get("U_history", ()),
+                                                     st.get("z_history", ()), CU, current)]
 
     def _restore_dense(self, st, K, dt):
         """The dense mode's lagged N as checkpointed, and CA made from it with K."""
@@ -1222,6 +1247,7 @@ class ImplicitForce:
         self._Ks = K if isinstance(K, CondensedStiffness) else CondensedStiffness.from_dense(K)
         self.c = dt * dt / (g.hx * g.hy)
         self.mode, self._K_at = mode, K
+        self._C_version += 1
         if mode == "dense":
             self.C = self.c * self._Ks.toarray()
 
