@@ -12,7 +12,7 @@ clot, Re 346, factor 1e5, developed Poiseuille inflow) after one step, in its ow
 process.  Timed there: one projection of the coupling (spread, pressure solve,
 interpolate; the median of five), N from the tables (the box's tables and the look-ups),
 N again with the tables kept (a rebuild), the dense lagged inverse made from it in
-both forms (CA = C (I + N C)^{-1}, and the factors: ImplicitForce._factorise), and N
+both forms (CA = C (I + N C)^{-1}, and the factors: clot_petsc.ib.lagged), and N
 probed (2 n
 projections) where that takes less than ``--probe-max`` seconds by the projection's
 time; the relative difference of the two N (Frobenius).  A second table: the same N
@@ -73,7 +73,7 @@ def worker(spec):
         t_inv[form] = time.perf_counter() - t
         imp._eager = factored   # (the rule's estimate for a rebuild in that form)
         rule[form] = float(imp._rebuild_cost())
-        cholesky = imp._chol is not None if factored else None
+        cholesky = imp.inverse_forms == ["cholesky"] if factored else None
     imp._eager = False
     # the same N kept in the markers' faces (J_S P_S J_S^T) and its Woodbury inverse
     t = time.perf_counter()
@@ -166,7 +166,7 @@ def main():
     L += ["", "## N kept in the markers' faces", "",
           "The same N as J_S P_S J_S^T over the union S of the markers' stencil faces "
           "(`BoxMobility.faces`), its lagged inverse by Woodbury's identity in |S| "
-          "unknowns (`ImplicitForce._face_inverse`).  *form*: the one the dense mode "
+          "unknowns (`clot_petsc.ib.lagged`, the form faces).  *form*: the one the dense mode "
           "takes (faces where |S| <= FACE_FORM_MAX 2 n); *P_S*: its look-ups (tables "
           "kept); *inverse*: J_S^T C and the factorisation; *rebuild*: both in "
           "projections, measured / the rule's; *direction*: one step of the lagged "

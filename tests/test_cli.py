@@ -275,7 +275,7 @@ def test_many_boundary_beads_split_marker_product_same_on_two_ranks(tmp_path):
     """300 boundary beads (>= SPLIT_FROM): the dense marker-space product is split by rows
     across the ranks and gathered, and the end-of-step velocity interpolated; the clot and
     the flow must still be those of one rank."""
-    from clot_petsc.ib.implicit import SPLIT_FROM
+    from clot_petsc.ib.lagged import SPLIT_FROM
     assert 300 >= SPLIT_FROM
     args = ["run", "clot_quick", "clot.cx=2.5", "clot.n_boundary=300", "domain.nx=200",
             "domain.ny=40", "time.steps=6", "flow.inflow=poiseuille", "--quiet"]

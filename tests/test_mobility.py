@@ -16,7 +16,8 @@ def probed_and_kernel(scene, X, ends=None, overrides=()):
     off the tables of the box with ``ends`` (default: the module's rule)."""
     sim = Simulation(sc.resolve(scene, list(overrides)))
     imp = ImplicitForce(sim.grid, solver="dense", mobility="probe")
-    imp.prepare(X, 50.0 * np.eye(2 * len(X)), 1e-3, sim.stepper)
+    # (a stiffness that couples every marker: one group, the whole N)
+    imp.prepare(X, 50.0 * np.eye(2 * len(X)) + 1.0, 1e-3, sim.stepper)
     g = sim.grid
     Na = BoxMobility(g.nx, g.ny, g.hx, g.hy, ends).matrix(*imp._all_columns(X))
     return imp.N, Na, g
@@ -141,21 +142,21 @@ def test_factored_lagged_inverse_gives_the_same_clot(monkeypatch):
     # of C^{-1} + N where C is positive definite (this anchored clot), else the LU
     # factors of I + N C -- the same preconditioner, so the same directions and the same
     # clot to round-off
-    from clot_petsc.ib import implicit
+    from clot_petsc.ib import implicit, lagged
     out = {}
-    for form, factor_from, rcond in (("maps", 10 ** 9, 1e-10), ("chol", 1, 1e-10),
+    for form, factor_from, rcond in (("maps", 10 ** 9, 1e-10), ("cholesky", 1, 1e-10),
                                      ("lu", 1, 2.0)):
         monkeypatch.setattr(implicit, "FACTOR_FROM", factor_from)
-        monkeypatch.setattr(implicit, "CHOLESKY_MIN_RCOND", rcond)
+        monkeypatch.setattr(lagged, "CHOLESKY_MIN_RCOND", rcond)
         out[form] = soft_clot_run(40)
     imp = {f: o[2] for f, o in out.items()}
-    assert not imp["maps"]._factored and imp["maps"]._CA is not None
-    assert imp["chol"]._chol is not None and imp["chol"]._lu is None
-    assert imp["lu"]._lu is not None and imp["lu"]._chol is None
+    for form in out:
+        assert imp[form].inverse_forms == [form]
+    assert not imp["maps"]._factored
     X0 = out["maps"][0]
     moved = np.abs(out["maps"][1] - X0).max()
     assert moved > 0.1 * imp["maps"].grid.hx
-    for form in ("chol", "lu"):
+    for form in ("cholesky", "lu"):
         assert out[form][3] == out["maps"][3], form
         assert np.abs(out[form][1] - out["maps"][1]).max() <= 1e-9 * moved, form
 
@@ -265,7 +266,8 @@ def test_face_kept_lagged_inverse_gives_the_same_clot(monkeypatch):
     for on in (False, True):
         _face_form(monkeypatch, on)
         out[on] = soft_clot_run(40)
-    assert out[True][2]._face is not None and out[False][2]._face is None
+    assert out[True][2].inverse_forms == ["faces"]
+    assert out[False][2].inverse_forms == ["maps"]
     X0 = out[False][0]
     moved = np.abs(out[False][1] - X0).max()
     assert moved > 0.1 * out[False][2].grid.hx

@@ -178,3 +178,78 @@ class CondensedStiffness:
     @property
     def dense_known(self):
         return self._dense is not None
+
+    def block(self, idx):
+        """The dense K_eff[idx, idx] (symmetrised) of the unknowns ``idx``, from their
+        own columns alone (2 len(idx) interior solves): equal to ``toarray()[idx, idx]``
+        and, where ``idx`` is a union of :meth:`bead_components`, the whole of K_eff's
+        coupling of those unknowns."""
+        idx = np.asarray(idx, dtype=np.int64)
+        if self._dense is not None:
+            return self._dense[np.ix_(idx, idx)]
+        K = self.Sbb[idx][:, idx].toarray()
+        if self.has_interior:
+            Sib = self.Sib[:, idx]
+            Sbi = self.Sbi[idx]
+            ni = self.Sii.shape[0]
+            step = max(1, min(len(idx), DENSE_BLOCK_DOUBLES // max(ni, 1)))
+            for lo in range(0, len(idx), step):
+                K[:, lo:lo + step] -= Sbi @ self.factor.solve(Sib[:, lo:lo + step].toarray())
+        return 0.5 * (K + K.T)
+
+    def bead_components(self):
+        """(count, labels): the pieces of the body that K_eff couples, as a label per
+        moving bead (the unknowns 2 k, 2 k + 1 are bead k): beads joined through S_bb,
+        or through the interior (S_bi, S_ii), share a label; K_eff has no entry between
+        beads of different labels."""
+        from scipy.sparse.csgraph import connected_components
+        nb = self.shape[0] // 2
+        if self.has_interior:
+            ni = self.Sii.shape[0] // 2
+            S = sp.bmat([[self.Sbb, self.Sbi], [self.Sib, self.Sii]]).tocoo()
+        else:
+            ni, S = 0, self.Sbb.tocoo()
+        keep = S.data != 0.0
+        beads = sp.coo_matrix((np.ones(np.count_nonzero(keep)),
+                               (S.row[keep] // 2, S.col[keep] // 2)),
+                              shape=(nb + ni, nb + ni))
+        count, labels = connected_components(beads, directed=False)
+        # (numbered afresh over the moving beads only: an interior-only piece has none)
+        used, labels = np.unique(labels[:nb], return_inverse=True)
+        return len(used), labels
+
+
+class BlockDiagonal:
+    """A block-diagonal marker-space operator: ``blocks[k]`` acts on the unknowns
+    ``index[k]`` (disjoint, together all of them), nothing couples two blocks.
+
+    The lagged mobility and the stiffness of a body made of separate pieces far apart
+    (several clots in a vessel, an embolus carried away) are kept so: their products
+    and factorisations cost the sum over the pieces, not the whole set's size cubed.
+
+    Parameters
+    ----------
+    blocks : list
+        Each a dense (m_k, m_k) array or any operator with ``@`` and ``toarray()``
+        (e.g. :class:`clot_petsc.ib.mobility.FaceMobility`).
+    index : list of (m_k,) int arrays
+    """
+
+    def __init__(self, blocks, index):
+        self.blocks = list(blocks)
+        self.index = [np.asarray(i, dtype=np.int64) for i in index]
+        n = sum(len(i) for i in self.index)
+        self.shape = (n, n)
+
+    def __matmul__(self, w):
+        w = np.asarray(w, dtype=np.float64)
+        out = np.empty(w.shape)
+        for B, i in zip(self.blocks, self.index):
+            out[i] = B @ w[i]
+        return out
+
+    def toarray(self):
+        A = np.zeros(self.shape)
+        for B, i in zip(self.blocks, self.index):
+            A[np.ix_(i, i)] = B if isinstance(B, np.ndarray) else B.toarray()
+        return A

@@ -51,9 +51,13 @@ Two ways to solve the marker system (``solver``)
 ------------------------------------------------
 ``'dense'``: the lagged inverse is dense: N is read off the projection's lattice
 Green's function at a rebuild (:mod:`.mobility`: no projection; ``mobility = 'probe'``
-builds it column by column instead, 2 n projections), and CA = C (I + N C)^{-1} is one
-dense matrix (remade when only K changed; from ``FACTOR_FROM`` markers, or where N is
-refreshed every step, factors instead: ``_factorise``).  Each step is GMRES right-preconditioned with the
+builds it column by column instead, 2 n projections) -- kept in the markers' faces
+where those are fewer than the markers' components (``FACE_FORM_MAX``) --, and the
+inverse of I + N C is made from it in the form its size calls for (:mod:`.lagged`: CA,
+factors, or Woodbury's in the faces; remade when only K changed).  Pieces of the body
+that no bond joins and that lie more than ``GROUP_GAP`` channel heights apart (clots
+along a vessel) are separate groups, each with its own N, C and inverse: the
+preconditioner is block-diagonal over them.  Each step is GMRES right-preconditioned with the
 lagged inverse, one projection per direction, each direction's projected increment kept
 so that the flow receives the solution without a further solve.  The first direction of
 a step comes from the last steps' solutions (``_first_direction``): the lagged inverse
@@ -98,6 +102,8 @@ from .. import _ib_transfer, _linalg
 from ..errors import SimulationError
 from ..timing import phases
 from .kernels import get_kernel
+from ..markerspace import BlockDiagonal, CondensedStiffness
+from .lagged import LaggedInverse
 from .mobility import BoxMobility, FaceMobility
 
 #: 'auto' solves the marker system densely up to this many markers, by GMRES above:
@@ -126,10 +132,6 @@ FACE_PRODUCT_SCALE, FACE_REBUILD_SCALE = 30.0, 300.0
 #: Krylov mode: the condensed stiffness is formed densely (2 nb interior solves) when
 #: 2 nb x 2 ni is at most this; else it stays a sparse block system
 DENSE_CONDENSE_MAX = 1e9
-#: dense mode: below this many markers the dense marker-space maps are kept packed
-#: (their upper triangles, csrc/linalg.pyx) and applied on every rank; from here on the
-#: product with CA is split by rows across ranks
-SPLIT_FROM = 256
 #: dense mode: from this many markers the lagged inverse is kept as the LU factors of
 #: I + N C (two triangular solves a direction, replicated on every rank) instead of the
 #: dense CA, whose forming costs a further 2 (2 n)^3 -- more than the product N C and
@@ -147,9 +149,12 @@ FACE_FORM_MAX = 0.6
 #: largest gain of the lagged inverse's error, and their start's seed (the same on
 #: every rank and after a restart)
 REFRESH_POWER_STEPS, REFRESH_SEED = 8, 20261218
-#: dense mode, factored form: the Cholesky form C^{-1} + N is taken where C's condition
-#: (estimated from its Cholesky factor's diagonal) is at most 1 / this
-CHOLESKY_MIN_RCOND = 1e-10
+#: dense mode: pieces of a body that no bond joins (separate clots, an embolus carried
+#: away) are separate groups of the lagged inverse where their markers lie more than
+#: this many channel heights apart: the projection's coupling between them decays like
+#: exp(-pi x / ly) (about 2e-3 here), so dropping it from the preconditioner costs a
+#: direction at most, and each group's inverse costs its own size cubed
+GROUP_GAP = 2.0
 #: GMRES restart length and iteration limit
 RESTART, MAX_ITERATIONS = 400, 2000
 #: weights of the kept solutions (oldest first) in the extrapolation that gives a step's
@@ -176,6 +181,46 @@ def _directions_to_go(est, target, ratio):
     if ratio >= 1.0:
         return np.inf
     return np.log(target / est) / np.log(ratio)
+
+
+def _group_index(labels):
+    """The marker components (2 k, 2 k + 1 for marker k) of each group of ``labels`` (a
+    group per marker), or None for one group."""
+    if labels is None:
+        return None
+    out = []
+    for k in range(int(labels.max()) + 1):
+        m = np.flatnonzero(labels == k)
+        out.append(np.stack([2 * m, 2 * m + 1], axis=1).ravel())
+    return out
+
+
+def _same_labels(a, b):
+    return (a is None and b is None) or (a is not None and b is not None
+                                         and np.array_equal(a, b))
+
+
+def _mobility_state(N, prefix="N"):
+    """{name: array} of a lagged N: dense, kept in its faces, or by groups."""
+    if isinstance(N, BlockDiagonal):
+        out = {}
+        for k, B in enumerate(N.blocks):
+            out.update(_mobility_state(B, f"{prefix}{k}_"))
+        return out
+    if isinstance(N, FaceMobility):
+        return N.state(prefix + "_face_" if prefix == "N" else prefix + "face_")
+    return {prefix: N}
+
+
+def _mobility_from_state(st, groups, prefix="N"):
+    """The lagged N of :func:`_mobility_state` (``groups``: the index of each group)."""
+    if groups is not None:
+        return BlockDiagonal([_mobility_from_state(st, None, f"{prefix}{k}_")
+                              for k in range(len(groups))], groups)
+    face = prefix + "_face_" if prefix == "N" else prefix + "face_"
+    if face + "PS" in st:
+        return FaceMobility.from_state(st, face)
+    return np.array(st[prefix], dtype=float)
 
 
 class FlexibleArnoldi:
@@ -363,14 +408,11 @@ class ImplicitForce:
         self.mode = self.N = None
         self._its_ref = None    # Krylov mode: iterations of the first solve after a rebuild
         self._cycle = None      # the last FlexibleArnoldi, whose arrays the next reuses
-        self._rows = self._maps = None
-        #: dense mode, many markers: the Cholesky factor of C^{-1} + N, or the LU
-        #: factors of I + N C (_factorise), and the C whose inverse C^{-1} is
-        self._lu = self._chol = None
-        self._Cinv = self._Cinv_of = None
-        #: dense mode, N kept in its faces: J_S^T C and the LU factors of I + J_S^T C
-        #: J_S P_S (_face_inverse)
-        self._face = None
+        #: dense mode: the lagged inverse of each group of markers (.lagged), made for
+        #: each new stiffness C; the groups (index arrays into the 2 n marker
+        #: components, None: one group) and their labels per marker
+        self._inverses = None
+        self._groups = self._group_labels = None
         #: dense mode: CA (or the factors) not yet made for the current N and C (made
         #: at first use, so that a new stiffness and a new N in one step cost one)
         self._inverse_stale = False
@@ -506,15 +548,19 @@ class ImplicitForce:
         same = (np.array_equal(ids, self._N_ids) if by_id
                 else had_N and self._N_at.shape == X.shape)
         self.follow(X, layout=layout)
+        N_groups = self._group_labels
         self._take_stiffness(K, dt, mode)
         if mode == "dense":
-            if by_id and not same and self.mobility == "probe":
+            # (N is kept in the groups' blocks: a new grouping makes it anew)
+            regrouped = not _same_labels(N_groups, self._group_labels)
+            if (by_id and not same and self.mobility == "probe"
+                    and self._group_labels is None and N_groups is None):
                 self._extend_N(fluid, X, ids)
-            elif not same:
+            elif not same or regrouped:
                 self._build_N(fluid, X, ids)
             self._inverse_stale = True     # (made at its first use: _lagged_step)
         else:
-            self.N = self._CA = self._maps = self._lu = self._chol = self._face = None
+            self.N = self._inverses = None
             self._build_preconditioner(self._Ks, *self._all_columns(X), fluid, X)
             self._its_ref = its_ref
 
@@ -530,7 +576,9 @@ class ImplicitForce:
             self.N = self._kernel_N(X)
         else:
             N = self._probe_columns(np.arange(2 * self.n), fluid)
-            self.N = 0.5 * (N + N.T)
+            N = 0.5 * (N + N.T)
+            self.N = (N if self._groups is None else BlockDiagonal(
+                [N[np.ix_(i, i)] for i in self._groups], self._groups))
         self._N_at = X.copy()
         self._N_step = fluid.step_count if step is None else step
         self._spent = 0
@@ -545,10 +593,49 @@ class ImplicitForce:
         markers' faces (a :class:`.mobility.FaceMobility`) where they are fewer than
         ``FACE_FORM_MAX`` of the marker components, else as the dense (2 n)^2 N."""
         Ju, Jv = self._all_columns(X)
+        if self._groups is None:
+            return self._group_N(Ju, Jv)
+        # (each group's own N, in its own box: a group's J is its markers' rows)
+        return BlockDiagonal([self._group_N(Ju[i[::2] // 2], Jv[i[::2] // 2])
+                              for i in self._groups], self._groups)
+
+    def _group_N(self, Ju, Jv):
+        """N of the markers whose J over all faces is (Ju, Jv): in their faces where
+        those are at most ``FACE_FORM_MAX`` of the marker components, else dense."""
         faces = len(np.unique(Ju.indices)) + len(np.unique(Jv.indices))
-        if faces <= FACE_FORM_MAX * 2 * self.n:
+        if faces <= FACE_FORM_MAX * 2 * Ju.shape[0]:
             return self._box.faces(Ju, Jv, comm=self._mpi)
         return self._box.matrix(Ju, Jv, comm=self._mpi)
+
+    def _blocks(self, A):
+        """The groups' blocks of a marker-space operator (A itself for one group)."""
+        return [A] if self._groups is None else A.blocks
+
+    def _pieces_apart(self, K, X):
+        """Labels (a group per marker) of the pieces of the body that neither the
+        stiffness nor the projection couples to within ``GROUP_GAP`` channel heights, or
+        None where the body is one group.  Pieces of K_eff (no bond, not even through the
+        interior, joins them) whose markers' x extents, widened by the kernel's support,
+        come closer than that share a group."""
+        count, labels = K.bead_components()
+        if count == 1 or len(X) != len(labels):
+            return None
+        lo = np.full(count, np.inf)
+        hi = np.full(count, -np.inf)
+        np.minimum.at(lo, labels, X[:, 0])
+        np.maximum.at(hi, labels, X[:, 0])
+        g = self.grid
+        gap = GROUP_GAP * g.ly + 2.0 * self.kernel.support * g.hx
+        group = np.empty(count, dtype=np.int64)
+        k, reach = -1, None
+        for c in np.argsort(lo, kind="stable"):
+            if reach is None or lo[c] - reach > gap:
+                k += 1
+                reach = hi[c]
+            else:
+                reach = max(reach, hi[c])
+            group[c] = k
+        return None if k == 0 else group[labels]
 
     def _rebuild_cost(self):
         """A rebuild of the dense mode's N and its inverse, in projections (the payback
@@ -560,16 +647,21 @@ class ImplicitForce:
         ``FACE_REBUILD_SCALE``)."""
         if self.mobility == "probe":
             return 2 * self.n
-        cells, m = self.grid.nx * self.grid.ny, 2 * self.n
-        if isinstance(self.N, FaceMobility):   # (the form the rebuild will likely take)
-            faces, nnz = self.N.PS.shape[0], self.N.JS.nnz
-            return (KERNEL_REBUILD_TABLES + faces ** 2 / (KERNEL_REBUILD_ASSEMBLY * cells)
-                    + nnz * m / (FACE_PRODUCT_SCALE * cells)
-                    + faces ** 3 / (FACE_REBUILD_SCALE * cells))
-        scale = (FACTOR_REBUILD_SCALE if self.n >= FACTOR_FROM or self._eager
-                 else KERNEL_REBUILD_SCALE)
-        return (KERNEL_REBUILD_TABLES + m ** 2 / (KERNEL_REBUILD_ASSEMBLY * cells)
-                + m ** 3 / (scale * cells))
+        cells = self.grid.nx * self.grid.ny
+        cost = KERNEL_REBUILD_TABLES
+        # (each group's N in the form it has now: the form its rebuild will likely take)
+        for N in self._blocks(self.N):
+            m = N.shape[0]
+            if isinstance(N, FaceMobility):
+                faces, nnz = N.PS.shape[0], N.JS.nnz
+                cost += (faces ** 2 / (KERNEL_REBUILD_ASSEMBLY * cells)
+                         + nnz * m / (FACE_PRODUCT_SCALE * cells)
+                         + faces ** 3 / (FACE_REBUILD_SCALE * cells))
+            else:
+                scale = (FACTOR_REBUILD_SCALE if m // 2 >= FACTOR_FROM or self._eager
+                         else KERNEL_REBUILD_SCALE)
+                cost += m ** 2 / (KERNEL_REBUILD_ASSEMBLY * cells) + m ** 3 / (scale * cells)
+        return cost
 
     def _probe_columns(self, cols, fluid):
         """(2 n, len(cols)): the columns J P J^T e_k of the marker components ``cols``,
@@ -614,78 +706,24 @@ class ImplicitForce:
         self.extensions += 1
 
     def _make_CA(self, factored=None):
-        """CA = C (I + N C)^{-1} from the lagged N and this stiffness's C, and the maps
-        that apply CA and N; from ``FACTOR_FROM`` markers, or where N is made on every
-        step (``_eager``), factors instead (:meth:`_factorise`).  ``factored`` overrides
-        the choice (a restart makes the form it was made in)."""
-        n = self.n
+        """The lagged inverse of each group (:class:`.lagged.LaggedInverse`) from its
+        lagged N and this stiffness's C: as CA, or from ``FACTOR_FROM`` markers or where
+        N is made on every step (``_eager``) as factors, or in its faces where N is kept
+        so.  ``factored`` overrides the choice (a restart makes the form it was made
+        in)."""
         self._inverse_stale = False
-        if isinstance(self.N, FaceMobility):
-            self._CA = self._maps = self._rows = self._lu = self._chol = None
-            self._factored = False
-            self._face_inverse()
-            return
-        self._face = None
-        if factored is None:
-            factored = n >= FACTOR_FROM or self._eager
-        self._factored = bool(factored)
-        if factored:
-            self._CA = self._maps = self._rows = None
-            self._factorise()
-            return
-        self._lu = self._chol = None
-        A = np.eye(2 * n) + self.N @ self.C
-        self._CA = np.ascontiguousarray(la.solve(A.T, self.C.T).T)
-        self._rows = None   # the row split of _apply_CA, for this n
-        # few markers: CA = C (I + N C)^{-1} = (I + C N)^{-1} C is symmetric (C and N
-        # are), so its upper triangle suffices: half the bytes read a step
-        # (csrc/linalg.pyx; symmetrised here, CA is symmetric to round-off); N likewise
-        self._maps = ((_linalg.SymmetricMap(0.5 * (self._CA + self._CA.T)),
-                       _linalg.SymmetricMap(self.N))
-                      if n < SPLIT_FROM else None)
+        if factored is not None:
+            self._factored = bool(factored)
+        else:
+            self._factored = self._eager
+        for inv, N in zip(self._inverses, self._blocks(self.N)):
+            # (the size of the group decides, each group's inverse being its own)
+            inv.make(N, self._factored or N.shape[0] // 2 >= FACTOR_FROM)
 
-    def _face_inverse(self):
-        """The lagged inverse of a face-kept N = J_S P_S J_S^T (Woodbury's identity):
-
-            (I + N C)^{-1} r = r - J_S P_S (I + J_S^T C J_S P_S)^{-1} J_S^T C r,
-
-        an LU factorisation in the |S| faces, with J_S^T C kept dense (|S| x 2 n) for
-        the direction's C d.  No (2 n)^3 arithmetic: the set-up is the sparse product
-        J_S^T C and the |S|^3 factorisation."""
-        JS, PS = self.N.JS, self.N.PS
-        JtC = np.ascontiguousarray(JS.T @ self.C)          # (C symmetric: (C J_S)^T)
-        G = np.asarray(JS.T @ JtC.T)
-        A = np.eye(len(PS)) + G @ PS
-        self._face = (JtC, la.lu_factor(A, overwrite_a=True, check_finite=False))
-
-    def _factorise(self):
-        """The lagged inverse as factors: where C is positive definite (a clot held by
-        its anchors), the Cholesky factor of C^{-1} + N (C^{-1} made once a stiffness),
-        so that C d = (C^{-1} + N)^{-1} r and d = r - N C d -- a factorisation and no
-        dense product; else the LU factors of I + N C (the product N C alone costs three
-        times the LU factorisation)."""
-        if self._Cinv_of is not self.C:
-            self._Cinv_of, self._Cinv = self.C, None
-            # C^{-1} from C's Cholesky factor (LAPACK potrf, potri: (2 n)^3 flops in all,
-            # half a solve with the identity's)
-            L, info = lapack.dpotrf(self.C, lower=1)
-            dg = np.abs(np.diag(L))
-            # (a C near singular -- free pieces' rigid modes -- would swamp N in
-            # C^{-1} + N: then the LU form)
-            if info == 0 and (dg.min() / dg.max()) ** 2 >= CHOLESKY_MIN_RCOND:
-                Ci, info = lapack.dpotri(L, lower=1)
-                if info == 0:
-                    Ci = np.tril(Ci)
-                    self._Cinv = Ci + np.tril(Ci, -1).T
-        self._lu = self._chol = None
-        if self._Cinv is not None:
-            try:
-                self._chol = la.cho_factor(self._Cinv + self.N, check_finite=False)
-                return
-            except la.LinAlgError:
-                pass
-        self._lu = la.lu_factor(np.eye(2 * self.n) + self.N @ self.C, overwrite_a=True,
-                                check_finite=False)
+    @property
+    def inverse_forms(self):
+        """The form of each group's lagged inverse (:data:`.lagged.FORMS`), dense mode."""
+        return [inv.form for inv in self._inverses or ()]
 
     def apply_N(self, w, fluid):
         """N w = J P J^T w: spread, project (a probe: the flow's state is untouched),
@@ -696,30 +734,15 @@ class ImplicitForce:
         return self.interpolate(self._du, self._dv)
 
     def _lagged_step(self, r):
-        """(d, C d) with d = (I + N_lag C)^{-1} r = r - N_lag CA r (or by the factors)."""
+        """(d, C d) with d = (I + N_lag C)^{-1} r, group by group."""
         if self._inverse_stale:
             self._make_CA()
-        if self._face is not None:      # (N kept in its faces: _face_inverse)
-            JtC, lu = self._face
-            Cr = np.empty(2 * self.n)
-            _linalg.matvec(self.C, r, Cr)
-            Py = self.N.PS @ la.lu_solve(lu, self.N.JS.T @ Cr, check_finite=False)
-            return r - self.N.JS @ Py, Cr - JtC.T @ Py
-        if self._chol is not None:
-            Cd = la.cho_solve(self._chol, r, check_finite=False)
-            return r - self.N @ Cd, Cd
-        if self._lu is not None:
-            d = la.lu_solve(self._lu, r, check_finite=False)
-            return d, self.C @ d
-        n2 = 2 * self.n
-        Cd, Nd = np.empty(n2), np.empty(n2)
-        if self._maps is not None:
-            self._maps[0].apply(r, Cd)
-            self._maps[1].apply(Cd, Nd)
-        else:
-            Cd = self._apply_CA(r)
-            _linalg.matvec(self.N, Cd, Nd)
-        return r - Nd, Cd
+        if self._groups is None:
+            return self._inverses[0].step(r)
+        d, Cd = np.empty(len(r)), np.empty(len(r))
+        for inv, i in zip(self._inverses, self._groups):
+            d[i], Cd[i] = inv.step(r[i])
+        return d, Cd
 
     def _cycle_length(self):
         """Directions kept per cycle of the dense mode's GMRES: each keeps three grid
@@ -1164,8 +1187,8 @@ class ImplicitForce:
         self.iterations += its   # (the step's projections, all its solves)
         hist = self._history
         if hist and hist[-1].step == step:
-            hist[-1] = hist[-1]._replace(U=self.U.copy(), z=hist[-1].z + z,
-                                         CU=self.CU.copy())
+            last = hist[-1]
+            hist[-1] = _Solved(step, self.U.copy(), last.z + z, self.CU.copy(), last.C)
         return Ue.reshape(-1, 2)
 
     def state(self):
@@ -1182,10 +1205,9 @@ class ImplicitForce:
         if self.mode == "dense":
             # N itself: after extensions it was made at several steps' markers, which
             # no single rebuild repeats (and loading it costs no probes)
-            if isinstance(self.N, FaceMobility):
-                st.update(self.N.state("N_face_"))
-            else:
-                st["N"] = self.N
+            st.update(_mobility_state(self.N))
+            if self._group_labels is not None:
+                st["N_groups"] = self._group_labels
             if self._N_ids is not None:
                 st["N_ids"] = self._N_ids
         if self.mode == "krylov" and self._its_ref is not None:
@@ -1203,7 +1225,7 @@ class ImplicitForce:
         """Rebuild the lagged inverse where :meth:`state` says it was built (a restart
         continues bit for bit); ``layout_at(X, edges)``: the marker layout at positions
         X with the given edges."""
-        if "N" in st or "N_face_PS" in st:
+        if "N" in st or "N_face_PS" in st or "N_groups" in st:
             self._restore_dense(st, K, dt)
         elif "N_at" in st:
             at = np.array(st["N_at"])
@@ -1224,8 +1246,9 @@ class ImplicitForce:
 
     def _restore_dense(self, st, K, dt):
         """The dense mode's lagged N as checkpointed, and CA made from it with K."""
-        self.N = (np.array(st["N"], dtype=float) if "N" in st
-                  else FaceMobility.from_state(st, "N_face_"))
+        labels = (np.array(st["N_groups"], dtype=np.int64) if "N_groups" in st
+                  else None)
+        self.N = _mobility_from_state(st, _group_index(labels))
         self.n = self.N.shape[0] // 2
         self._N_at = np.array(st["N_at"], dtype=float)
         self._N_ids = np.array(st["N_ids"], dtype=np.int64) if "N_ids" in st else None
@@ -1234,44 +1257,31 @@ class ImplicitForce:
         self.extensions = int(st.get("extensions", 0))
         self.probes = int(st.get("probes", 0))
         self._spent = int(st.get("spent", 0))
-        self._take_stiffness(K, dt, "dense")
+        self._take_stiffness(K, dt, "dense", labels)
         self._eager = bool(st.get("eager", False))
         self._make_CA(factored=st.get("factored"))
 
-    def _take_stiffness(self, K, dt, mode):
+    def _take_stiffness(self, K, dt, mode, labels="apart"):
         """K (a dense array or a CondensedStiffness; the object identifies it, see
         :meth:`stale`) as this object's stiffness in ``mode``: c = dt^2 / (hx hy), and the
-        dense C = c K of the dense mode."""
-        from ..markerspace import CondensedStiffness
+        dense mode's C = c K, block-diagonal over the groups of markers ``labels`` (a
+        group per marker, None: one; default: :meth:`_pieces_apart` at this step's
+        markers), with a lagged inverse per group (made from N at first use)."""
         g = self.grid
         self._Ks = K if isinstance(K, CondensedStiffness) else CondensedStiffness.from_dense(K)
         self.c = dt * dt / (g.hx * g.hy)
         self.mode, self._K_at = mode, K
         self._C_version += 1
-        if mode == "dense":
+        if mode != "dense":
+            self._groups = self._group_labels = None
+            return
+        if isinstance(labels, str):
+            labels = self._pieces_apart(self._Ks, self._X)
+        self._group_labels, self._groups = labels, _group_index(labels)
+        if self._groups is None:
             self.C = self.c * self._Ks.toarray()
-
-    def _apply_CA(self, z):
-        """C U = CA z, the dense marker-space map of the dense mode.
-
-        Replicated for fewer than ``SPLIT_FROM`` markers; from there each rank multiplies
-        its block of rows and the blocks are gathered (the product is 4 n^2 flops that
-        would otherwise be repeated on every rank).  The result does not depend on the
-        number of ranks beyond round-off.
-        """
-        P = self._mpi.Get_size()
-        if P == 1 or self.n < SPLIT_FROM:
-            out = np.empty(2 * self.n)
-            _linalg.matvec(self._CA, z, out)
-            return out
-        if self._rows is None:
-            n2 = 2 * self.n
-            counts = [n2 // P + (1 if q < n2 % P else 0) for q in range(P)]
-            starts = np.concatenate([[0], np.cumsum(counts)]).astype(int)
-            r = self._mpi.Get_rank()
-            self._rows = (starts[r], starts[r + 1], counts, starts[:-1].tolist())
-        a, b, counts, displs = self._rows
-        out, part = np.empty(2 * self.n), np.empty(b - a)
-        _linalg.matvec(self._CA[a:b], z, part)     # (a block of rows of a C array)
-        self._mpi.Allgatherv(part, [out, counts, displs, MPI.DOUBLE])
-        return out
+        else:
+            self.C = BlockDiagonal([self.c * self._Ks.block(i) for i in self._groups],
+                                   self._groups)
+        comm = self._mpi if self._nranks > 1 else None
+        self._inverses = [LaggedInverse(C, comm) for C in self._blocks(self.C)]

@@ -1,0 +1,127 @@
+"""Clots far apart in one vessel: the dense marker solve's lagged inverse by groups of
+markers (clot_petsc.ib.implicit, GROUP_GAP), the stiffness's pieces and blocks
+(clot_petsc.markerspace), and the long-vessel scene on 1, 2 and 3 ranks."""
+import numpy as np
+import pytest
+
+from clot_petsc import scene as sc
+from clot_petsc.clot.network import BOUNDARY
+from clot_petsc.markerspace import BlockDiagonal
+from clot_petsc.simulation import Simulation
+from conftest import run_cli
+
+#: three soft clots 3.5 apart in a 10 x 1 channel (gaps of 2.9 channel heights)
+APART = ["domain.lx=10", "domain.nx=200", "clot.centers=[1.0, 4.5, 8.0]",
+         "clot.stiffness_factor=1", "flow.inflow=poiseuille", "clot.implicit_rtol=1e-10",
+         "output.plots=false"]
+
+
+def run(steps, overrides=APART):
+    sim = Simulation(sc.resolve("clot_quick", overrides))
+    imp = sim.integrator.coupling("clot").marker_solve
+    its = 0
+    for _ in range(steps):
+        sim.step()
+        its += imp.iterations
+    return sim, imp, its
+
+
+def test_stiffness_pieces_and_their_blocks():
+    # the three clots are three pieces of K_eff (no bond joins them, not even through an
+    # interior); a block formed from its own columns is K_eff's, and nothing couples two
+    # pieces
+    sim = Simulation(sc.resolve("clot_quick", APART))
+    K = sim.clot.stiffness()
+    count, labels = K.bead_components()
+    assert count == 3
+    # (the moving beads in order: the pieces are the clots, each a run of beads)
+    assert np.array_equal(labels, np.sort(labels))
+    assert np.count_nonzero(sim.clot.net.kind == BOUNDARY) == len(labels)
+    dense = K.toarray()
+    for k in range(3):
+        m = np.flatnonzero(labels == k)
+        idx = np.stack([2 * m, 2 * m + 1], axis=1).ravel()
+        assert np.abs(K.block(idx) - dense[np.ix_(idx, idx)]).max() <= 1e-12 * np.abs(dense).max()
+        rest = np.setdiff1d(np.arange(len(dense)), idx)
+        assert np.abs(dense[np.ix_(idx, rest)]).max() <= 1e-12 * np.abs(dense).max()
+
+
+def test_block_diagonal_operator():
+    rng = np.random.default_rng(2)
+    idx = [np.array([0, 3, 4]), np.array([1, 2])]
+    blocks = [rng.standard_normal((3, 3)), rng.standard_normal((2, 2))]
+    B = BlockDiagonal(blocks, idx)
+    A = B.toarray()
+    assert A.shape == (5, 5) and A[0, 1] == 0.0 and A[3, 4] == blocks[0][1, 2]
+    w = rng.standard_normal(5)
+    assert np.allclose(B @ w, A @ w, rtol=0, atol=1e-14)
+
+
+def test_clots_far_apart_solved_by_groups_give_the_same_clots(monkeypatch):
+    # each clot its own group of the lagged inverse (its own N, C and factors): the
+    # solve still iterates the whole marker system to clot.implicit_rtol, so the same
+    # clots as with one inverse over all markers, in no more directions (the clots'
+    # coupling dropped from the preconditioner is ~exp(-2 pi))
+    from clot_petsc.ib import implicit
+    sim, imp, its = run(40)
+    assert len(imp.inverse_forms) == 3 and isinstance(imp.N, BlockDiagonal)
+    monkeypatch.setattr(implicit, "GROUP_GAP", np.inf)
+    one, imp1, its1 = run(40)
+    assert len(imp1.inverse_forms) == 1 and isinstance(imp1.N, np.ndarray)
+    X0 = Simulation(sc.resolve("clot_quick", APART)).clot.net.X
+    moved = np.abs(one.clot.net.X - X0).max()
+    assert moved > 0.1 * one.grid.hx
+    assert np.abs(sim.clot.net.X - one.clot.net.X).max() <= 1e-9 * moved
+    assert its <= its1 + 2, (its, its1)
+
+
+def test_clots_close_together_are_one_group():
+    # the three_clots scene's clots are 0.75 apart (< GROUP_GAP channel heights): the
+    # projection couples them strongly, and they keep one inverse
+    ov = [o for o in APART if not o.startswith("clot.centers")]
+    sim, imp, _ = run(2, ov + ["clot.centers=[1.0, 2.25, 3.5]"])
+    assert len(imp.inverse_forms) == 1
+
+
+def test_restart_with_groups_continues_bit_for_bit(tmp_path):
+    ov = [o for o in APART if not o.startswith("clot.implicit_rtol")]
+    part = Simulation(sc.resolve("clot_quick", ov))
+    full = Simulation(sc.resolve("clot_quick", ov))
+    for _ in range(8):
+        part.step()
+    for _ in range(16):
+        full.step()
+    part.save_checkpoint(tmp_path)
+    again = Simulation(sc.resolve("clot_quick", ov))
+    again.restore(tmp_path / "checkpoint.h5")
+    imp = again.integrator.coupling("clot").marker_solve
+    assert isinstance(imp.N, BlockDiagonal) and len(imp.inverse_forms) == 3
+    for _ in range(8):
+        again.step()
+    assert np.array_equal(again.clot.net.X, full.clot.net.X)
+    assert np.array_equal(again.stepper.u.getArray(), full.stepper.u.getArray())
+
+
+def _final(tmp_path, name, n, args):
+    import h5py
+    p = run_cli(list(args) + ["--out", tmp_path / name], n=n)
+    assert p.returncode == 0, p.stderr
+    with h5py.File(tmp_path / name / "fields_final.h5") as f:
+        return {k: f[k][...] for k in ("beads", "bond_alive", "u", "v", "p")}
+
+
+@pytest.mark.mpi
+def test_long_vessel_same_on_two_and_three_ranks_as_one(tmp_path):
+    # the shipped ten-clot scene at a small size: each rank's subdomain holds some of
+    # the clots, the lagged inverse is by clot; 2 and 3 ranks give 1 rank's answer to
+    # the solvers' tolerance
+    args = ["run", "long_vessel", "domain.nx=800", "domain.ny=20", "time.steps=8",
+            "clot.n_boundary=40", "output.plots=false", "--quiet"]
+    one = _final(tmp_path, "one", 1, args)
+    for n in (2, 3):
+        other = _final(tmp_path, f"n{n}", n, args)
+        assert np.allclose(other["beads"], one["beads"], rtol=0, atol=1e-11), n
+        assert np.array_equal(other["bond_alive"], one["bond_alive"])
+        for k, tol in (("u", 1e-9), ("v", 1e-9), ("p", 1e-8)):
+            assert np.allclose(other[k], one[k], rtol=0,
+                               atol=tol * np.abs(one[k]).max()), (n, k)
