@@ -125,3 +125,21 @@ def test_long_vessel_same_on_two_and_three_ranks_as_one(tmp_path):
         for k, tol in (("u", 1e-9), ("v", 1e-9), ("p", 1e-8)):
             assert np.allclose(other[k], one[k], rtol=0,
                                atol=tol * np.abs(one[k]).max()), (n, k)
+
+
+@pytest.mark.mpi
+def test_long_vessel_restart_on_two_ranks_equals_uninterrupted(tmp_path):
+    # each rank checkpoints nothing of its own: the groups' lagged N are gathered from
+    # their owners into the checkpoint, and each owner takes its own back
+    import signal
+    from test_restart import same_results
+    args = ["run", "long_vessel", "domain.nx=800", "domain.ny=20", "time.steps=12",
+            "clot.n_boundary=40", "output.plots=false", "--quiet"]
+    full, part = tmp_path / "full", tmp_path / "part"
+    p = run_cli(args + ["--out", full], n=2)
+    assert p.returncode == 0, p.stderr
+    p = run_cli(args + ["--out", part, "--stop-after", "5"], n=2)
+    assert p.returncode == 128 + signal.SIGTERM, p.stderr
+    p = run_cli(["run", "--restart", part, "--quiet"], n=2)
+    assert p.returncode == 0, p.stderr
+    same_results(full, part)

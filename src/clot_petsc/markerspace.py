@@ -226,30 +226,86 @@ class BlockDiagonal:
     The lagged mobility and the stiffness of a body made of separate pieces far apart
     (several clots in a vessel, an embolus carried away) are kept so: their products
     and factorisations cost the sum over the pieces, not the whole set's size cubed.
+    Across ranks each block has one owner (``owner[k]``), the only rank that holds and
+    applies it; a product is made block by block by the owners and gathered
+    (:meth:`assemble`), so every rank gets the same bits, which are those of one rank.
 
     Parameters
     ----------
     blocks : list
         Each a dense (m_k, m_k) array or any operator with ``@`` and ``toarray()``
-        (e.g. :class:`clot_petsc.ib.mobility.FaceMobility`).
+        (e.g. :class:`clot_petsc.ib.mobility.FaceMobility`); None where another rank
+        owns it.
     index : list of (m_k,) int arrays
+    owner : list of int, optional
+        The rank that owns each block (default: this one owns all).
+    comm : mpi4py communicator, optional
+        The ranks ``owner`` names.
     """
 
-    def __init__(self, blocks, index):
+    def __init__(self, blocks, index, owner=None, comm=None):
         self.blocks = list(blocks)
         self.index = [np.asarray(i, dtype=np.int64) for i in index]
         n = sum(len(i) for i in self.index)
         self.shape = (n, n)
+        self.comm = comm if comm is not None and comm.Get_size() > 1 else None
+        rank = 0 if self.comm is None else self.comm.Get_rank()
+        self.owner = [rank] * len(self.index) if owner is None else list(owner)
+        self.mine = [k for k, r in enumerate(self.owner) if r == rank]
+        if self.comm is not None:
+            # the unknowns in the order of the gathered parts: the blocks of rank 0, of
+            # rank 1, ...
+            size = self.comm.Get_size()
+            ranks = [[k for k, r in enumerate(self.owner) if r == q] for q in range(size)]
+            self._order = np.concatenate([self.index[k] for q in ranks for k in q]
+                                         or [np.zeros(0, dtype=np.int64)])
+            self._counts = [sum(len(self.index[k]) for k in q) for q in ranks]
+
+    def owned(self):
+        """(k, index[k], blocks[k]) of this rank's blocks."""
+        return [(k, self.index[k], self.blocks[k]) for k in self.mine]
+
+    def assemble(self, parts, tail=()):
+        """The marker-space array (n,) + ``tail`` whose rows ``index[k]`` are
+        ``parts[k]``, given this rank's parts (a dict over its blocks), on every rank
+        (collective where the blocks are owned by several ranks)."""
+        out = np.empty(self.shape[:1] + tuple(tail))
+        if self.comm is None:
+            for k, x in parts.items():
+                out[self.index[k]] = x
+            return out
+        from mpi4py import MPI
+        width = int(np.prod(tail)) if tail else 1
+        mine = (np.concatenate([np.asarray(parts[k], dtype=np.float64).reshape(-1)
+                                for k in self.mine]) if self.mine else np.zeros(0))
+        full = np.empty(self.shape[0] * width)
+        counts = [c * width for c in self._counts]
+        displs = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(int).tolist()
+        self.comm.Allgatherv(mine, [full, counts, displs, MPI.DOUBLE])
+        out[self._order] = full.reshape((-1,) + tuple(tail))
+        return out
 
     def __matmul__(self, w):
         w = np.asarray(w, dtype=np.float64)
-        out = np.empty(w.shape)
-        for B, i in zip(self.blocks, self.index):
-            out[i] = B @ w[i]
-        return out
+        return self.assemble({k: B @ w[i] for k, i, B in self.owned()}, w.shape[1:])
 
     def toarray(self):
+        """The whole matrix (every block must be here: one rank)."""
         A = np.zeros(self.shape)
         for B, i in zip(self.blocks, self.index):
             A[np.ix_(i, i)] = B if isinstance(B, np.ndarray) else B.toarray()
         return A
+
+    def gathered(self, root=0):
+        """Every block, on rank ``root`` (None elsewhere; collective)."""
+        if self.comm is None:
+            return list(self.blocks)
+        mine = {k: self.blocks[k] for k in self.mine}
+        got = self.comm.gather(mine, root=root)
+        if self.comm.Get_rank() != root:
+            return None
+        out = [None] * len(self.index)
+        for part in got:
+            for k, B in part.items():
+                out[k] = B
+        return out

@@ -200,26 +200,33 @@ def _same_labels(a, b):
                                          and np.array_equal(a, b))
 
 
+def _owners(sizes, ranks):
+    """The rank of each group (sizes in order along the channel): contiguous runs of
+    groups with about equal sums of sizes."""
+    edges = np.cumsum(sizes) - 0.5 * np.asarray(sizes)     # (each group's middle)
+    return [min(ranks - 1, int(e * ranks // sum(sizes))) for e in edges]
+
+
 def _mobility_state(N, prefix="N"):
-    """{name: array} of a lagged N: dense, kept in its faces, or by groups."""
+    """{name: array} of a lagged N: dense, kept in its faces, or by groups (gathered
+    from their owners onto rank 0, whose state is the checkpoint's: collective)."""
     if isinstance(N, BlockDiagonal):
         out = {}
-        for k, B in enumerate(N.blocks):
-            out.update(_mobility_state(B, f"{prefix}{k}_"))
+        for k, B in enumerate(N.gathered() or ()):
+            out.update(_mobility_state(B, f"{prefix}{k}"))
         return out
     if isinstance(N, FaceMobility):
-        return N.state(prefix + "_face_" if prefix == "N" else prefix + "face_")
+        return N.state(prefix + "_face_")
     return {prefix: N}
 
 
 def _mobility_from_state(st, groups, prefix="N"):
     """The lagged N of :func:`_mobility_state` (``groups``: the index of each group)."""
     if groups is not None:
-        return BlockDiagonal([_mobility_from_state(st, None, f"{prefix}{k}_")
+        return BlockDiagonal([_mobility_from_state(st, None, f"{prefix}{k}")
                               for k in range(len(groups))], groups)
-    face = prefix + "_face_" if prefix == "N" else prefix + "face_"
-    if face + "PS" in st:
-        return FaceMobility.from_state(st, face)
+    if prefix + "_face_PS" in st:
+        return FaceMobility.from_state(st, prefix + "_face_")
     return np.array(st[prefix], dtype=float)
 
 
@@ -413,6 +420,8 @@ class ImplicitForce:
         #: components, None: one group) and their labels per marker
         self._inverses = None
         self._groups = self._group_labels = None
+        self._owner = None      # (the rank of each group)
+        self._N_stats = ()      # (each group's sizes: _stats)
         #: dense mode: CA (or the factors) not yet made for the current N and C (made
         #: at first use, so that a new stiffness and a new N in one step cost one)
         self._inverse_stale = False
@@ -430,7 +439,10 @@ class ImplicitForce:
         #: pressure solves and their addition to u, v; the probes of N at a rebuild),
         #: apart from the marker-space arithmetic
         self.timers = {}
-        self._ph = phases(self.timers, "ib projection")
+        #: ('ib marker space': the dense mode's own arithmetic -- N, C's blocks, the
+        #: lagged inverse made and applied -- this rank's share of it where groups of
+        #: markers are dealt to ranks)
+        self._ph = phases(self.timers, "ib projection", "ib marker space")
 
     # ---------------------------------------------------------------- J
     def follow(self, X, width=None, layout=None):
@@ -573,12 +585,14 @@ class ImplicitForce:
         N); ``step``: the flow's step these markers are of (default: its step count
         now)."""
         if self.mobility == "kernel":
-            self.N = self._kernel_N(X)
+            with self._ph["ib marker space"]:
+                self.N = self._kernel_N(X)
         else:
             N = self._probe_columns(np.arange(2 * self.n), fluid)
             N = 0.5 * (N + N.T)
-            self.N = (N if self._groups is None else BlockDiagonal(
-                [N[np.ix_(i, i)] for i in self._groups], self._groups))
+            self.N = N if self._groups is None else self._by_groups(
+                lambda k, i: N[np.ix_(i, i)])
+        self._N_stats = self._stats(self.N)
         self._N_at = X.copy()
         self._N_step = fluid.step_count if step is None else step
         self._spent = 0
@@ -594,22 +608,48 @@ class ImplicitForce:
         ``FACE_FORM_MAX`` of the marker components, else as the dense (2 n)^2 N."""
         Ju, Jv = self._all_columns(X)
         if self._groups is None:
-            return self._group_N(Ju, Jv)
-        # (each group's own N, in its own box: a group's J is its markers' rows)
-        return BlockDiagonal([self._group_N(Ju[i[::2] // 2], Jv[i[::2] // 2])
-                              for i in self._groups], self._groups)
+            N = self._group_N(Ju, Jv, self._mpi)
+        else:
+            # (each group's own N, in its own box, made by its owner alone: a group's
+            # J is its markers' rows)
+            N = self._by_groups(lambda k, i: self._group_N(Ju[i[::2] // 2],
+                                                           Jv[i[::2] // 2], None))
+        return N
 
-    def _group_N(self, Ju, Jv):
+    def _group_N(self, Ju, Jv, comm):
         """N of the markers whose J over all faces is (Ju, Jv): in their faces where
-        those are at most ``FACE_FORM_MAX`` of the marker components, else dense."""
+        those are at most ``FACE_FORM_MAX`` of the marker components, else dense;
+        the look-ups shared by the ranks of ``comm`` (None: all here)."""
         faces = len(np.unique(Ju.indices)) + len(np.unique(Jv.indices))
         if faces <= FACE_FORM_MAX * 2 * Ju.shape[0]:
-            return self._box.faces(Ju, Jv, comm=self._mpi)
-        return self._box.matrix(Ju, Jv, comm=self._mpi)
+            return self._box.faces(Ju, Jv, comm=comm)
+        return self._box.matrix(Ju, Jv, comm=comm)
+
+    def _by_groups(self, make):
+        """The block-diagonal operator over the groups whose block k, with the marker
+        components i, is ``make(k, i)`` -- made by the group's owner only."""
+        rank = self._rank
+        return BlockDiagonal([make(k, i) if self._owner[k] == rank else None
+                              for k, i in enumerate(self._groups)], self._groups,
+                             self._owner, self._mpi)
 
     def _blocks(self, A):
-        """The groups' blocks of a marker-space operator (A itself for one group)."""
-        return [A] if self._groups is None else A.blocks
+        """[(k, block)] of a marker-space operator's groups on this rank ((0, A) for one
+        group)."""
+        return [(0, A)] if self._groups is None else [(k, B) for k, _, B in A.owned()]
+
+    def _stats(self, N):
+        """Each group's (marker components, faces or 0, nonzeros of J_S) of the lagged N,
+        on every rank (what the rebuild's cost depends on)."""
+        def one(B):
+            if isinstance(B, FaceMobility):
+                return (B.shape[0], B.PS.shape[0], B.JS.nnz)
+            return (B.shape[0], 0, 0)
+        mine = {k: one(B) for k, B in self._blocks(N)}
+        if self._groups is not None and self._nranks > 1:
+            for part in self._mpi.allgather(mine):
+                mine.update(part)
+        return [mine[k] for k in sorted(mine)]
 
     def _pieces_apart(self, K, X):
         """Labels (a group per marker) of the pieces of the body that neither the
@@ -650,10 +690,8 @@ class ImplicitForce:
         cells = self.grid.nx * self.grid.ny
         cost = KERNEL_REBUILD_TABLES
         # (each group's N in the form it has now: the form its rebuild will likely take)
-        for N in self._blocks(self.N):
-            m = N.shape[0]
-            if isinstance(N, FaceMobility):
-                faces, nnz = N.PS.shape[0], N.JS.nnz
+        for m, faces, nnz in self._N_stats:
+            if faces:
                 cost += (faces ** 2 / (KERNEL_REBUILD_ASSEMBLY * cells)
                          + nnz * m / (FACE_PRODUCT_SCALE * cells)
                          + faces ** 3 / (FACE_REBUILD_SCALE * cells))
@@ -700,6 +738,7 @@ class ImplicitForce:
             # (the new block itself: symmetric to round-off, made exactly so)
             N[np.ix_(new, new)] = 0.5 * (cols[new] + cols[new].T)
         self.N = N
+        self._N_stats = self._stats(N)
         self._N_ids = ids
         self._N_at = X.copy()      # (the shape of the set: N is not fresh at X)
         self._N_step = None
@@ -711,19 +750,23 @@ class ImplicitForce:
         N is made on every step (``_eager``) as factors, or in its faces where N is kept
         so.  ``factored`` overrides the choice (a restart makes the form it was made
         in)."""
+        with self._ph["ib marker space"]:
+            self._make_inverses(factored)
+
+    def _make_inverses(self, factored):
         self._inverse_stale = False
         if factored is not None:
             self._factored = bool(factored)
         else:
             self._factored = self._eager
-        for inv, N in zip(self._inverses, self._blocks(self.N)):
+        for k, N in self._blocks(self.N):
             # (the size of the group decides, each group's inverse being its own)
-            inv.make(N, self._factored or N.shape[0] // 2 >= FACTOR_FROM)
+            self._inverses[k].make(N, self._factored or N.shape[0] // 2 >= FACTOR_FROM)
 
     @property
     def inverse_forms(self):
         """The form of each group's lagged inverse (:data:`.lagged.FORMS`), dense mode."""
-        return [inv.form for inv in self._inverses or ()]
+        return [self._inverses[k].form for k in sorted(self._inverses or ())]
 
     def apply_N(self, w, fluid):
         """N w = J P J^T w: spread, project (a probe: the flow's state is untouched),
@@ -737,12 +780,13 @@ class ImplicitForce:
         """(d, C d) with d = (I + N_lag C)^{-1} r, group by group."""
         if self._inverse_stale:
             self._make_CA()
-        if self._groups is None:
-            return self._inverses[0].step(r)
-        d, Cd = np.empty(len(r)), np.empty(len(r))
-        for inv, i in zip(self._inverses, self._groups):
-            d[i], Cd[i] = inv.step(r[i])
-        return d, Cd
+        with self._ph["ib marker space"]:
+            if self._groups is None:
+                return self._inverses[0].step(r)
+            # (each group's step by its owner, gathered: every rank gets the same bits)
+            out = self.C.assemble({k: np.stack(self._inverses[k].step(r[i]), axis=1)
+                                   for k, i, _ in self.C.owned()}, (2,))
+            return np.ascontiguousarray(out[:, 0]), np.ascontiguousarray(out[:, 1])
 
     def _cycle_length(self):
         """Directions kept per cycle of the dense mode's GMRES: each keeps three grid
@@ -1248,7 +1292,15 @@ class ImplicitForce:
         """The dense mode's lagged N as checkpointed, and CA made from it with K."""
         labels = (np.array(st["N_groups"], dtype=np.int64) if "N_groups" in st
                   else None)
-        self.N = _mobility_from_state(st, _group_index(labels))
+        groups = _group_index(labels)
+        if groups is not None:
+            self._groups, self._owner = groups, _owners([len(i) for i in groups],
+                                                        self._nranks)
+            blocks = _mobility_from_state(st, groups).blocks
+            self.N = self._by_groups(lambda k, i: blocks[k])
+        else:
+            self.N = _mobility_from_state(st, None)
+        self._N_stats = self._stats(self.N)
         self.n = self.N.shape[0] // 2
         self._N_at = np.array(st["N_at"], dtype=float)
         self._N_ids = np.array(st["N_ids"], dtype=np.int64) if "N_ids" in st else None
@@ -1277,11 +1329,20 @@ class ImplicitForce:
             return
         if isinstance(labels, str):
             labels = self._pieces_apart(self._Ks, self._X)
+        with self._ph["ib marker space"]:
+            self._dense_stiffness(labels)
+
+    def _dense_stiffness(self, labels):
+        """The dense C, by groups of markers ``labels``, and each group's (empty) lagged
+        inverse."""
         self._group_labels, self._groups = labels, _group_index(labels)
         if self._groups is None:
             self.C = self.c * self._Ks.toarray()
-        else:
-            self.C = BlockDiagonal([self.c * self._Ks.block(i) for i in self._groups],
-                                   self._groups)
-        comm = self._mpi if self._nranks > 1 else None
-        self._inverses = [LaggedInverse(C, comm) for C in self._blocks(self.C)]
+            comm = self._mpi if self._nranks > 1 else None
+            self._inverses = {0: LaggedInverse(self.C, comm)}
+            return
+        # each group's C, N and inverse held by one rank (its owner): contiguous runs
+        # of groups along the channel, about as many markers a rank
+        self._owner = _owners([len(i) for i in self._groups], self._nranks)
+        self.C = self._by_groups(lambda k, i: self.c * self._Ks.block(i))
+        self._inverses = {k: LaggedInverse(C) for k, C in self._blocks(self.C)}

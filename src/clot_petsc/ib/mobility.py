@@ -56,6 +56,9 @@ from .. import _mobility
 MARGIN = 8
 #: look-ups per block when N is read off the tables (bounds the memory of a build)
 BLOCK = 2 ** 22
+#: tables of this many box periods are kept (a box of one period each for groups of
+#: markers at the inflow, along the channel and at the outflow, and one to spare)
+KEEP_TABLES = 4
 #: an end of the box: no flux (the pressure even across it: a wall, the inflow face)
 #: or p = 0 on it (odd: the outflow face); the signs (u, v) of a source's mirror image
 NEUMANN, DIRICHLET = (-1.0, 1.0), (1.0, -1.0)
@@ -107,20 +110,23 @@ class BoxMobility:
         Its cell sizes.
     ends : ((x, kind), (x, kind)), optional
         The box's ends in x, in cells, each ``NEUMANN`` or ``DIRICHLET`` (default:
-        :func:`box_ends` at the markers of each :meth:`matrix`).  The tables are kept
-        while the box's period stays the same (a clot that stays where it is).
+        :func:`box_ends` at the markers of each :meth:`matrix`).  The tables of the last
+        few periods are kept (a clot that stays where it is, several clots' boxes).
     """
 
     def __init__(self, nx, ny, hx, hy, ends=None):
         self.nx, self.ny, self.hx, self.hy = int(nx), int(ny), float(hx), float(hy)
         self.ends = ends
-        self._tables = self._period = None
+        self._tables = {}
 
     def _tables_for(self, mx):
-        if self._period != mx:
-            self._tables = projection_tables(mx, 2 * self.ny, self.hx, self.hy)
-            self._period = mx
-        return self._tables
+        """The tables of the period mx, kept for the last ``KEEP_TABLES`` periods asked
+        (the boxes of several groups of markers along a channel, each its own)."""
+        if mx not in self._tables:
+            if len(self._tables) >= KEEP_TABLES:
+                del self._tables[next(iter(self._tables))]
+            self._tables[mx] = projection_tables(mx, 2 * self.ny, self.hx, self.hy)
+        return self._tables[mx]
 
     def _families(self, Ju, Jv):
         """Per family (u, v): the union of the markers' stencil faces (their columns,
