@@ -143,3 +143,38 @@ def test_long_vessel_restart_on_two_ranks_equals_uninterrupted(tmp_path):
     p = run_cli(["run", "--restart", part, "--quiet"], n=2)
     assert p.returncode == 0, p.stderr
     same_results(full, part)
+
+
+def test_auto_takes_the_dense_solve_by_the_largest_group():
+    # 'auto' keeps the dense solve up to dense_max markers: of the largest group, since
+    # each group has its own dense matrices -- three clots of 60 boundary beads apart
+    # are dense with dense_max 100, one group of 180 would not be
+    sim = Simulation(sc.resolve("clot_quick", APART))
+    imp = sim.integrator.coupling("clot").marker_solve
+    imp.dense_max = 100
+    imp._N_at = None                     # (made anew at the next step)
+    sim.step()
+    assert imp.mode == "dense" and len(imp.inverse_forms) == 3
+    ov = [o for o in APART if not o.startswith("clot.centers")]
+    close = Simulation(sc.resolve("clot_quick", ov + ["clot.centers=[1.0, 2.25, 3.5]"]))
+    imp = close.integrator.coupling("clot").marker_solve
+    imp.dense_max = 100
+    imp._N_at = None
+    close.step()
+    assert imp.mode == "krylov"
+
+
+def test_check_counts_the_groups_and_their_memory():
+    # `check`'s estimate: the long vessel's ten clots are ten groups, each its own dense
+    # matrices (far less memory than one group over all its markers); three_clots' are
+    # one group
+    from clot_petsc.checks import estimates, marker_groups
+    lv = sc.resolve("long_vessel")
+    assert marker_groups(lv["clot"], 1.0) == [1] * 10
+    assert marker_groups(sc.resolve("three_clots")["clot"], 1.0) == [3]
+    e = estimates(lv, ranks=1)
+    assert e["marker_groups"] == 10 and e["implicit_mode"] == "dense"
+    one = sc.resolve("long_vessel", ["clot.centers=[2.0, 2.6, 3.2, 3.8, 4.4, 5.0, 5.6, "
+                                     "6.2, 6.8, 7.4]"])
+    assert marker_groups(one["clot"], 1.0) == [10]
+    assert estimates(one, ranks=1)["memory_clot_bytes"] > e["memory_clot_bytes"] + 2 ** 27

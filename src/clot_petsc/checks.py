@@ -86,18 +86,53 @@ def clot_size(clot):
     return count, count * beads, count * nb, count * interior
 
 
-def _marker_bytes(clot, nb, interior):
-    """Dense marker-space matrices of the implicit solve and the blocked interior solves
-    that form the dense K_eff (module docstring)."""
+def marker_groups(clot, ly):
+    """The clots of each group of the dense marker solve, in order along the channel:
+    clots whose x extents lie more than ``GROUP_GAP`` channel heights apart are
+    separate groups (clot_petsc.ib.implicit), each with its own dense matrices."""
+    from .ib.implicit import GROUP_GAP
+    centers = sorted(clot["centers"]) or [None]
+    if clot["shape"] == "semi_ellipse":
+        lo, hi = -clot["a"], clot["a"]
+    elif clot["shape"] == "polygon":
+        xs = [p[0] for p in clot["vertices"]]
+        lo, hi = min(xs) - sum(xs) / len(xs), max(xs) - sum(xs) / len(xs)
+    else:
+        return [len(centers)]
+    if centers[0] is None:
+        return [1]
+    groups, reach = [1], centers[0] + hi
+    for x in centers[1:]:
+        if x + lo - reach > GROUP_GAP * ly:
+            groups.append(1)
+        else:
+            groups[-1] += 1
+        reach = x + hi
+    return groups
+
+
+def _dense_mode(clot, largest):
+    """Whether the implicit solve is the dense one, its largest group having ``largest``
+    boundary beads."""
+    from .ib.implicit import AUTO_DENSE_MAX
+    solver = clot["implicit_solver"]
+    return solver == "dense" or (solver == "auto" and largest <= AUTO_DENSE_MAX)
+
+
+def _marker_bytes(clot, nb, interior, groups):
+    """Dense marker-space matrices of the implicit solve (of each group of clots, as
+    :func:`marker_groups` gives them) and the blocked interior solves that form the
+    dense K_eff (module docstring)."""
     if clot["coupling"] != "implicit":
         return 0
     from .markerspace import DENSE_BLOCK_DOUBLES
-    from .ib.implicit import AUTO_DENSE_MAX, RESTART
-    solver = clot["implicit_solver"]
-    dense = solver == "dense" or (solver == "auto" and nb <= AUTO_DENSE_MAX)
+    from .ib.implicit import RESTART
+    per_clot = nb / sum(groups)
     m = 2 * nb
     blocks = 3 * 8 * min(m * 2 * interior, DENSE_BLOCK_DOUBLES)  # right sides, solutions
-    return blocks + (5 * m * m * 8 if dense else 4 * m * m * 8 + 3 * min(RESTART, m) * m * 8)
+    if _dense_mode(clot, max(groups) * per_clot):
+        return blocks + sum(5 * (2 * g * per_clot) ** 2 * 8 for g in groups)
+    return blocks + 4 * m * m * 8 + 3 * min(RESTART, m) * m * 8
 
 
 def estimates(scene, ranks=None):
@@ -132,7 +167,9 @@ def estimates(scene, ranks=None):
         eta_c = 2.0 * h * h / (C_DASHPOT * tm["dt"])
         ds = boundary_spacing(c)
         clots, beads, nb, interior = clot_size(c)
-        clot = CLOT_FIXED_BYTES + beads * BEAD_BYTES + _marker_bytes(c, nb, interior)
+        groups = marker_groups(c, d["ly"]) if c["shape"] != "points" else [1]
+        clot = (CLOT_FIXED_BYTES + beads * BEAD_BYTES
+                + _marker_bytes(c, nb, interior, groups))
         e.update(kappa_star=sc.kappa_star(f), eta_star=sc.eta_star(f), eta_explicit_limit=eta_c,
                  factor_explicit_limit=eta_c / sc.eta_star(1.0), time_scale_s=sc.T,
                  marker_spacing_over_h=(ds / h) if ds else None,
@@ -143,10 +180,10 @@ def estimates(scene, ranks=None):
                  memory_per_rank_bytes=per_rank + clot,
                  memory_bytes=e["memory_bytes"] + P * clot)
         if c["coupling"] == "implicit":
-            from .ib.implicit import AUTO_DENSE_MAX
-            s = c["implicit_solver"]
-            e["implicit_mode"] = s if s != "auto" else (
-                "dense" if nb <= AUTO_DENSE_MAX else "krylov")
+            e["implicit_mode"] = ("dense" if _dense_mode(c, max(groups) * nb / sum(groups))
+                                  else "krylov")
+            e["implicit_mobility"] = c["implicit_mobility"]
+            e["marker_groups"] = len(groups)
     return e
 
 
@@ -377,9 +414,13 @@ def report(scene, ranks=None):
                 "them boundary beads")
         if "implicit_mode" in e:
             nb2 = 2 * e["boundary_beads"]
-            line += (f"; implicit marker solve '{e['implicit_mode']}' ("
-                     + (f"{nb2} projections per rebuild of N)" if e["implicit_mode"] == "dense"
-                        else "GMRES, one projection per iteration)"))
+            if e["implicit_mode"] != "dense":
+                how = "GMRES, one projection per iteration"
+            elif e["implicit_mobility"] == "probe":
+                how = f"{nb2} projections per rebuild of N"
+            else:
+                how = "N read off the projection's tables: no projection per rebuild"
+            line += f"; implicit marker solve '{e['implicit_mode']}' ({how})"
         lines.append(line)
     mib = 2 ** 20
     parts = [f"fluid {e['memory_fluid_bytes'] / e['ranks'] / mib:.0f}"]

@@ -525,7 +525,8 @@ class ImplicitForce:
         return K is not None and K is not self._K_at
 
     def choose_mode(self, n):
-        """'dense' or 'krylov' for n markers under this object's ``solver`` setting."""
+        """'dense' or 'krylov' for n markers (in the largest group of the dense solve)
+        under this object's ``solver`` setting."""
         if self.solver != "auto":
             return self.solver
         return "dense" if n <= self.dense_max else "krylov"
@@ -550,7 +551,11 @@ class ImplicitForce:
             return
         if not self.stale(X, K, layout, ids):
             return
-        mode = self.choose_mode(n)
+        self.follow(X, layout=layout)
+        # (the dense solve's matrices are its groups': the largest group decides)
+        Ks = K if isinstance(K, CondensedStiffness) else CondensedStiffness.from_dense(K)
+        labels = None if self.solver == "krylov" else self._pieces_apart(Ks, self._X)
+        mode = self.choose_mode(n if labels is None else int(np.bincount(labels).max()))
         # N is a preconditioner: kept for the same beads however they moved or their
         # edges changed (CA is remade from it with the new stiffness, and N rebuilt by
         # the solve's accuracy test where it has become poor); extended by identity to
@@ -559,9 +564,8 @@ class ImplicitForce:
         by_id = had_N and ids is not None and self._N_ids is not None
         same = (np.array_equal(ids, self._N_ids) if by_id
                 else had_N and self._N_at.shape == X.shape)
-        self.follow(X, layout=layout)
         N_groups = self._group_labels
-        self._take_stiffness(K, dt, mode)
+        self._take_stiffness(K, dt, mode, labels)
         if mode == "dense":
             # (N is kept in the groups' blocks: a new grouping makes it anew)
             regrouped = not _same_labels(N_groups, self._group_labels)
