@@ -132,11 +132,12 @@ FACE_PRODUCT_SCALE, FACE_REBUILD_SCALE = 30.0, 300.0
 #: Krylov mode: the condensed stiffness is formed densely (2 nb interior solves) when
 #: 2 nb x 2 ni is at most this; else it stays a sparse block system
 DENSE_CONDENSE_MAX = 1e9
-#: dense mode: from this many markers the lagged inverse is kept as the LU factors of
-#: I + N C (two triangular solves a direction, replicated on every rank) instead of the
-#: dense CA, whose forming costs a further 2 (2 n)^3 -- more than the product N C and
-#: the factorisation together -- at every rebuild
-FACTOR_FROM = 1000
+#: dense mode: from this many markers (in a group) the lagged inverse is kept as factors
+#: (the Cholesky factor of C^{-1} + N, or the LU factors of I + N C: .lagged) instead of
+#: the dense CA, whose forming costs a further 2 (2 n)^3 at every rebuild: at 4000 x 800
+#: with 640 boundary beads, rebuilt every ten steps or so, CA's forming cost 20 ms a
+#: step, twice the factors' two triangular solves a direction add
+FACTOR_FROM = 256
 #: dense mode, kernel mobility: N is kept in the markers' faces S (J_S P_S J_S^T, and
 #: its inverse by Woodbury's identity in |S| unknowns) where |S| is at most this
 #: fraction of the 2 n marker components -- markers closer together than the grid's
