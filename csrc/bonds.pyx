@@ -342,6 +342,80 @@ def triangle_area_sum(const double[:, ::1] X, const int64_t[:, ::1] tri):
     return 0.5 * s
 
 
+def stress_sums(const double[:, ::1] X, const int64_t[:, ::1] pairs,
+                const double[::1] tension, const double[::1] L0,
+                const int64_t[:, ::1] sides, const double[::1] rest_area):
+    """The stress diagnostics' reductions in one pass (clot_petsc.clot.stress.columns).
+
+    Returns (sxx, syy, sxy, smax, smin, vmax, strain): the sums over the bonds ``pairs``
+    (m, 2) of T r (x) r / l (T = ``tension``); the largest and smallest principal and the
+    largest von Mises stress of the triangles whose sides are the rows of ``sides``
+    (t, 3: positions in ``pairs``), each half its sides' dyads over its ``rest_area``
+    (0 where that is not positive; 0, 0, 0 for no triangle); and the largest l / L0 - 1.
+
+    Why by hand: every step, over every bond and triangle of the clot; the numpy version
+    (stress.bond_dyads, triangle_stresses, principal, von_mises) makes a dozen passes and
+    temporaries of the bonds' and triangles' size, ~6 ms a step for a 9,000-bead clot.
+    The same arithmetic term for term, so the same values to round-off.
+    """
+    cdef Py_ssize_t m = pairs.shape[0], t = sides.shape[0], n = X.shape[0], k, q, a, b
+    cdef double rx, ry, l, w, sxx = 0.0, syy = 0.0, sxy = 0.0, strain = -1.0
+    cdef double txx, tyy, txy, A, c, r, s1, s2, vm
+    cdef double smax = -1e300, smin = 1e300, vmax = 0.0
+    if pairs.shape[1] != 2 or tension.shape[0] != m or L0.shape[0] != m \
+            or sides.shape[1] != 3 or rest_area.shape[0] != t:
+        raise ValueError("stress_sums: inconsistent shapes")
+    for k in range(m):
+        if pairs[k, 0] < 0 or pairs[k, 0] >= n or pairs[k, 1] < 0 or pairs[k, 1] >= n:
+            raise ValueError(f"stress_sums: bond {k} indexes a bead out of range")
+    for k in range(t):
+        for q in range(3):
+            if sides[k, q] < 0 or sides[k, q] >= m:
+                raise ValueError(f"stress_sums: triangle {k} indexes a bond out of range")
+    dy = np.empty((m, 3))
+    cdef double[:, ::1] d = dy
+    with nogil:
+        for k in range(m):
+            a, b = pairs[k, 0], pairs[k, 1]
+            rx = X[b, 0] - X[a, 0]
+            ry = X[b, 1] - X[a, 1]
+            l = sqrt(rx * rx + ry * ry)
+            w = tension[k] / l if l > 0 else 0.0
+            d[k, 0] = w * rx * rx
+            d[k, 1] = w * ry * ry
+            d[k, 2] = w * rx * ry
+            sxx = sxx + d[k, 0]
+            syy = syy + d[k, 1]
+            sxy = sxy + d[k, 2]
+            if l / L0[k] - 1.0 > strain:
+                strain = l / L0[k] - 1.0
+        for k in range(t):
+            txx = d[sides[k, 0], 0] + d[sides[k, 1], 0] + d[sides[k, 2], 0]
+            tyy = d[sides[k, 0], 1] + d[sides[k, 1], 1] + d[sides[k, 2], 1]
+            txy = d[sides[k, 0], 2] + d[sides[k, 1], 2] + d[sides[k, 2], 2]
+            A = rest_area[k]
+            if A > 0:
+                txx = 0.5 * txx / A
+                tyy = 0.5 * tyy / A
+                txy = 0.5 * txy / A
+            else:
+                txx = tyy = txy = 0.0
+            c = 0.5 * (txx + tyy)
+            r = sqrt(0.25 * (txx - tyy) * (txx - tyy) + txy * txy)
+            s1, s2 = c + r, c - r
+            if s1 > smax:
+                smax = s1
+            if s2 < smin:
+                smin = s2
+            vm = txx * txx - txx * tyy + tyy * tyy + 3.0 * txy * txy
+            vm = sqrt(vm) if vm > 0 else 0.0
+            if vm > vmax:
+                vmax = vm
+    if t == 0:
+        smax = smin = vmax = 0.0
+    return sxx, syy, sxy, smax, smin, vmax, strain
+
+
 cdef bint _bonds_in_range(const int64_t[::1] idx, const int64_t[:, ::1] bonds,
                           Py_ssize_t n) noexcept nogil:
     """Whether every bond idx[q] exists and both its beads lie in 0..n-1."""

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import _bonds
+
 #: the diagnostics columns this module adds, in order (docs/guide.md, diagnostics.csv)
 COLUMNS = ("stress_mean_xx_Pa", "stress_mean_yy_Pa", "stress_mean_xy_Pa",
            "stress_mean_von_mises_Pa", "stress_max_principal_Pa", "stress_min_principal_Pa",
@@ -141,17 +143,12 @@ def columns(net, tension, sets, area, stress_scale):
     """
     if not sets["bonds"].size:
         return dict.fromkeys(COLUMNS, 0.0)
-    X, pairs = net.X, sets["pairs"]
-    dyads = bond_dyads(X, pairs, tension[sets["bonds"]])
-    m = dyads.sum(axis=0) / area if area > 0 else np.zeros(3)
-    if len(sets["sides"]):
-        loc = triangle_stresses(X, None, sets["sides"], dyads, sets["rest_area"])
-        s1, s2 = principal(loc)
-        smax, smin, vmax = float(s1.max()), float(s2.min()), float(von_mises(loc).max())
-    else:
-        smax = smin = vmax = 0.0
-    r = X[pairs[:, 1]] - X[pairs[:, 0]]
-    strain = float((np.hypot(r[:, 0], r[:, 1]) / sets["L0"]).max() - 1.0)
+    # (one pass of clot_petsc._bonds.stress_sums: the arithmetic of bond_dyads,
+    # triangle_stresses over the rest areas, principal and von_mises)
+    sxx, syy, sxy, smax, smin, vmax, strain = _bonds.stress_sums(
+        net.X, sets["pairs"], np.ascontiguousarray(tension[sets["bonds"]]), sets["L0"],
+        sets["sides"], sets["rest_area"])
+    m = np.array([sxx, syy, sxy]) / area if area > 0 else np.zeros(3)
     k = float(stress_scale)
     return dict(zip(COLUMNS, (m[0] * k, m[1] * k, m[2] * k, float(von_mises(m)) * k,
                               smax * k, smin * k, vmax * k, strain)))
