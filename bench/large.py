@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 import provenance
+from worker import peak_memory, timed_steps
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = 3
@@ -64,13 +65,6 @@ CASES = [
 ]
 
 
-def _hwm():
-    for ln in open("/proc/self/status"):
-        if ln.startswith("VmHWM"):
-            return int(ln.split()[1]) * 1024
-    return 0
-
-
 def worker(spec):
     from mpi4py import MPI
     from clot_petsc import scene as sc
@@ -88,21 +82,8 @@ def worker(spec):
     comm.Barrier()
     first = time.perf_counter() - t0
     clot, imp = sim.clot, sim.integrator.coupling("clot").marker_solve
-    for _ in range(spec["warm"]):
-        sim.step()
-    for timers in (sim.stepper.timers, sim.integrator.timers, imp.timers):
-        timers.clear()
-    times, its = [], []
-    for _ in range(spec["steps"]):
-        t = time.perf_counter()
-        sim.step()
-        comm.Barrier()
-        times.append(time.perf_counter() - t)
-        its.append(imp.iterations)
-    n = spec["steps"]
-    ph = {k: v / n * 1e3 for k, v in {**sim.stepper.timers, **sim.integrator.timers,
-                                       **imp.timers}.items()}
-    peak = comm.allreduce(_hwm(), op=MPI.MAX)
+    times, its, ph = timed_steps(sim, spec["warm"], spec["steps"], comm)
+    peak = comm.allreduce(peak_memory(), op=MPI.MAX)
     est = estimates(scene, ranks=comm.Get_size())
     if comm.Get_rank() == 0:
         np.save(spec["out"], clot.net.X)

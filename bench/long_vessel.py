@@ -32,15 +32,9 @@ import numpy as np
 
 import provenance
 from large import fluid_and_marker
+from worker import peak_memory, timed_steps
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _hwm():
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) * 1024
-    return 0
 
 
 def _bytes(a):
@@ -75,20 +69,7 @@ def worker(spec):
     comm.Barrier()
     first = time.perf_counter() - t0
     imp = sim.integrator.coupling("clot").marker_solve
-    for _ in range(spec["warm"]):
-        sim.step()
-    for timers in (sim.stepper.timers, sim.integrator.timers, imp.timers):
-        timers.clear()
-    times, its = [], []
-    for _ in range(spec["steps"]):
-        t = time.perf_counter()
-        sim.step()
-        comm.Barrier()
-        times.append(time.perf_counter() - t)
-        its.append(imp.iterations)
-    n = spec["steps"]
-    ph = {k: v / n * 1e3 for k, v in {**sim.stepper.timers, **sim.integrator.timers,
-                                       **imp.timers}.items()}
+    times, its, ph = timed_steps(sim, spec["warm"], spec["steps"], comm)
     # this rank's groups, their markers and the marker-space bytes it holds
     if isinstance(imp.C, BlockDiagonal):
         mine = imp.C.owned()
@@ -100,7 +81,7 @@ def worker(spec):
     held += sum(_bytes(inv._parts) for inv in imp._inverses.values())
     mine = dict(rank=comm.Get_rank(), groups=groups, markers=markers,
                 marker_ms=ph.get("ib marker space", 0.0), held_mib=held / 2 ** 20,
-                peak_mib=_hwm() / 2 ** 20)
+                peak_mib=peak_memory() / 2 ** 20)
     per_rank = comm.gather(mine, root=0)
     if comm.Get_rank() == 0:
         fluid, clot = fluid_and_marker(ph)

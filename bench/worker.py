@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 
 
 def run_worker(script, spec, cwd, python=None):
@@ -21,3 +22,32 @@ def run_worker(script, spec, cwd, python=None):
     if p.returncode or not line:
         return dict(error=(p.stderr.strip().splitlines() or ["?"])[-1])
     return json.loads(line[0][7:])
+
+
+def peak_memory():
+    """This process's peak resident memory in bytes (VmHWM of /proc/self/status)."""
+    for ln in open("/proc/self/status"):
+        if ln.startswith("VmHWM"):
+            return int(ln.split()[1]) * 1024
+    return 0
+
+
+def timed_steps(sim, warm, steps, comm):
+    """Run ``warm`` steps of a simulation untimed, then ``steps`` timed ones (each ended
+    by a barrier of ``comm``); (step times s, the marker solve's iterations a step,
+    phases ms a step: the stepper's, the integrator's and the marker solve's)."""
+    imp = sim.integrator.coupling("clot").marker_solve
+    for _ in range(warm):
+        sim.step()
+    for timers in (sim.stepper.timers, sim.integrator.timers, imp.timers):
+        timers.clear()
+    times, its = [], []
+    for _ in range(steps):
+        t = time.perf_counter()
+        sim.step()
+        comm.Barrier()
+        times.append(time.perf_counter() - t)
+        its.append(imp.iterations)
+    ph = {k: v / steps * 1e3 for k, v in {**sim.stepper.timers, **sim.integrator.timers,
+                                           **imp.timers}.items()}
+    return times, its, ph

@@ -27,6 +27,31 @@ def run_cli(args, n=None, timeout=300, cwd=None):
     return run_mpi(["-m", "clot_petsc"] + list(args), n=n, timeout=timeout, cwd=cwd, check=False)
 
 
+def restart_continues(scene, overrides, tmp_path, steps=8, restored=None):
+    """Run ``scene`` with ``overrides`` for ``steps`` steps, checkpoint it, restore it
+    into a new Simulation (``restored(sim)``: checks on it before it goes on) and run
+    ``steps`` more: the beads and the velocity must equal those of an uninterrupted run
+    bit for bit."""
+    import numpy as np
+    from clot_petsc import scene as sc
+    from clot_petsc.simulation import Simulation
+    part = Simulation(sc.resolve(scene, overrides))
+    full = Simulation(sc.resolve(scene, overrides))
+    for _ in range(steps):
+        part.step()
+    for _ in range(2 * steps):
+        full.step()
+    part.save_checkpoint(tmp_path)
+    again = Simulation(sc.resolve(scene, overrides))
+    again.restore(tmp_path / "checkpoint.h5")
+    if restored is not None:
+        restored(again)
+    for _ in range(steps):
+        again.step()
+    assert np.array_equal(again.clot.net.X, full.clot.net.X)
+    assert np.array_equal(again.stepper.u.getArray(), full.stepper.u.getArray())
+
+
 @pytest.fixture
 def mpi():
     return run_mpi

@@ -8,7 +8,7 @@ from clot_petsc import scene as sc
 from clot_petsc.clot.network import BOUNDARY
 from clot_petsc.markerspace import BlockDiagonal
 from clot_petsc.simulation import Simulation
-from conftest import run_cli
+from conftest import restart_continues, run_cli
 
 #: three soft clots 3.5 apart in a 10 x 1 channel (gaps of 2.9 channel heights)
 APART = ["domain.lx=10", "domain.nx=200", "clot.centers=[1.0, 4.5, 8.0]",
@@ -84,22 +84,11 @@ def test_clots_close_together_are_one_group():
 
 
 def test_restart_with_groups_continues_bit_for_bit(tmp_path):
-    ov = [o for o in APART if not o.startswith("clot.implicit_rtol")]
-    part = Simulation(sc.resolve("clot_quick", ov))
-    full = Simulation(sc.resolve("clot_quick", ov))
-    for _ in range(8):
-        part.step()
-    for _ in range(16):
-        full.step()
-    part.save_checkpoint(tmp_path)
-    again = Simulation(sc.resolve("clot_quick", ov))
-    again.restore(tmp_path / "checkpoint.h5")
-    imp = again.integrator.coupling("clot").marker_solve
-    assert isinstance(imp.N, BlockDiagonal) and len(imp.inverse_forms) == 3
-    for _ in range(8):
-        again.step()
-    assert np.array_equal(again.clot.net.X, full.clot.net.X)
-    assert np.array_equal(again.stepper.u.getArray(), full.stepper.u.getArray())
+    def grouped(sim):
+        imp = sim.integrator.coupling("clot").marker_solve
+        assert isinstance(imp.N, BlockDiagonal) and len(imp.inverse_forms) == 3
+    restart_continues("clot_quick", [o for o in APART if not o.startswith("clot.implicit_rtol")],
+                      tmp_path, restored=grouped)
 
 
 def _final(tmp_path, name, n, args):

@@ -9,6 +9,7 @@ from clot_petsc.ib.implicit import ImplicitForce
 from clot_petsc.ib.mobility import (DIRICHLET, NEUMANN, BoxMobility, FaceMobility, box_ends,
                                     projection_tables)
 from clot_petsc.simulation import Simulation
+from conftest import restart_continues
 
 
 def probed_and_kernel(scene, X, ends=None, overrides=()):
@@ -279,18 +280,8 @@ def test_restart_with_the_face_kept_inverse_continues_bit_for_bit(monkeypatch, t
     # the face-kept N (J_S, P_S) is part of the checkpoint, and the inverse made from it
     # on restart is the one the run had
     _face_form(monkeypatch, True)
-    overrides = ["clot.stiffness_factor=1e4", "flow.inflow=poiseuille"]
-    part = Simulation(sc.resolve("clot_quick", overrides))
-    full = Simulation(sc.resolve("clot_quick", overrides))
-    for _ in range(8):
-        part.step()
-    for _ in range(16):
-        full.step()
-    part.save_checkpoint(tmp_path)
-    again = Simulation(sc.resolve("clot_quick", overrides))
-    again.restore(tmp_path / "checkpoint.h5")
-    assert isinstance(again.integrator.coupling("clot").marker_solve.N, FaceMobility)
-    for _ in range(8):
-        again.step()
-    assert np.array_equal(again.clot.net.X, full.clot.net.X)
-    assert np.array_equal(again.stepper.u.getArray(), full.stepper.u.getArray())
+
+    def face_kept(sim):
+        assert isinstance(sim.integrator.coupling("clot").marker_solve.N, FaceMobility)
+    restart_continues("clot_quick", ["clot.stiffness_factor=1e4", "flow.inflow=poiseuille"],
+                      tmp_path, restored=face_kept)
