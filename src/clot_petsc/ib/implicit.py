@@ -134,10 +134,9 @@ FACE_PRODUCT_SCALE, FACE_REBUILD_SCALE = 30.0, 300.0
 DENSE_CONDENSE_MAX = 1e9
 #: dense mode: from this many markers (in a group) the lagged inverse is kept as factors
 #: (the Cholesky factor of C^{-1} + N, or the LU factors of I + N C: .lagged) instead of
-#: the dense CA, whose forming costs a further 2 (2 n)^3 at every rebuild: at 4000 x 800
-#: with 640 boundary beads, rebuilt every dozen steps, the dense mode's own arithmetic
-#: took half as long a step with the factors, their triangular solves included
-#: (docs/benchmarks/large.md)
+#: the dense CA, whose forming costs a further 2 (2 n)^3 at every rebuild -- more, where
+#: N is rebuilt every dozen steps or so (a stiff clot on a fine grid), than the
+#: factors' triangular solves cost over those steps
 FACTOR_FROM = 256
 #: dense mode, kernel mobility: N is kept in the markers' faces S (J_S P_S J_S^T, and
 #: its inverse by Woodbury's identity in |S| unknowns) where |S| is at most this
