@@ -167,3 +167,42 @@ def test_check_counts_the_groups_and_their_memory():
                                      "6.2, 6.8, 7.4]"])
     assert marker_groups(one["clot"], 1.0) == [10]
     assert estimates(one, ranks=1)["memory_clot_bytes"] > e["memory_clot_bytes"] + 2 ** 27
+
+
+def test_pieces_drifting_apart_regroup_and_remake_N():
+    # two rings of markers, each its own piece of the stiffness: close together they are
+    # one group; moved apart (a new stiffness) they become two, N is made anew by group
+    # and the lagged step is the block-diagonal inverse
+    from clot_petsc.ib.implicit import ImplicitForce
+    from clot_petsc.ib.mobility import BoxMobility
+    sim = Simulation(sc.resolve("channel_quick", ["domain.lx=12", "domain.nx=240"]))
+    g = sim.grid
+    th = np.linspace(0.0, 2 * np.pi, 13)[:-1]
+    ring = np.c_[0.2 * np.cos(th), 0.5 + 0.2 * np.sin(th)]
+    rng = np.random.default_rng(4)
+
+    def stiffness():   # (each ring's beads coupled to each other, not to the other ring)
+        B = rng.standard_normal((24, 24))
+        K = np.zeros((48, 48))
+        K[:24, :24] = K[24:, 24:] = 50.0 * np.eye(24) + 0.1 * (B @ B.T)
+        return K
+    imp = ImplicitForce(g, solver="dense")
+    close = np.vstack([ring + [2.0, 0.0], ring + [2.6, 0.0]])
+    imp.prepare(close, stiffness(), 1e-3, sim.stepper)
+    assert len(imp.inverse_forms) == 1 and isinstance(imp.N, np.ndarray)
+    apart = np.vstack([ring + [2.0, 0.0], ring + [6.0, 0.0]])
+    imp.prepare(apart, stiffness(), 1e-3, sim.stepper)
+    assert len(imp.inverse_forms) == 2 and isinstance(imp.N, BlockDiagonal)
+    Ju, Jv = imp._all_columns(apart)
+    box = BoxMobility(g.nx, g.ny, g.hx, g.hy)
+    for k, i in enumerate(imp.N.index):
+        rows = i[::2] // 2
+        assert np.array_equal(imp.N.blocks[k], box.matrix(Ju[rows], Jv[rows]))
+    r = rng.standard_normal(48)
+    d, Cd = imp._lagged_step(r)
+    N, C = imp.N.toarray(), imp.C.toarray()
+    assert np.allclose((np.eye(48) + N @ C) @ d, r, rtol=0, atol=1e-10 * np.abs(r).max())
+    assert np.allclose(Cd, C @ d, rtol=0, atol=1e-10 * np.abs(Cd).max())
+    # the coupling the groups drop is small: the whole channel's N between the rings
+    full = box.matrix(Ju, Jv)
+    assert np.abs(full[:24, 24:]).max() < 1e-2 * np.abs(full[:24, :24]).max()
