@@ -5,8 +5,10 @@ semi-definite operator, K_eff = S_bb - S_bi S_ii^{-1} S_ib (the Schur complement
 material stiffness over the beads that are not markers).  :class:`CondensedStiffness`
 holds it in sparse pieces with a factorisation of S_ii (:class:`SparseFactor`); the
 coupling (:mod:`clot_petsc.ib.implicit`) only ever applies it, forms it densely, or reads
-its sparse blocks for a preconditioner.  Neither the bodies nor the coupling depend on
-each other: both depend on this module.
+its sparse blocks for a preconditioner, or forms its blocks by the body's pieces
+(:meth:`CondensedStiffness.bead_components`, :meth:`CondensedStiffness.block`) into a
+:class:`BlockDiagonal` operator, each block held by one rank.  Neither the bodies nor
+the coupling depend on each other: both depend on this module.
 
 Interior systems of ``PETSC_FACTOR_MIN`` unknowns or more are factorised by PETSc on
 COMM_SELF (CHOLMOD's supernodal Cholesky where PETSc has it, else MUMPS, else PETSc's own

@@ -94,15 +94,14 @@ from collections import namedtuple
 
 import numpy as np
 import scipy.linalg as la
-from scipy.linalg import lapack
 import scipy.sparse as sp
 from mpi4py import MPI
 
-from .. import _ib_transfer, _linalg
+from .. import _ib_transfer
 from ..errors import SimulationError
+from ..markerspace import BlockDiagonal, CondensedStiffness, SparseFactor
 from ..timing import phases
 from .kernels import get_kernel
-from ..markerspace import BlockDiagonal, CondensedStiffness
 from .lagged import LaggedInverse
 from .mobility import BoxMobility, FaceMobility
 
@@ -1026,7 +1025,6 @@ class ImplicitForce:
     def _build_preconditioner(self, K, Ju, Jv, fluid, at):
         """Factorise I + alpha J J^T C (module docstring), alpha fitted per component,
         with J (Ju, Jv) built at the markers ``at``."""
-        from ..markerspace import SparseFactor
         n2 = 2 * self.n
         Gu, Gv = (Ju @ Ju.T).tocoo(), (Jv @ Jv.T).tocoo()
         # seeded probes: the same alpha on every rank and after a restart
