@@ -425,7 +425,10 @@ def report(scene, ranks=None):
     mib = 2 ** 20
     parts = [f"fluid {e['memory_fluid_bytes'] / e['ranks'] / mib:.0f}"]
     if "memory_clot_bytes" in e:
-        parts.append(f"clot {e['memory_clot_bytes'] / mib:.0f} (replicated)")
+        groups = e.get("marker_groups", 1)
+        parts.append(f"clot {e['memory_clot_bytes'] / mib:.0f} (replicated"
+                     + (f"; its marker solve in {groups} groups, each held by one rank"
+                        if groups > 1 else "") + ")")
     parts.append(f"interpreter and libraries {BASE_BYTES / mib:.0f}")
     lines.append(f"# memory: about {e['memory_per_rank_bytes'] / mib:.0f} MiB per rank on "
                  f"{e['ranks']} rank{'s' if e['ranks'] > 1 else ''} ({', '.join(parts)}); "

@@ -769,7 +769,8 @@ class ImplicitForce:
 
     @property
     def inverse_forms(self):
-        """The form of each group's lagged inverse (:data:`.lagged.FORMS`), dense mode."""
+        """The form of the lagged inverse of each group this rank holds (all of them on
+        one rank; :data:`.lagged.FORMS`), dense mode."""
         return [self._inverses[k].form for k in sorted(self._inverses or ())]
 
     def apply_N(self, w, fluid):
