@@ -69,7 +69,7 @@ def worker(spec):
     t_inv, rule = {}, {}
     for form, factored in (("maps", False), ("factors", True)):
         t = time.perf_counter()
-        imp._make_CA(factored=factored)
+        imp._make_inverses(factored=factored)
         t_inv[form] = time.perf_counter() - t
         imp._eager = factored   # (the rule's estimate for a rebuild in that form)
         rule[form] = float(imp._rebuild_cost())
@@ -81,14 +81,14 @@ def worker(spec):
     t_faces = time.perf_counter() - t
     imp.N = face
     t = time.perf_counter()
-    imp._make_CA()
+    imp._make_inverses()
     t_inv["faces"] = time.perf_counter() - t
     rule["faces"] = float(imp._rebuild_cost())
     rel_faces = float(np.linalg.norm(face.toarray() - Nk) / np.linalg.norm(Nk))
     # a direction's marker-space work (the lagged inverse's step) in each form
     t_dir = {}
-    for form, setup in (("factors", lambda: (setattr(imp, "N", Nk), imp._make_CA(True))),
-                        ("faces", lambda: (setattr(imp, "N", face), imp._make_CA()))):
+    for form, setup in (("factors", lambda: (setattr(imp, "N", Nk), imp._make_inverses(True))),
+                        ("faces", lambda: (setattr(imp, "N", face), imp._make_inverses()))):
         setup()
         ts = []
         for _ in range(5):

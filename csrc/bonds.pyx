@@ -355,8 +355,9 @@ def stress_sums(const double[:, ::1] X, const int64_t[:, ::1] pairs,
 
     Why by hand: every step, over every bond and triangle of the clot; the numpy version
     (stress.bond_dyads, triangle_stresses, principal, von_mises) makes a dozen passes and
-    temporaries of the bonds' and triangles' size, ~6 ms a step for a 9,000-bead clot.
-    The same arithmetic term for term, so the same values to round-off.
+    temporaries of the bonds' and triangles' size, several times the cost of one pass
+    that reads each bond and triangle once.  The same arithmetic term for term, so the
+    same values to round-off.
     """
     cdef Py_ssize_t m = pairs.shape[0], t = sides.shape[0], n = X.shape[0], k, q, a, b
     cdef double rx, ry, l, w, sxx = 0.0, syy = 0.0, sxy = 0.0, strain = -1.0

@@ -215,7 +215,7 @@ class CondensedStiffness:
         beads = sp.coo_matrix((np.ones(np.count_nonzero(keep)),
                                (S.row[keep] // 2, S.col[keep] // 2)),
                               shape=(nb + ni, nb + ni))
-        count, labels = connected_components(beads, directed=False)
+        _, labels = connected_components(beads, directed=False)
         # (numbered afresh over the moving beads only: an interior-only piece has none)
         used, labels = np.unique(labels[:nb], return_inverse=True)
         return len(used), labels

@@ -105,11 +105,11 @@ from .kernels import get_kernel
 from .lagged import LaggedInverse
 from .mobility import BoxMobility, FaceMobility
 
-#: 'auto' solves the marker system densely up to this many markers, by GMRES above:
-#: with 2000 boundary beads the dense solve takes 5-7 s to build and then, where both
-#: were measured, a fifth of the Krylov solve's time a step, with 5000 about a minute to
-#: build (each rebuild as long) and 0.8 GB per dense (2 n)^2 matrix
-#: (docs/benchmarks/marker_iterations.md, marker_iterations_krylov.md)
+#: 'auto' solves the marker system densely up to this many markers (in its largest
+#: group), by GMRES above: the dense solve needs a few projections a step where GMRES
+#: needs tens, but its matrices grow as (2 n)^2 -- 0.8 GB each with 5000 markers -- and
+#: a rebuild on a fine grid as (2 n)^3 (docs/benchmarks/marker_iterations.md,
+#: marker_iterations_krylov.md)
 AUTO_DENSE_MAX = 2500
 SOLVERS = ("auto", "dense", "krylov")
 #: how the dense mode's N is made: read off the lattice Green's function of the
@@ -181,6 +181,11 @@ def _directions_to_go(est, target, ratio):
     if ratio >= 1.0:
         return np.inf
     return np.log(target / est) / np.log(ratio)
+
+
+def _condensed(K):
+    """K as a CondensedStiffness (a dense array: one without interior)."""
+    return K if isinstance(K, CondensedStiffness) else CondensedStiffness.from_dense(K)
 
 
 def _group_index(labels):
@@ -425,7 +430,7 @@ class ImplicitForce:
         #: dense mode: CA (or the factors) not yet made for the current N and C (made
         #: at first use, so that a new stiffness and a new N in one step cost one)
         self._inverse_stale = False
-        self._factored = False  # (whether it is kept as factors: _make_CA)
+        self._factored = False  # (whether it is kept as factors: _make_inverses)
         #: dense mode: make N anew at the start of each step (_refresh: the lagged one
         #: proved too poor within a step)
         self._eager = False
@@ -553,7 +558,7 @@ class ImplicitForce:
             return
         self.follow(X, layout=layout)
         # (the dense solve's matrices are its groups': the largest group decides)
-        Ks = K if isinstance(K, CondensedStiffness) else CondensedStiffness.from_dense(K)
+        Ks = _condensed(K)
         labels = None if self.solver == "krylov" else self._pieces_apart(Ks, self._X)
         mode = self.choose_mode(n if labels is None else int(np.bincount(labels).max()))
         # N is a preconditioner: kept for the same beads however they moved or their
@@ -565,7 +570,7 @@ class ImplicitForce:
         same = (np.array_equal(ids, self._N_ids) if by_id
                 else had_N and self._N_at.shape == X.shape)
         N_groups = self._group_labels
-        self._take_stiffness(K, dt, mode, labels)
+        self._take_stiffness(K, dt, mode, labels, Ks)
         if mode == "dense":
             # (N is kept in the groups' blocks: a new grouping makes it anew)
             regrouped = not _same_labels(N_groups, self._group_labels)
@@ -612,13 +617,11 @@ class ImplicitForce:
         ``FACE_FORM_MAX`` of the marker components, else as the dense (2 n)^2 N."""
         Ju, Jv = self._all_columns(X)
         if self._groups is None:
-            N = self._group_N(Ju, Jv, self._mpi)
-        else:
-            # (each group's own N, in its own box, made by its owner alone: a group's
-            # J is its markers' rows)
-            N = self._by_groups(lambda k, i: self._group_N(Ju[i[::2] // 2],
-                                                           Jv[i[::2] // 2], None))
-        return N
+            return self._group_N(Ju, Jv, self._mpi)
+        # (each group's own N, in its own box, made by its owner alone: a group's J is
+        # its markers' rows)
+        return self._by_groups(lambda k, i: self._group_N(Ju[i[::2] // 2], Jv[i[::2] // 2],
+                                                          None))
 
     def _group_N(self, Ju, Jv, comm):
         """N of the markers whose J over all faces is (Ju, Jv): in their faces where
@@ -684,7 +687,7 @@ class ImplicitForce:
     def _rebuild_cost(self):
         """A rebuild of the dense mode's N and its inverse, in projections (the payback
         rule): 2 n probes, or the look-ups in the kernel's tables, N's assembly and the
-        dense arithmetic of the form :meth:`_make_CA` will take
+        dense arithmetic of the form :meth:`_make_inverses` will take
         (``KERNEL_REBUILD_TABLES``, ``KERNEL_REBUILD_ASSEMBLY``, ``KERNEL_REBUILD_SCALE``,
         ``FACTOR_REBUILD_SCALE``; for an N kept in its faces the |S|^2 look-ups, the
         sparse product J_S^T C and the |S|^3 factorisation, ``FACE_PRODUCT_SCALE``,
@@ -748,24 +751,18 @@ class ImplicitForce:
         self._N_step = None
         self.extensions += 1
 
-    def _make_CA(self, factored=None):
+    def _make_inverses(self, factored=None):
         """The lagged inverse of each group (:class:`.lagged.LaggedInverse`) from its
         lagged N and this stiffness's C: as CA, or from ``FACTOR_FROM`` markers or where
         N is made on every step (``_eager``) as factors, or in its faces where N is kept
         so.  ``factored`` overrides the choice (a restart makes the form it was made
         in)."""
-        with self._ph["ib marker space"]:
-            self._make_inverses(factored)
-
-    def _make_inverses(self, factored):
         self._inverse_stale = False
-        if factored is not None:
-            self._factored = bool(factored)
-        else:
-            self._factored = self._eager
-        for k, N in self._blocks(self.N):
-            # (the size of the group decides, each group's inverse being its own)
-            self._inverses[k].make(N, self._factored or N.shape[0] // 2 >= FACTOR_FROM)
+        self._factored = self._eager if factored is None else bool(factored)
+        with self._ph["ib marker space"]:
+            for k, N in self._blocks(self.N):
+                # (the size of the group decides, each group's inverse being its own)
+                self._inverses[k].make(N, self._factored or N.shape[0] // 2 >= FACTOR_FROM)
 
     @property
     def inverse_forms(self):
@@ -784,7 +781,7 @@ class ImplicitForce:
     def _lagged_step(self, r):
         """(d, C d) with d = (I + N_lag C)^{-1} r, group by group."""
         if self._inverse_stale:
-            self._make_CA()
+            self._make_inverses()
         with self._ph["ib marker space"]:
             if self._groups is None:
                 return self._inverses[0].step(r)
@@ -880,7 +877,7 @@ class ImplicitForce:
             return
         N_lag = self.N
         self._build_N(fluid, self._X, step=step)
-        self._make_CA()
+        self._make_inverses()
         if isinstance(self.N, np.ndarray) and isinstance(N_lag, np.ndarray):
             dN = (self.N - N_lag).__matmul__
         else:   # (either kept in its faces: two sparse-and-small products)
@@ -1001,7 +998,7 @@ class ImplicitForce:
             res = float(np.linalg.norm(r))
             if rebuild:
                 self._build_N(fluid, self._X, step=step)
-                self._make_CA()
+                self._make_inverses()
                 # (an inverse that failed within one step -- the solve stalled, not only
                 # a poor one that paid for its rebuild: the next steps make theirs
                 # before their first direction, while that pays: _refresh; a probed N,
@@ -1315,16 +1312,17 @@ class ImplicitForce:
         self._spent = int(st.get("spent", 0))
         self._take_stiffness(K, dt, "dense", labels)
         self._eager = bool(st.get("eager", False))
-        self._make_CA(factored=st.get("factored"))
+        self._make_inverses(factored=st.get("factored"))
 
-    def _take_stiffness(self, K, dt, mode, labels="apart"):
+    def _take_stiffness(self, K, dt, mode, labels="apart", Ks=None):
         """K (a dense array or a CondensedStiffness; the object identifies it, see
         :meth:`stale`) as this object's stiffness in ``mode``: c = dt^2 / (hx hy), and the
         dense mode's C = c K, block-diagonal over the groups of markers ``labels`` (a
         group per marker, None: one; default: :meth:`_pieces_apart` at this step's
-        markers), with a lagged inverse per group (made from N at first use)."""
+        markers), with a lagged inverse per group (made from N at first use).  ``Ks``: K
+        as a CondensedStiffness where the caller made it already."""
         g = self.grid
-        self._Ks = K if isinstance(K, CondensedStiffness) else CondensedStiffness.from_dense(K)
+        self._Ks = _condensed(K) if Ks is None else Ks
         self.c = dt * dt / (g.hx * g.hy)
         self.mode, self._K_at = mode, K
         self._C_version += 1

@@ -246,7 +246,7 @@ class BoxMobility:
             P[at[b]:at[b] + Pt.shape[0], r] = Pt      # (P_ba, or the upper half of P_aa)
         P = self._summed(P, comm)
         # the diagonal blocks from their halves, the u-v block from the v-u one
-        for a, m in ((0, slice(0, mu)), (1, slice(mu, mu + mv))):
+        for m in (slice(0, mu), slice(mu, mu + mv)):
             P[m, m] += P[m, m].T.copy()
         P[:mu, mu:] = P[mu:, :mu].T
         # J_S: the x components of the markers read the u faces, the y components the v
