@@ -20,7 +20,9 @@ Studies (each a table of docs/benchmarks/snap_convergence.md, one row per run), 
 ``--spacing`` cells and ``--per-edge`` markers per edge unless they vary them:
 
 * ``grid``: the grids ``--grids`` (chorin, dt 1e-3; a grid named with ``@2`` runs on 2
-  ranks): event times, their differences to the finest grid and between successive
+  ranks, one named with ``:6.25e-4`` at that dt, for a grid where dt 1e-3 is above the
+  advective CFL limit -- the event times change by 0.02 % under dt halving, the dt
+  study): event times, their differences to the finest grid and between successive
   grids, the observed order from three successive grids, whether the piece is the same.
 * ``markers``: ``clot.markers_per_edge`` over ``--per-edges`` on each of
   ``--marker-grids`` (the markers refined at a fixed grid and network).
@@ -419,9 +421,20 @@ def _cap(rows):
 
 
 def _grid_name(g):
-    """(grid, ranks) of a --grids entry such as '2000x400@2'."""
-    grid, _, ranks = g.partition("@")
+    """(grid, ranks) of a --grids entry such as '2000x400@2' or '4000x800@2:8e-4'."""
+    grid, _, ranks = g.split(":")[0].partition("@")
     return grid, int(ranks or 1)
+
+
+def _grid_dt(g):
+    """The time step of a --grids entry: 1e-3 unless it names one after a colon."""
+    return float(g.partition(":")[2] or 1e-3)
+
+
+def _dt_text(rows):
+    """The time step of a grid table: 1e-3, and the rows that ran at another."""
+    other = [f"{r['dt']:g} on {r['grid']}" for r in rows if r["dt"] != 1e-3]
+    return "1e-3" + (f"; {', '.join(other)}" if other else "")
 
 
 def _network_text(n):
@@ -469,13 +482,14 @@ def report(a):
     if "grid" in a.study_list or a.tabulate:
         for nb, ell in ((nb, ell) for nb in a.grid_boundary_list
                         for ell in a.grid_snap_length_list):
-            rows = got([key(g, ranks=r, n_boundary=nb, snap_length=ell)
-                        for g, r in map(_grid_name, a.grid_list)])
+            rows = got([key(_grid_name(g)[0], ranks=_grid_name(g)[1], n_boundary=nb,
+                            snap_length=ell, dt=_grid_dt(g))
+                        for g in a.grid_list])
             if rows:
                 rule = "" if not ell else f", clot.snap_length = {ell:g}"
                 L += [f"## Grid refinement, clot.n_boundary = {nb}{rule} (clot.marker_spacing "
                       f"= {a.spacing:g}, clot.markers_per_edge = {a.per_edge}; chorin, "
-                      "dt = 1e-3)",
+                      f"dt = {_dt_text(rows)})",
                       "", f"`python bench/snap_convergence.py --study grid --grids {a.grids} "
                       f"--grid-boundaries {nb} --grid-snap-lengths {ell:g} "
                       f"{settings}{_cap(rows)}`; {_provenance(rows)}; "
@@ -484,7 +498,8 @@ def report(a):
                           f"{r['grid']} {r['marker_length']:.5g} ({r['markers']} markers)"
                           for r in rows) + ".", ""]
                 L += series_table(rows, lambda r: r["grid"] + (
-                    f" ({r['ranks']} ranks)" if r["ranks"] > 1 else ""), "grid") + [""]
+                    f" ({r['ranks']} ranks)" if r["ranks"] > 1 else "") + (
+                    f" (dt {r['dt']:g})" if r["dt"] != 1e-3 else ""), "grid") + [""]
                 L += foot_resolution(rows) + [""]
     if "markers" in a.study_list or a.tabulate:
         for g in a.marker_grids.split(","):
@@ -785,9 +800,10 @@ def main(argv=None):
                                        kw.pop("dt", 1e-3), **kw)
         keys = []
         if "grid" in a.study_list:
-            keys += [key(g, ranks=r, n_boundary=nb, snap_length=ell)
+            keys += [key(_grid_name(g)[0], ranks=_grid_name(g)[1], n_boundary=nb,
+                         snap_length=ell, dt=_grid_dt(g))
                      for nb in a.grid_boundary_list for ell in a.grid_snap_length_list
-                     for g, r in map(_grid_name, a.grid_list)]
+                     for g in a.grid_list]
         if "markers" in a.study_list:
             keys += [key(g, per_edge=k) for g in a.marker_grids.split(",")
                      for k in a.per_edge_list]
