@@ -612,19 +612,24 @@ def report(a):
                                      f"seed {r.get('seed', 0)}") + [""]
                 L += ["By n_boundary, over the seeds (mean, and the range min .. max):", "",
                       "| n_boundary | runs | first snap t | first embolus t | embolus beads | "
-                      "embolus area | half shed t |", "|---|---|---|---|---|---|---|"]
+                      "embolus area | half shed t | left on the wall at half shed |",
+                      "|---|---|---|---|---|---|---|---|"]
                 for nb in dict.fromkeys(r["n_boundary"] for r in rows):
                     sub = [r for r in rows if r["n_boundary"] == nb]
                     cells = []
                     for name in ("first_snap", "first_embolus", "embolus_beads",
-                                 "embolus_area", "half_shed"):
+                                 "embolus_area", "half_shed", "stump"):
                         v = [_value(r, name) for r in sub if _value(r, name) is not None]
                         cells.append("-" if not v else
                                      f"{np.mean(v):.4g} ({min(v):.4g} .. {max(v):.4g})"
                                      + (f", sd {np.std(v, ddof=1):.2g}" if len(v) > 1
                                         else ""))
                     L.append(f"| {nb} | {len(sub)} | " + " | ".join(cells) + " |")
-                L.append("")
+                L += ["", "*Left on the wall at half shed*: the share of the clot's rest "
+                      "area still anchored when half of it has broken away (the rest is in "
+                      "pieces: the first embolus and the debris).  The first embolus is the "
+                      "clot's body torn off an anchored base: as the base left on the wall "
+                      "thins with the network, the embolus's area grows.", ""]
                 L += _ensemble_lines(rows)
                 if (ell, lG) in earlier:
                     L += _paired_lines(rows, *earlier[(ell, lG)])
@@ -664,7 +669,8 @@ def _ensemble_lines(rows):
     nbs = sorted(by)
     out = []
     for name, text in (("first_snap", "first snap"), ("first_embolus", "first embolus"),
-                       ("embolus_area", "first embolus's area"), ("half_shed", "half shed")):
+                       ("embolus_area", "first embolus's area"), ("half_shed", "half shed"),
+                       ("stump", "share left on the wall at half shed")):
         parts = []
         for a, b in zip(nbs, nbs[1:]):
             va = [_value(r, name) for r in by[a] if _value(r, name) is not None]
@@ -706,9 +712,12 @@ def _paired_lines(rows, other_grid, other):
 
 
 def _value(r, name):
-    """A run's number for the summaries over interiors: an event's time t, or the first
-    embolus's beads (``embolus_beads``) or area (``embolus_area``); None where the run
-    has none."""
+    """A run's number for the summaries over interiors: an event's time t, the first
+    embolus's beads (``embolus_beads``) or area (``embolus_area``), or the share of the
+    clot's rest area still anchored at half shed (``stump``); None where the run has
+    none."""
+    if name == "stump":
+        return None if not r.get("half_shed") else 1.0 - r["half_shed"]["fraction"]
     if name in ("embolus_beads", "embolus_area"):
         e = r.get("first_embolus")
         return None if not e else e["beads" if name == "embolus_beads" else "area"]
