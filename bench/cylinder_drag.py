@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from clot_petsc.io.atomic import write_csv
+from provenance import cpu
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -141,6 +142,17 @@ def order(vals, ns):
     return out
 
 
+def _read(csv):
+    """The rows of an earlier table (cylinder_drag.csv)."""
+    import csv as _csv
+    with open(csv) as f:
+        rows = [{k: (v if k == "config" else float(v)) for k, v in r.items()}
+                for r in _csv.DictReader(f)]
+    for r in rows:
+        r["cells_per_d"], r["markers"] = int(r["cells_per_d"]), int(r["markers"])
+    return rows
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--cells", default="10,20,40")
@@ -150,17 +162,13 @@ def main():
     ap.add_argument("--T", type=float, default=4.0)
     ap.add_argument("--table-only", action="store_true",
                     help="rewrite the .md from the .csv without running")
+    ap.add_argument("--add", action="store_true",
+                    help="keep the .csv's other rows: run only --configs x --cells and "
+                         "put them in (a run replaces its configuration's row at its cells)")
     a = ap.parse_args()
-    rows = []
     csv = ROOT / "docs" / "benchmarks" / "cylinder_drag.csv"
+    rows = _read(csv) if a.table_only or a.add else []
     if a.table_only:
-        import csv as _csv
-        with open(csv) as f:
-            for r in _csv.DictReader(f):
-                rows.append({k: (v if k == "config" else float(v)) for k, v in r.items()})
-        for r in rows:
-            r["cells_per_d"] = int(r["cells_per_d"])
-            r["markers"] = int(r["markers"])
         a.configs = ",".join(dict.fromkeys(r["config"] for r in rows))
     for name in ([] if a.table_only else a.configs.split(",")):
         cells = a.old_cells if name == "old" else a.cells
@@ -170,11 +178,18 @@ def main():
                      err_cl=(r["cl"] - CL_REF) / CL_REF)
             print(f"{name} {n}: C_D {r['cd']:.5f} ({100 * r['err_cd']:+.2f} %), C_L "
                   f"{r['cl']:.5f}, drift {r['drift']:.1e}, {r['wall_s']:.0f} s", flush=True)
-            rows.append(r)
+            rows = [q for q in rows if (q["config"], q["cells_per_d"]) != (name, n)] + [r]
+    ran = a.configs
+    if a.add:   # every configuration of the table, in the order of CONFIGS, coarse to fine
+        rows.sort(key=lambda r: (list(CONFIGS).index(r["config"]), r["cells_per_d"]))
+        a.configs = ",".join(dict.fromkeys(r["config"] for r in rows))
     stamp = f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M}"
+    added = f"{ran} at {a.cells} cells per diameter"
     L = ["# Rigid cylinder: drag and lift against Schaefer & Turek 2D-1", "",
-         f"Made by `python bench/cylinder_drag.py` on {stamp} UTC (1 rank, 2-core Xeon "
-         "shared with other jobs: wall times are rough).",
+         f"Made by `python bench/cylinder_drag.py` on {stamp} UTC (1 rank, {cpu()}, "
+         "shared with other jobs: wall times are rough)" + (
+             f"; the rows of {added} then put into the table of an earlier run "
+             "(`--add`)." if a.add else "."),
          "",
          "Reference (Schaefer & Turek 1996, case 2D-1, Re 20, steady): "
          f"C_D = {CD_REF}, C_L = {CL_REF}.  Mapped onto the dimensionless scene: "
