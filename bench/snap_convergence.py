@@ -37,13 +37,16 @@ Studies (each a table of docs/benchmarks/snap_convergence.md, one row per run), 
 
 Every finished run is stored in ``--cache`` (JSON) at once, and a run found there is not
 repeated (``--fresh`` repeats it), so an interrupted study goes on where it stopped and
-the report can be remade from the cache.  Wall times include set-up; on a shared machine
-they are rough.
+the report can be remade from the cache.  With ``--resumable DIR`` a run also leaves its
+checkpoint every 1000 steps in DIR, and a run stopped early (a session's end) goes on
+from its last checkpoint, bit for bit, when the study is run again.  Wall times include
+set-up (each part's, for a resumed run); on a shared machine they are rough.
 """
 from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import math
 import os
 import subprocess
@@ -122,12 +125,16 @@ def shed_fraction(model):
     return float((area[gone].sum() + area[free].sum()) / area.sum())
 
 
-def run_case(key, max_time, save=None, every=1000):
+def run_case(key, max_time, save=None, every=1000, resume=None):
     """Run one case until its first embolus or ``max_time``; a dict of what happened.
 
     ``save(result)``, if given, gets the result so far (``complete`` false) at each first
     event and every ``every`` steps, so that a run stopped early still leaves its first
-    snap and how far it came."""
+    snap and how far it came.  ``resume``, a folder, makes the run resumable: every
+    ``every`` steps the simulation's checkpoint and what this function has found so far
+    (progress.json) are written there, and a run that finds them there goes on from
+    them -- a run of hours can be stopped and continued (bit for bit: the simulation's
+    restart is)."""
     from petsc4py import PETSc
     from clot_petsc import checks, scene as sc
     from clot_petsc.clot.kinds import KIND_NAMES
@@ -148,12 +155,22 @@ def run_case(key, max_time, save=None, every=1000):
     snap = emb = deb = half = None
     seen, markers = 0, None
     total = float(model.bead_area.sum())
+    rank0 = PETSc.COMM_WORLD.getRank() == 0
+    progress = None if resume is None else Path(resume) / "progress.json"
+    if progress is not None and progress.exists():
+        found = json.loads(progress.read_text())
+        sim.restore(Path(resume) / "checkpoint.h5")
+        snap, deb, emb, half = (found[k] for k in ("snap", "deb", "emb", "half"))
+        seen, markers = found["seen"], found["markers"]
+        t0 -= found["wall_s"]   # (the wall time of the earlier part counts)
+        if rank0:
+            print(f"{key}: resumed at step {len(model.history)} from {resume}", flush=True)
 
     def result(complete):
         return _result(key, c, max_time, t0, sim, warnings, markers, scene, kind0, built,
                        snap, deb, emb, half, complete)
 
-    for _ in range(max_steps):
+    while len(model.history) < max_steps:
         sim.step()
         if markers is None and model._layout is not None:
             markers = int(model._layout.n)   # at the build's topology
@@ -187,6 +204,14 @@ def run_case(key, max_time, save=None, every=1000):
             break
         if save is not None and ((snap, deb) != before or len(model.history) % every == 0):
             save(result(False))
+        if progress is not None and len(model.history) % every == 0:
+            Path(resume).mkdir(parents=True, exist_ok=True)
+            sim.save_checkpoint(resume)   # (collective), then what was found by then
+            if rank0:
+                from clot_petsc.io.atomic import write_text
+                write_text(progress, json.dumps(dict(
+                    snap=snap, deb=deb, emb=emb, half=half, seen=seen, markers=markers,
+                    wall_s=time.perf_counter() - t0)) + "\n")
     return result(True)
 
 
@@ -228,16 +253,24 @@ def ensure(key, a):
     c = parse_key(key)
     print(f"running {key} ...", flush=True)
     if c["ranks"] == 1:
-        r = run_case(key, a.max_time, save=lambda r: store(a.cache, r))
+        r = run_case(key, a.max_time, save=lambda r: store(a.cache, r),
+                     resume=_resume_folder(a, key))
         store(a.cache, r)
     else:
         cmd = [str(ROOT / "run" / "mpiexec"), "-n", str(c["ranks"]), sys.executable,
                __file__, "--case", key, "--cache", str(a.cache), "--max-time",
-               str(a.max_time)]
+               str(a.max_time)] + (["--resumable", str(a.resumable)] if a.resumable else [])
         subprocess.run(cmd, check=True, env=os.environ.copy())
         r = load(a.cache)[key]
     print(_line(r), flush=True)
     return r
+
+
+def _resume_folder(a, key):
+    """The folder of ``key``'s checkpoints under --resumable (None without it)."""
+    if a.resumable is None:
+        return None
+    return a.resumable / key.replace("|", "_").replace("=", "-")
 
 
 def _line(r):
@@ -777,6 +810,10 @@ def main(argv=None):
                     help="repeat runs already in the cache")
     ap.add_argument("--tabulate", action="store_true",
                     help="run nothing: write the report from the cache")
+    ap.add_argument("--resumable", type=Path, metavar="DIR",
+                    help="make each run resumable: its checkpoint every 1000 steps in a "
+                         "folder of DIR named by its key; a run stopped early goes on from "
+                         "there when the study is run again")
     ap.add_argument("--case", help=argparse.SUPPRESS)   # one run, into the cache (mpiexec)
     a = ap.parse_args(argv)
     a.study_list = [s for s in a.study.split(",") if s]
@@ -800,7 +837,8 @@ def main(argv=None):
         from petsc4py import PETSc
         rank0 = PETSc.COMM_WORLD.getRank() == 0
         r = run_case(a.case, a.max_time,
-                     save=(lambda r: store(a.cache, r)) if rank0 else None)
+                     save=(lambda r: store(a.cache, r)) if rank0 else None,
+                     resume=_resume_folder(a, a.case))
         if rank0:
             store(a.cache, r)
         return
