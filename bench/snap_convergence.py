@@ -266,6 +266,13 @@ def ensure(key, a):
     return r
 
 
+def _network_k_option(rows, a):
+    """The --network-per-edge option of a network table whose rows have it."""
+    k = {nb: a.network_k[nb] for nb in dict.fromkeys(r["n_boundary"] for r in rows)
+         if nb in a.network_k}
+    return "" if not k else " --network-per-edge " + ",".join(f"{n}:{v}" for n, v in k.items())
+
+
 def _resume_folder(a, key):
     """The folder of ``key``'s checkpoints under --resumable (None without it)."""
     if a.resumable is None:
@@ -616,7 +623,7 @@ def report(a):
                             for e, r in a.rules):
             grid, ranks = _grid_name(ng)
             rows = got([key(grid, ranks=ranks, n_boundary=nb, seed=sd, snap_length=ell,
-                            snap_reference=lG)
+                            snap_reference=lG, per_edge=a.network_k.get(nb, a.per_edge))
                         for nb in a.boundary_list for sd in a.seed_list])
             if len({r["n_boundary"] for r in rows}) > 1:
                 rule = ("each bond's own stretch" if not ell else
@@ -632,7 +639,8 @@ def report(a):
                       f"{','.join(dict.fromkeys(str(r['n_boundary']) for r in rows))} --seeds "
                       f"{','.join(dict.fromkeys(str(r.get('seed', 0)) for r in rows))} "
                       f"--snap-lengths {ell:g} --snap-references {lG:g} "
-                      f"{settings}{_cap(rows)}`; {_provenance(rows)}.  Each row its own network: "
+                      f"{settings}{_network_k_option(rows, a)}{_cap(rows)}`; "
+                      f"{_provenance(rows)}.  Each row its own network: "
                       "`clot.n_boundary` boundary beads, the interior seeded (`clot.seed`) at "
                       "the scene's `clot.interior_spacing` times their spacing, so the networks "
                       "of one n_boundary differ in their interiors only.", ""]
@@ -668,7 +676,9 @@ def report(a):
                     L += _paired_lines(rows, *earlier[(ell, lG)])
                 earlier[(ell, lG)] = (ng, rows)
     from clot_petsc.io.atomic import write_csv, write_text
-    write_text(OUT / "snap_convergence.md", "\n".join(L).rstrip() + "\n")
+    # (the report beside its cache: a study into a scratch cache leaves the committed
+    # tables as they are)
+    write_text(a.cache.with_suffix(".md"), "\n".join(L).rstrip() + "\n")
     rows = []
     for r in sorted(data.values(), key=lambda r: r["key"]):
         row = {k: r.get(k, 0) for k in (
@@ -686,7 +696,7 @@ def report(a):
         row["first_embolus_area"] = (r["first_embolus"]["area"] if r["first_embolus"]
                                      else None)
         rows.append(row)
-    write_csv(OUT / "snap_convergence.csv", rows)
+    write_csv(a.cache.with_suffix(".csv"), rows)
     print("\n".join(L))
 
 
@@ -778,6 +788,10 @@ def main(argv=None):
                     help="clot.n_boundary of the grid study's networks (one series each)")
     ap.add_argument("--grid-snap-lengths", default="0",
                     help="clot.snap_length of the grid study's runs (one series each)")
+    ap.add_argument("--network-per-edge", default="", metavar="NB:K,...",
+                    help="clot.markers_per_edge K of the network study's n_boundary NB "
+                         "where not --per-edge (e.g. 400:1: a fine network's markers as far "
+                         "apart as the 100-bead network's at 4)")
     ap.add_argument("--per-edges", default="1,2,4,8",
                     help="clot.markers_per_edge values of the markers study")
     ap.add_argument("--marker-grids", default="500x100",
@@ -805,7 +819,8 @@ def main(argv=None):
                     help="dimensionless time at which a run that has not shed half the "
                          "clot stops")
     ap.add_argument("--cache", type=Path, default=OUT / "snap_convergence.json",
-                    help="JSON file of finished runs (read, and added to run by run)")
+                    help="JSON file of finished runs (read, and added to run by run); "
+                         "the report goes beside it (its .md and .csv)")
     ap.add_argument("--fresh", action="store_true",
                     help="repeat runs already in the cache")
     ap.add_argument("--tabulate", action="store_true",
@@ -823,6 +838,11 @@ def main(argv=None):
     a.dt_list = _floats(a.dts)
     a.grid_list = [g for g in a.grids.split(",") if g]
     a.per_edge_list = [int(v) for v in a.per_edges.split(",") if v]
+    try:
+        a.network_k = {int(nb): int(k) for nb, k in
+                       (v.split(":") for v in a.network_per_edge.split(",") if v)}
+    except ValueError:
+        ap.error(f"--network-per-edge {a.network_per_edge!r}: give NB:K pairs, e.g. 400:1")
     a.boundary_list = [int(v) for v in a.boundaries.split(",") if v]
     a.grid_boundary_list = [int(v) for v in a.grid_boundaries.split(",") if v]
     a.grid_snap_length_list = _floats(a.grid_snap_lengths)
@@ -865,7 +885,8 @@ def main(argv=None):
                      for r in (1, 2)]
         if "network" in a.study_list:
             keys += [key(_grid_name(ng)[0], ranks=_grid_name(ng)[1], n_boundary=nb,
-                         seed=sd, snap_length=ell, snap_reference=lG)
+                         seed=sd, snap_length=ell, snap_reference=lG,
+                         per_edge=a.network_k.get(nb, a.per_edge))
                      for ng in a.network_grids.split(",")
                      for ell, lG in a.rules for nb in a.boundary_list
                      for sd in a.seed_list]
