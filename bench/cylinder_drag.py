@@ -95,8 +95,11 @@ FINDINGS = """## What the table shows
 - C_L (reference 0.0106) is a small difference of large forces; it converges to the
   reference with the retraction (0.0137, 0.0117, 0.0106) and is 16 % high at 40 cells
   per diameter without it.
-- 80 cells per diameter (1760 x 328 cells) would take about 20 minutes
-  here; not run.
+- **At 80 cells per diameter** (1760 x 328 cells) the error is -0.27 %: from 20 to 80
+  the drag rises monotonically (5.52148, 5.55333, 5.56457), self-convergence order 1.50
+  from the three differences' ratio, Richardson value 5.5707 (0.16 % below the
+  reference: the outflow closure and the offset's own variation are of that size);
+  against the reference the error falls at order 1.15 (20 -> 40) and 0.81 (40 -> 80).
 """
 
 
@@ -186,10 +189,12 @@ def main():
     stamp = f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M}"
     added = f"{ran} at {a.cells} cells per diameter"
     L = ["# Rigid cylinder: drag and lift against Schaefer & Turek 2D-1", "",
-         f"Made by `python bench/cylinder_drag.py` on {stamp} UTC (1 rank, {cpu()}, "
-         "shared with other jobs: wall times are rough)" + (
-             f"; the rows of {added} then put into the table of an earlier run "
-             "(`--add`)." if a.add else "."),
+         (f"Rows of earlier runs of `python bench/cylinder_drag.py` (cylinder_drag.csv), "
+          f"the table written on {stamp} UTC (`--table-only`)." if a.table_only else
+          f"Made by `python bench/cylinder_drag.py` on {stamp} UTC (1 rank, {cpu()}, "
+          "shared with other jobs: wall times are rough)" + (
+              f"; the rows of {added} then put into the table of an earlier run "
+              "(`--add`)." if a.add else ".")),
          "",
          "Reference (Schaefer & Turek 1996, case 2D-1, Re 20, steady): "
          f"C_D = {CD_REF}, C_L = {CL_REF}.  Mapped onto the dimensionless scene: "
