@@ -43,3 +43,8 @@ def test_implicit_marker_sums_broadcast_or_summed_as_on_one_rank():
 @pytest.mark.mpi
 def test_mobility_tables_shared_by_two_ranks_give_one_ranks_N():
     _check_on_two_ranks("mobility_ranks_check.py")
+
+
+@pytest.mark.mpi
+def test_probe_projection_on_boxes_two_ranks_is_the_grids():
+    _check_on_two_ranks("probe_boxes_check.py")

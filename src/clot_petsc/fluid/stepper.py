@@ -35,8 +35,19 @@ from ..timing import phases
 from . import operators as ops
 from .ghosts import fill_u, fill_v
 from .solvers import make_ksp, solve
+from ..grid.mac import Extent
 
 SCHEMES = ("chorin", "ab2cn")
+
+def _masked(A, row=None, col=None, value=0.0):
+    """A copy of A with one row or column set to ``value`` (a boundary's own closure)."""
+    A = A.copy()
+    if row is not None:
+        A[row] = value
+    else:
+        A[:, col] = value
+    return A
+
 
 class Stepper:
     """Advance u, v, p~ on a :class:`~clot_petsc.grid.MACGrid` by one time step.
@@ -205,6 +216,104 @@ class Stepper:
         c = [float(v) for v in coeffs]
         for field, i in ((self.u, 0), (self.v, 1), (self.p, 2)):
             field.maxpy(c, [pr[i] for pr in probes])
+
+    # ------------------------------------------------- probes local to a box of cells
+    # An increment spread from markers is zero outside the markers' neighbourhood, and
+    # the markers read its projection only there: its divergence, and the gradient of
+    # its pressure where the markers read it, are made on boxes of cells around them
+    # instead of by products over the whole grid; the pressure solve is the whole
+    # grid's, and the flow gets the sum of a solve's probes at its end, one gradient for
+    # all of them (add_probes).
+    def probe_pressure(self, du, dv, phi, boxes):
+        """The pressure phi of an increment (du, dv) that is zero outside ``boxes``: what
+        :meth:`project_probe` solves for, with du and dv left as they are.
+
+        ``boxes``: a list of :class:`~clot_petsc.grid.mac.Extent` of global cells (the
+        same on every rank; collective) holding every nonzero face of du and dv, with a
+        cell to spare on every side.  phi is zeroed first.
+        """
+        g, d = self.grid, self._rp
+        rp = g.owned_array(d)
+        rp[...] = 0.0
+        for (U, V), box, out in self._box_regions((du, dv), boxes):
+            # the divergence operators' own rows (operators.divergence): no inflow face
+            # (its u is the flow's, not the increment's), no upper-wall v
+            west = U[1:-1, :-2] if box.xs > 0 else _masked(U[1:-1, :-2], col=0)
+            north = V[1:-1, 1:-1] if box.ye < g.ny else _masked(V[1:-1, 1:-1], row=-1)
+            south = V[:-2, 1:-1] if box.ys > 0 else _masked(V[:-2, 1:-1], row=0)
+            rp[out] = ((west - U[1:-1, 1:-1]) / g.hx + (south - north) / g.hy) / self.dt
+        g.modified(d)
+        phi.set(0.0)
+        self.iterations["p"] = solve(self.ksp_p, d, phi, "pressure (IB probe)",
+                                     self.step_count)
+
+    def probe_projected(self, du, dv, phi, boxes, pu, pv):
+        """(pu, pv) = (du, dv) - dt G phi on the faces of ``boxes`` and zero elsewhere:
+        the projected increment where the markers of the boxes read it (collective)."""
+        g, dt = self.grid, self.dt
+        PU, PV = g.owned_array(pu), g.owned_array(pv)
+        PU[...] = 0.0
+        PV[...] = 0.0
+        for (U, V, P), box, out in self._box_regions((du, dv, phi), boxes):
+            # the gradient operators' own rows (operators.gradient): p~ = 0 on the
+            # outflow face, half a cell from the last centre; none on the upper wall
+            c = P[1:-1, 1:-1]
+            east = P[1:-1, 2:] if box.xe < g.nx else _masked(P[1:-1, 2:], col=-1,
+                                                               value=-c[:, -1])
+            north = P[2:, 1:-1] if box.ye < g.ny else _masked(P[2:, 1:-1], row=-1,
+                                                                value=c[-1])
+            PU[out] = U[1:-1, 1:-1] - (dt / g.hx) * (east - c)
+            PV[out] = V[1:-1, 1:-1] - (dt / g.hy) * (north - c)
+        g.modified(pu, pv)
+
+    def add_probes(self, coeffs, probes):
+        """u += sum_k c_k (du_k - dt Gx phi_k), v likewise, p~ += sum_k c_k phi_k: the
+        combination of probes solved by :meth:`probe_pressure` onto the flow, with one
+        gradient of the combined pressure (``probes``: the (du, dv, phi) of each)."""
+        c = [float(v) for v in coeffs]
+        for field, i in ((self.u, 0), (self.v, 1)):
+            field.maxpy(c, [pr[i] for pr in probes])
+        s = self._phi_probe
+        s.set(0.0)
+        s.maxpy(c, [pr[2] for pr in probes])
+        self.p.axpy(1.0, s)
+        self.Gx.mult(s, self._w)
+        self.u.axpy(-self.dt, self._w)
+        self.Gy.mult(s, self._w)
+        self.v.axpy(-self.dt, self._w)
+
+    def _box_regions(self, vecs, boxes):
+        """For each box's part on this rank: the values of ``vecs`` over it with one
+        point more on every side (zero beyond the grid), the part (an Extent) and its
+        place in the owned array.
+
+        Read from the owned values where no box, with a point to spare, reaches across
+        a boundary between ranks, else from ghosted copies (collective then: the boxes
+        are the same on every rank, so is the choice)."""
+        g, o = self.grid, self.grid.owned
+        cx, cy = (np.cumsum(r)[:-1] for r in g.ranges)   # boundaries between ranks
+        ghosts = any(((cx > b.xs - 1) & (cx < b.xe + 1)).any()
+                     or ((cy > b.ys - 1) & (cy < b.ye + 1)).any() for b in boxes)
+        if ghosts:
+            e, arrays = g.ghosted, [g.local_array(v).copy() for v in vecs]
+        else:
+            e, arrays = o, [g.owned_array(v) for v in vecs]
+        for b in boxes:
+            part = Extent(max(b.xs, o.xs), min(b.xe, o.xe), max(b.ys, o.ys), min(b.ye, o.ye))
+            if part.xs >= part.xe or part.ys >= part.ye:
+                continue
+            # the part and a point around it, in the arrays' indices, clipped to them
+            j0, j1 = part.ys - 1 - e.ys, part.ye + 1 - e.ys
+            i0, i1 = part.xs - 1 - e.xs, part.xe + 1 - e.xs
+            cj0, cj1 = max(j0, 0), min(j1, e.ye - e.ys)
+            ci0, ci1 = max(i0, 0), min(i1, e.xe - e.xs)
+            regions = []
+            for A in arrays:
+                R = np.zeros((j1 - j0, i1 - i0))
+                R[cj0 - j0:cj1 - j0, ci0 - i0:ci1 - i0] = A[cj0:cj1, ci0:ci1]
+                regions.append(R)
+            yield regions, part, (slice(part.ys - o.ys, part.ye - o.ys),
+                                  slice(part.xs - o.xs, part.xe - o.xs))
 
     def _project(self, du, dv, phi, what):
         d = self._rp

@@ -99,6 +99,7 @@ from mpi4py import MPI
 
 from .. import _ib_transfer
 from ..errors import SimulationError
+from ..grid.mac import Extent
 from ..markerspace import BlockDiagonal, CondensedStiffness, SparseFactor
 from ..timing import phases
 from .kernels import get_kernel
@@ -186,6 +187,23 @@ def _directions_to_go(est, target, ratio):
 def _condensed(K):
     """K as a CondensedStiffness (a dense array: one without interior)."""
     return K if isinstance(K, CondensedStiffness) else CondensedStiffness.from_dense(K)
+
+
+def _support_boxes(Xm, grid, support):
+    """Boxes of cells (:class:`~clot_petsc.grid.mac.Extent`) that hold every face the
+    stencils of the points Xm reach, with two cells to spare on every side: one box per
+    cluster of points along x (points whose boxes would not overlap make separate ones,
+    so clots far apart are not one box over the vessel)."""
+    if not len(Xm):
+        return []
+    m = int(np.ceil(support)) + 2
+    ci = np.floor(Xm[:, 0] / grid.hx).astype(np.int64)
+    cj = np.floor(Xm[:, 1] / grid.hy).astype(np.int64)
+    order = np.argsort(ci, kind="stable")
+    parts = np.split(order, np.flatnonzero(np.diff(ci[order]) > 2 * m) + 1)
+    return [Extent(max(int(ci[k].min()) - m, 0), min(int(ci[k].max()) + m + 1, grid.nx),
+                   max(int(cj[k].min()) - m, 0), min(int(cj[k].max()) + m + 1, grid.ny))
+            for k in parts]
 
 
 def _group_index(labels):
@@ -410,6 +428,7 @@ class ImplicitForce:
         #: extrapolated from (0: a zero start; keys of EXTRAPOLATION)
         self.extrapolation = 2
         self._X = None          # the markers J is built at (this step's)
+        self._boxes = []        # boxes of cells around them (_support_boxes)
         self._step = None       # the flow's step of the last correction
         self._N_at = self._K_at = None
         #: this step's layout; Krylov mode: the edges its preconditioner was built with
@@ -476,6 +495,7 @@ class ImplicitForce:
                else self._jmap.update(Xm, None, width))
         self._X, self._lay, self.marker_positions = X, layout, Xm
         self._sum_root = self._sole_contributor(self._jmap.nnz > 0)
+        self._boxes = _support_boxes(Xm, self.grid, self.kernel.support)
         return out
 
     def spread_force(self, F, ru, rv, scale):
@@ -815,9 +835,9 @@ class ImplicitForce:
 
     def _commit(self, y, fluid):
         """u^{n+1} -= sum_k y_k P J^T C p_k (and its pressure), from the stored
-        projected increments of the cycle's directions; returns J u^{n+1}."""
+        increments and pressures of the cycle's directions; returns J u^{n+1}."""
         with self._ph["ib projection"]:
-            fluid.add_projected([-float(c) for c in y], self._store[:len(y)])
+            fluid.add_probes([-float(c) for c in y], self._store[:len(y)])
         return self.interpolate(fluid.u, fluid.v)
 
     def _remember(self, U, z, CU, step):
@@ -953,8 +973,11 @@ class ImplicitForce:
                 du, dv, phi = self._probe_store(cyc.k)
                 self._spread_into(Cp, du, dv)
                 with self._ph["ib projection"]:
-                    fluid.project_probe(du, dv, phi)
-                est, hn = cyc.add(p, Cp, p + self.interpolate(du, dv))
+                    # (the projection where the markers read it: the flow gets the
+                    # cycle's sum at its end, _commit)
+                    fluid.probe_pressure(du, dv, phi, self._boxes)
+                    fluid.probe_projected(du, dv, phi, self._boxes, self._du, self._dv)
+                est, hn = cyc.add(p, Cp, p + self.interpolate(self._du, self._dv))
                 its += 1
                 before, last = last, est
                 done = est <= target or hn == 0.0
