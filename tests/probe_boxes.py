@@ -76,11 +76,13 @@ def compare(comm):
         # the flow: the same combination each way, from the same start
         c = [0.7, -1.3]
         fields = []
-        for probes, add in ((probes_new, st.add_probes), (probes_old, st.add_projected)):
-            for x in (st.u, st.v, st.p):
-                x.set(0.0)
-            add(c, probes)
-            fields.append([g.gather(x) for x in (st.u, st.v, st.p)])
+        for x in (st.u, st.v, st.p):
+            x.set(0.0)
+        st.add_probes(c, probes_new)
+        fields.append([g.gather(x) for x in (st.u, st.v, st.p)])
+        # (the whole grid's: the combination of the projected increments and pressures)
+        fields.append([g.gather(sum((ck * pr[i] for ck, pr in zip(c, probes_old)),
+                                    g.create_vec())) for i in range(3)])
         for a, b in zip(*fields):
             worst[name] = max(worst[name], np.abs(a - b).max() / np.abs(b).max())
     return worst

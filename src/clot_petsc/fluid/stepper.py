@@ -21,7 +21,9 @@ its parts, for a coupled integrator that acts between them: :meth:`Stepper.predi
 (steps 1-2), :meth:`Stepper.project` (steps 3-4), :meth:`Stepper.project_increment` (a
 further projected correction, e.g. an implicit immersed-boundary force),
 :meth:`Stepper.project_probe` (the projection of a probe field, which leaves the flow's
-state untouched) and :meth:`Stepper.end_step`.  Every sub-step is a PETSc log stage, so
+state untouched; :meth:`Stepper.probe_pressure`, :meth:`Stepper.probe_projected` and
+:meth:`Stepper.add_probes` the same for probes that are zero outside boxes of cells, where
+it is read) and :meth:`Stepper.end_step`.  Every sub-step is a PETSc log stage, so
 ``-log_view`` shows where the time goes.  Nothing is built inside a step: matrices,
 factorisations, KSPs and vectors are made in ``__init__``.
 """
@@ -97,6 +99,7 @@ class Stepper:
         #: the pressure of probe projections: apart from _phi2, so that probes never
         #: change the start an iterative solver takes for the flow's own correction
         self._phi_probe = g.create_vec()
+        self._phi_sum = g.create_vec()     # (add_probes: the probes' combined pressure)
         self._Nu_old = self._Nv_old = None
         self._uloc, self._vloc = g.da.createLocalVec(), g.da.createLocalVec()
         o = g.owned
@@ -202,20 +205,11 @@ class Stepper:
         of its iterative solve: the pressure solve starts from zero and its result is not
         added to p~, so probes (and a restart that repeats them) never change the flow's
         state.  The pressure is solved into ``phi`` where given (a grid vector; zeroed
-        first): :meth:`add_projected` then applies a combination of probes to the flow.
+        first).
         """
         phi = self._phi_probe if phi is None else phi
         phi.set(0.0)
         self._project(du, dv, phi, "pressure (IB probe)")
-
-    def add_projected(self, coeffs, probes):
-        """u += sum_k c_k du_k, v and p~ likewise: apply a linear combination of
-        increments already made divergence-free by :meth:`project_probe` -- what
-        :meth:`project_increment` does, without its solve; ``probes`` the (du, dv, phi)
-        of each, ``coeffs`` the c_k (one pass over each field, no sum made first)."""
-        c = [float(v) for v in coeffs]
-        for field, i in ((self.u, 0), (self.v, 1), (self.p, 2)):
-            field.maxpy(c, [pr[i] for pr in probes])
 
     # ------------------------------------------------- probes local to a box of cells
     # An increment spread from markers is zero outside the markers' neighbourhood, and
@@ -273,7 +267,7 @@ class Stepper:
         c = [float(v) for v in coeffs]
         for field, i in ((self.u, 0), (self.v, 1)):
             field.maxpy(c, [pr[i] for pr in probes])
-        s = self._phi_probe
+        s = self._phi_sum
         s.set(0.0)
         s.maxpy(c, [pr[2] for pr in probes])
         self.p.axpy(1.0, s)
