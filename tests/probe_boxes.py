@@ -57,6 +57,9 @@ def compare(comm):
             st.probe_pressure(du, dv, phi, boxes)
             pu, pv = g.create_vec(), g.create_vec()
             st.probe_projected(du, dv, phi, boxes, pu, pv)
+            iu, iv = du.copy(), dv.copy()      # (in place, as the coupling's N w does)
+            st.probe_projected(iu, iv, phi, boxes, iu, iv)
+            same = max(abs((iu - pu).norm(3)), abs((iv - pv).norm(3)))
             ou, ov = du.copy(), dv.copy()
             ophi = g.create_vec()
             st.project_probe(ou, ov, ophi)
@@ -72,7 +75,7 @@ def compare(comm):
             out = max(np.abs(full[0])[~inside].max(initial=0.0),
                       np.abs(full[1])[~inside].max(initial=0.0))
             dp = np.abs(full[2] - full[5]).max() / np.abs(full[5]).max()
-            worst[name] = max(worst.get(name, 0.0), d, dp, out)
+            worst[name] = max(worst.get(name, 0.0), d, dp, out, same)
         # the flow: the same combination each way, from the same start
         c = [0.7, -1.3]
         fields = []

@@ -201,10 +201,11 @@ class Stepper:
     def project_probe(self, du, dv, phi=None):
         """Make a probe increment divergence-free, in place, leaving the flow untouched.
 
-        For the coupling's measurements of the markers' mobility, and for the directions
-        of its iterative solve: the pressure solve starts from zero and its result is not
-        added to p~, so probes (and a restart that repeats them) never change the flow's
-        state.  The pressure is solved into ``phi`` where given (a grid vector; zeroed
+        The whole grid's projection of any increment; the coupling's probes, zero away
+        from the markers, take :meth:`probe_pressure` and :meth:`probe_projected`, which
+        give the same where the markers read it (tested against this).  The pressure
+        solve starts from zero and its result is not added to p~, so probes (and a
+        restart that repeats them) never change the flow's state.  The pressure is solved into ``phi`` where given (a grid vector; zeroed
         first).
         """
         phi = self._phi_probe if phi is None else phi
@@ -243,11 +244,10 @@ class Stepper:
 
     def probe_projected(self, du, dv, phi, boxes, pu, pv):
         """(pu, pv) = (du, dv) - dt G phi on the faces of ``boxes`` and zero elsewhere:
-        the projected increment where the markers of the boxes read it (collective)."""
+        the projected increment where the markers of the boxes read it (collective;
+        pu, pv may be du, dv)."""
         g, dt = self.grid, self.dt
-        PU, PV = g.owned_array(pu), g.owned_array(pv)
-        PU[...] = 0.0
-        PV[...] = 0.0
+        parts = []
         for (U, V, P), box, out in self._box_regions((du, dv, phi), boxes):
             # the gradient operators' own rows (operators.gradient): p~ = 0 on the
             # outflow face, half a cell from the last centre; none on the upper wall
@@ -256,8 +256,13 @@ class Stepper:
                                                                value=-c[:, -1])
             north = P[2:, 1:-1] if box.ye < g.ny else _masked(P[2:, 1:-1], row=-1,
                                                                 value=c[-1])
-            PU[out] = U[1:-1, 1:-1] - (dt / g.hx) * (east - c)
-            PV[out] = V[1:-1, 1:-1] - (dt / g.hy) * (north - c)
+            parts.append((out, U[1:-1, 1:-1] - (dt / g.hx) * (east - c),
+                          V[1:-1, 1:-1] - (dt / g.hy) * (north - c)))
+        PU, PV = g.owned_array(pu), g.owned_array(pv)   # (written once all is read)
+        PU[...] = 0.0
+        PV[...] = 0.0
+        for out, a, b in parts:
+            PU[out], PV[out] = a, b
         g.modified(pu, pv)
 
     def add_probes(self, coeffs, probes):

@@ -408,7 +408,7 @@ class ImplicitForce:
         self._jall = (self._jmap if self._nranks == 1 else
                       _ib_transfer.MarkerMap(kid, grid.hx, grid.hy, grid.nx, grid.ny,
                                              0, grid.nx, 0, grid.ny))
-        self._du, self._dv = grid.create_vec(), grid.create_vec()
+        self._du, self._dv, self._phi = grid.create_vec(), grid.create_vec(), grid.create_vec()
         self._store = []        # dense mode: the GMRES directions' grid vectors
         self._history = []      # _Solved of the last steps (_remember)
         #: the stiffness C's version (one more at each new C): a kept C U is this C's
@@ -791,11 +791,13 @@ class ImplicitForce:
         return [self._inverses[k].form for k in sorted(self._inverses or ())]
 
     def apply_N(self, w, fluid):
-        """N w = J P J^T w: spread, project (a probe: the flow's state is untouched),
-        interpolate."""
+        """N w = J P J^T w: spread, project (a probe, on the boxes around the markers:
+        the flow's state is untouched), interpolate."""
         self._spread_into(w, self._du, self._dv)
         with self._ph["ib projection"]:   # (a pressure solve the coupling adds, as in correct)
-            fluid.project_probe(self._du, self._dv)
+            fluid.probe_pressure(self._du, self._dv, self._phi, self._boxes)
+            fluid.probe_projected(self._du, self._dv, self._phi, self._boxes, self._du,
+                                  self._dv)
         return self.interpolate(self._du, self._dv)
 
     def _lagged_step(self, r):
