@@ -513,10 +513,16 @@ def report(a):
               "known to one step (dt).", ""]
 
     def same_network(rows):
-        nets = {r["network"]["sha256"] for r in rows}
-        return (f"the network: {_network_text(rows[0]['network'])}; "
-                + ("the same on every row (hash)." if len(nets) == 1
-                   else f"{len(nets)} different networks (one per row)."))
+        nets = list(dict.fromkeys(r["network"]["sha256"] for r in rows))
+        if len(nets) == 1:
+            return (f"the network: {_network_text(rows[0]['network'])}; the same on every "
+                    "row (hash).")
+        # (the hash is of the bits: the same build can differ in the last bits of the
+        # positions from one machine to another; say which rows share which)
+        groups = "; ".join(", ".join(r["grid"] for r in rows if r["network"]["sha256"] == h)
+                           + f" {h[:8]}" for h in nets)
+        return (f"the network: {_network_text(rows[0]['network'])}; {len(nets)} different "
+                f"by their bit-for-bit hash ({groups}).")
 
     settings = f"--spacing {a.spacing:g} --per-edge {a.per_edge}"
     if "grid" in a.study_list or a.tabulate:
