@@ -33,13 +33,14 @@ import numpy as np
 
 from .._advection import advection
 from ..errors import SceneError
+from ..grid.mac import Extent
 from ..timing import phases
 from . import operators as ops
 from .ghosts import fill_u, fill_v
 from .solvers import make_ksp, solve
-from ..grid.mac import Extent
 
 SCHEMES = ("chorin", "ab2cn")
+
 
 def _masked(A, row=None, col=None, value=0.0):
     """A copy of A with one row or column set to ``value`` (a boundary's own closure)."""
@@ -205,8 +206,8 @@ class Stepper:
         from the markers, take :meth:`probe_pressure` and :meth:`probe_projected`, which
         give the same where the markers read it (tested against this).  The pressure
         solve starts from zero and its result is not added to p~, so probes (and a
-        restart that repeats them) never change the flow's state.  The pressure is solved into ``phi`` where given (a grid vector; zeroed
-        first).
+        restart that repeats them) never change the flow's state.  The pressure is
+        solved into ``phi`` where given (a grid vector; zeroed first).
         """
         phi = self._phi_probe if phi is None else phi
         phi.set(0.0)
