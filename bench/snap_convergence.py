@@ -33,7 +33,8 @@ Studies (each a table of docs/benchmarks/snap_convergence.md, one row per run), 
   ``--seeds`` on each of ``--network-grids`` (the network refined at a fixed grid; each
   network its own seeded interior, so the seeds give the spread of one resolution), for
   each rupture rule: ``--snap-lengths`` (a fixed ratio) and ``--snap-references`` (the
-  ratio scaled to one fracture energy).
+  ratio scaled to one fracture energy); ``--network-per-edge`` sets the markers per edge
+  of chosen network sizes (the markers' spacing then need not halve with the beads').
 
 Every finished run is stored in ``--cache`` (JSON) at once, and a run found there is not
 repeated (``--fresh`` repeats it), so an interrupted study goes on where it stopped and
