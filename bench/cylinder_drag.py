@@ -97,8 +97,8 @@ FINDINGS = """## What the table shows
   per diameter without it.
 - **At 80 cells per diameter** (1760 x 328 cells) the error is -0.27 %: from 20 to 80
   the drag rises monotonically (5.52148, 5.55333, 5.56457), self-convergence order 1.50
-  from the three differences' ratio, Richardson value 5.5707 (0.16 % below the
-  reference: the outflow closure and the offset's own variation are of that size);
+  from the three differences' ratio, and the finest three extrapolate to 0.16 % below
+  the reference (the outflow closure and the offset's own variation are of that size);
   against the reference the error falls at order 1.15 (20 -> 40) and 0.81 (40 -> 80).
 """
 
@@ -223,9 +223,15 @@ def main():
                      f"{'' if k == 0 else f'{p_ref[k]:.2f}'} | {r['cl']:.5f} | "
                      f"{r['drift']:.1e} | {r['offset']:.1e} | {r['wall_s']:.0f} |")
         if p_self:
+            # (the limit the finest three extrapolate to, where they converge)
+            p, d = p_self[-1], rs[-1]["cd"] - rs[-2]["cd"]
+            limit = ("" if not np.isfinite(p) else
+                     f"; the finest three extrapolate to {rs[-1]['cd'] + d / (2 ** p - 1):.4f} "
+                     f"({100 * ((rs[-1]['cd'] + d / (2 ** p - 1)) / CD_REF - 1):+.2f} % of "
+                     "the reference)")
             notes.append(f"- {name} ({CONFIGS[name]['label']}): self-convergence order "
                          f"{', '.join(f'{p:.2f}' for p in p_self)} from the differences of "
-                         "consecutive grids")
+                         f"consecutive grids{limit}")
         else:
             notes.append(f"- {name}: {CONFIGS[name]['label']}")
     L += ["", "'order' is log(e_coarse / e_fine) / log 2 of the C_D errors against the "

@@ -1,6 +1,6 @@
 """The projection of a probe made on boxes of cells (Stepper.probe_pressure,
-probe_projected, add_probes) against the whole grid's (project_probe, add_projected):
-shared by tests/test_probe_boxes.py (1 rank) and tests/mpi/probe_boxes_check.py."""
+probe_projected, add_probes) against the whole grid's (project_probe, and the
+combination of its projected increments): shared by tests/test_probe_boxes.py (1 rank) and tests/mpi/probe_boxes_check.py."""
 import numpy as np
 
 from clot_petsc.fluid.stepper import Stepper
@@ -17,6 +17,9 @@ CASES = {
     "inflow and bottom wall": [Extent(0, 7, 0, 6)],
     "outflow and upper wall": [Extent(40, 48, 9, 16)],
     "two boxes, one across the middle": [Extent(3, 9, 2, 8), Extent(20, 29, 5, 13)],
+    # (on 2 ranks every box of a call then reads ghosted copies: the closures there too)
+    "at the walls and the outflow, one across the middle": [
+        Extent(0, 7, 0, 6), Extent(20, 29, 10, 16), Extent(40, 48, 0, 5)],
 }
 
 
@@ -26,12 +29,15 @@ def stepper(comm):
 
 
 def increment(g, boxes, seed):
-    """Random (du, dv) on the faces of the boxes' interiors (a cell to spare), the
-    upper-wall dummy v row zero; the same numbers on every rank count."""
+    """Random (du, dv) on the faces of the boxes, a cell to spare on the sides within
+    the grid (as the coupling's boxes have; up to the grid's edges where a box reaches
+    one, as a spread force does at a wall), the upper-wall dummy v row zero; the same
+    numbers on every rank count."""
     rng = np.random.default_rng(seed)
     full_u, full_v = np.zeros((NY, NX)), np.zeros((NY, NX))
     for b in boxes:
-        sl = (slice(b.ys + 1, b.ye - 1), slice(b.xs + 1, b.xe - 1))
+        sl = (slice(b.ys + (b.ys > 0), b.ye - (b.ye < NY)),
+              slice(b.xs + (b.xs > 0), b.xe - (b.xe < NX)))
         full_u[sl] = rng.standard_normal(full_u[sl].shape)
         full_v[sl] = rng.standard_normal(full_v[sl].shape)
     full_v[-1] = 0.0

@@ -226,7 +226,7 @@ class Stepper:
 
         ``boxes``: a list of :class:`~clot_petsc.grid.mac.Extent` of global cells (the
         same on every rank; collective) holding every nonzero face of du and dv, with a
-        cell to spare on every side.  phi is zeroed first.
+        cell to spare on every side within the grid.  phi is zeroed first.
         """
         g, d = self.grid, self._rp
         rp = g.owned_array(d)
