@@ -35,6 +35,11 @@ one interpolation.  The lagged inverse is rebuilt when it has become a poor one,
 accuracy, not by a distance: when its first step leaves a relative residual above
 ``rebuild`` (dense mode; the number of iterations per step then stays near one), or when
 GMRES needs twice the iterations it needed right after the last rebuild (Krylov mode).
+In dense mode, where the body is one group of markers, the inverse is kept across a new
+stiffness and a new marker set too (snapped bonds change C by a few ranks and the set
+by a few beads; :meth:`ImplicitForce._lag_inverse`), where making it anew would cost
+more than a projection: new markers then go through the identity, and a direction's
+C p is made with this step's C.
 A dense-mode inverse that failed within a step is made anew at the start of the next
 steps, before their first direction, while a measured estimate of the replaced one's
 error says lagging it would cost more directions than a rebuild
@@ -164,6 +169,15 @@ RESTART, MAX_ITERATIONS = 400, 2000
 #: amplifies the kept solutions' own errors (rtol each) 4.4-fold against 2.2-fold
 #: (docs/benchmarks/marker_solve.md).
 EXTRAPOLATION = {1: (1.0,), 2: (-1.0, 2.0), 3: (1.0, -3.0, 3.0)}
+#: dense mode, one group of markers: the lagged inverse is kept across a new stiffness
+#: and across a new marker set (beads joining or leaving the boundary where bonds snap)
+#: where at least this share of the new set's markers are in the inverse's; below, N and
+#: the inverse are made anew
+LAG_KEEP_MIN = 0.5
+#: ... and only where making N and the inverse anew (the inverse alone, for the same
+#: set) would cost at least this many projections (_rebuild_cost); below, they are
+#: made anew at once
+LAG_MIN_COST = 1.0
 #: dense mode: GMRES directions allowed in one step (a fresh inverse needs one or two)
 MAX_DENSE_ITERATIONS = 50
 #: dense mode: GMRES directions per cycle, and the bytes a rank may keep for their
@@ -221,6 +235,19 @@ def _group_index(labels):
 def _same_labels(a, b):
     return (a is None and b is None) or (a is not None and b is not None
                                          and np.array_equal(a, b))
+
+
+def _matching(old, ids):
+    """(rows of ``ids`` found in ``old``, their rows in ``old``): markers by identity."""
+    order = np.argsort(old)
+    at = np.minimum(np.searchsorted(old, ids, sorter=order), len(old) - 1)
+    found = old[order[at]] == ids
+    return np.flatnonzero(found), order[at[found]]
+
+
+def _components(rows):
+    """Marker rows -> their (x, y) components in a bead-major marker-space vector."""
+    return (2 * np.asarray(rows, dtype=np.int64)[:, None] + np.arange(2)).ravel()
 
 
 def _owners(sizes, ranks):
@@ -450,6 +477,13 @@ class ImplicitForce:
         #: at first use, so that a new stiffness and a new N in one step cost one)
         self._inverse_stale = False
         self._factored = False  # (whether it is kept as factors: _make_inverses)
+        #: dense mode, one group: the lagged inverse kept across a new stiffness or
+        #: marker set (``lag_stiffness``, on by default; ``_lagging``: the inverse is not
+        #: this C's, so a direction's C d is made with this C, and where the set changed
+        #: ``_embed`` maps this set's components to the inverse's); this set's marker
+        #: identities
+        self.lag_stiffness = True
+        self._lagging, self._embed, self._ids = False, None, None
         #: dense mode: make N anew at the start of each step (_refresh: the lagged one
         #: proved too poor within a step)
         self._eager = False
@@ -537,15 +571,14 @@ class ImplicitForce:
 
     # ---------------------------------------------------------------- the lagged inverse
     def stale(self, X, K=None, layout=None, ids=None):
-        """Whether the lagged inverse must be made for markers X: none yet, a new marker
+        """Whether :meth:`prepare` has work for markers X: none made yet, a new marker
         set (other identities ``ids``, or another number), or a new stiffness K.
         (Markers that moved, or a layout whose edges changed where bonds snapped, only
-        make it a worse preconditioner: :meth:`correct` rebuilds it when it is too
-        poor.)"""
-        if self._N_at is None or self._N_at.shape != X.shape:
+        make the lagged inverse a worse preconditioner: :meth:`correct` rebuilds it when
+        it is too poor.)"""
+        if self._N_at is None or len(X) != self.n:
             return True
-        if ids is not None and self._N_ids is not None and not np.array_equal(
-                ids, self._N_ids):
+        if ids is not None and self._ids is not None and not np.array_equal(ids, self._ids):
             return True
         return K is not None and K is not self._K_at
 
@@ -561,20 +594,24 @@ class ImplicitForce:
         bead-major), and build J at X.
 
         K is a dense array or a :class:`clot_petsc.markerspace.CondensedStiffness`;
-        a new object means a new stiffness.  A new stiffness for the same number of
-        markers keeps N (dense mode: it is a preconditioner, kept however the markers
-        moved or the layout's edges changed) and remakes CA from it.  A new marker set
-        with identities ``ids`` (e.g. beads that became boundary beads where bonds
-        snapped) keeps N's entries of the markers that stay and probes only the new
-        markers' columns (:meth:`_extend_N`); without ids it rebuilds everything.
+        a new object means a new stiffness.  Dense mode, where the body is one group of
+        markers and its lagged inverse was made: a new stiffness, or a new marker set
+        with identities ``ids`` that keeps at least ``LAG_KEEP_MIN`` of the inverse's
+        markers (beads that joined or left the boundary where bonds snapped), keeps the
+        inverse as it is (:meth:`_lag_inverse`; the solve's accuracy test rebuilds it
+        where it has become poor).  Otherwise a new stiffness for the same number of
+        markers keeps N (a preconditioner, kept however the markers moved or the
+        layout's edges changed) and remakes the inverse from it; a new marker set with
+        ``ids`` keeps N's entries of the markers that stay and probes only the new
+        markers' columns (probe mobility, :meth:`_extend_N`); else N is made anew.
         ``its_ref`` restores the Krylov mode's reference iteration count (a restart);
         ``layout`` is the step's marker layout (:meth:`follow`).
         """
         X = np.ascontiguousarray(X, dtype=float)
-        self.n = n = len(X)
-        if n == 0:
-            return
-        if not self.stale(X, K, layout, ids):
+        n = len(X)
+        stale = n > 0 and self.stale(X, K, layout, ids)
+        self.n = n
+        if not stale:
             return
         self.follow(X, layout=layout)
         # (the dense solve's matrices are its groups': the largest group decides)
@@ -590,8 +627,12 @@ class ImplicitForce:
         same = (np.array_equal(ids, self._N_ids) if by_id
                 else had_N and self._N_at.shape == X.shape)
         N_groups = self._group_labels
+        if had_N and labels is None and N_groups is None and self._lag_inverse(
+                K, dt, Ks, ids, same):
+            return
         self._take_stiffness(K, dt, mode, labels, Ks)
         if mode == "dense":
+            self._ids = None if ids is None else np.array(ids, dtype=np.int64)
             # (N is kept in the groups' blocks: a new grouping makes it anew)
             regrouped = not _same_labels(N_groups, self._group_labels)
             if (by_id and not same and self.mobility == "probe"
@@ -606,6 +647,64 @@ class ImplicitForce:
             self._its_ref = its_ref
 
     # ---------------------------------------------------------------- dense mode
+    def _lag_inverse(self, K, dt, Ks, ids, same):
+        """Take the stiffness K and the marker set of identities ``ids`` (``same``: the
+        lagged inverse's own set) while keeping the lagged inverse as it is; False where
+        it cannot be kept (none made, ``lag_stiffness`` off, another set whose markers
+        are not known by identity, or too few of them the inverse's).
+
+        Why: a bond that snaps changes the condensed stiffness C by a few ranks and the
+        marker set by a few beads, yet making the inverse anew costs (2 n)^3 -- seconds
+        for a few thousand markers, every step of a clot that is breaking up.  The
+        inverse is a preconditioner: kept, it leaves GMRES a low-rank error to remove in
+        a few more directions, and the solve's accuracy test rebuilds it (N, C and the
+        inverse at this step's markers) once those have paid for a rebuild.  The dense
+        C is then not formed: a direction's C d is one product with the sparse
+        condensed stiffness (an interior solve).  Markers the inverse does not know get
+        the identity; the answer does not change beyond ``rtol``.
+        """
+        inv = (self._inverses or {}).get(0)
+        if (not self.lag_stiffness or self._inverse_stale or self._groups is not None
+                or inv is None or inv.form is None):
+            return False
+        # (kept only where making it anew -- N too, for another set -- would cost more
+        # than the direction or so a step that keeping it may add)
+        if (self._inverse_cost() if same else self._rebuild_cost()) < LAG_MIN_COST:
+            return False
+        embed = None
+        if not same:
+            if ids is None or self._N_ids is None:
+                return False
+            embed = self._embedding(ids)
+            if len(embed[0]) < LAG_KEEP_MIN * 2 * len(ids):
+                return False
+        if ids is not None:
+            self._ids = np.array(ids, dtype=np.int64)
+        self._take_stiffness(K, dt, "dense", dense=False, Ks=Ks)
+        self._lagging, self._embed = True, embed
+        self._N_step = None          # (not fresh: the inverse is not this C's)
+        return True
+
+    def _embedding(self, ids):
+        """(components of this set's markers that N's set has, their components in N's
+        set, N's size) for the marker set of identities ``ids``."""
+        now, lag = _matching(self._N_ids, ids)
+        return _components(now), _components(lag), 2 * len(self._N_ids)
+
+    def _lagged_solve(self, r):
+        """d = M r for the inverse M lagged in C and the marker set (:meth:`_lag_inverse`):
+        the components of markers M knows go through it, those of new markers through the
+        identity."""
+        inv = self._inverses[0]
+        if self._embed is None:
+            return inv.solve(r)
+        now, lag, m = self._embed
+        rl = np.zeros(m)
+        rl[lag] = r[now]
+        d = np.array(r, dtype=float)
+        d[now] = inv.solve(rl)[lag]
+        return d
+
     def _build_N(self, fluid, X, ids=None, step=None):
         """N = J P J^T at markers X (J built there): read off the projection's tables
         (``mobility = 'kernel'``), or one projection per marker component (``'probe'``:
@@ -715,17 +814,25 @@ class ImplicitForce:
         if self.mobility == "probe":
             return 2 * self.n
         cells = self.grid.nx * self.grid.ny
-        cost = KERNEL_REBUILD_TABLES
+        cost = KERNEL_REBUILD_TABLES + self._inverse_cost()
+        for m, faces, _ in self._N_stats:
+            cost += (faces or m) ** 2 / (KERNEL_REBUILD_ASSEMBLY * cells)
+        return cost
+
+    def _inverse_cost(self):
+        """The dense arithmetic of making the lagged inverses from N, in projections
+        (part of :meth:`_rebuild_cost`)."""
+        cells = self.grid.nx * self.grid.ny
+        cost = 0.0
         # (each group's N in the form it has now: the form its rebuild will likely take)
         for m, faces, nnz in self._N_stats:
             if faces:
-                cost += (faces ** 2 / (KERNEL_REBUILD_ASSEMBLY * cells)
-                         + nnz * m / (FACE_PRODUCT_SCALE * cells)
+                cost += (nnz * m / (FACE_PRODUCT_SCALE * cells)
                          + faces ** 3 / (FACE_REBUILD_SCALE * cells))
             else:
                 scale = (FACTOR_REBUILD_SCALE if m // 2 >= FACTOR_FROM or self._eager
                          else KERNEL_REBUILD_SCALE)
-                cost += m ** 2 / (KERNEL_REBUILD_ASSEMBLY * cells) + m ** 3 / (scale * cells)
+                cost += m ** 3 / (scale * cells)
         return cost
 
     def _probe_columns(self, cols, fluid):
@@ -747,14 +854,8 @@ class ImplicitForce:
         those of markers that left are dropped.  Where beads join the boundary as bonds
         snap, a step then costs a few probes, not the 2 n of a rebuild."""
         ids = np.array(ids, dtype=np.int64)
-        old = self._N_ids
-        order = np.argsort(old)
-        at = np.minimum(np.searchsorted(old, ids, sorter=order), len(old) - 1)
-        found = old[order[at]] == ids
-        stay, src = np.flatnonzero(found), order[at[found]]   # (rows now, rows in N)
-
-        def comp(rows):   # marker rows -> their (x, y) components
-            return (2 * rows[:, None] + np.arange(2)).ravel()
+        stay, src = _matching(self._N_ids, ids)   # (rows now, rows in N)
+        comp = _components
         new = np.setdiff1d(np.arange(2 * self.n), comp(stay))
         N = np.zeros((2 * self.n, 2 * self.n))
         N[np.ix_(comp(stay), comp(stay))] = self.N[np.ix_(comp(src), comp(src))]
@@ -779,6 +880,14 @@ class ImplicitForce:
         in)."""
         self._inverse_stale = False
         self._factored = self._eager if factored is None else bool(factored)
+        if self._lagging:
+            # (the inverse was kept across new stiffnesses: this C, and N, made now at
+            # this step's markers by the caller, replace it)
+            if self.N.shape[0] != 2 * self.n:
+                raise RuntimeError("implicit: the lagged N is not this marker set's")
+            with self._ph["ib marker space"]:
+                self._dense_stiffness(None)
+            self._lagging, self._embed = False, None
         with self._ph["ib marker space"]:
             for k, N in self._blocks(self.N):
                 # (the size of the group decides, each group's inverse being its own)
@@ -805,6 +914,9 @@ class ImplicitForce:
         if self._inverse_stale:
             self._make_inverses()
         with self._ph["ib marker space"]:
+            if self._lagging:     # (this C's product: the inverse is an older one's)
+                d = self._lagged_solve(r)
+                return d, self.c * (self._Ks @ d)
             if self._groups is None:
                 return self._inverses[0].step(r)
             # (each group's step by its owner, gathered: every rank gets the same bits)
@@ -898,8 +1010,10 @@ class ImplicitForce:
         if not self._eager or self._N_step == step:
             return
         N_lag = self.N
-        self._build_N(fluid, self._X, step=step)
+        self._build_N(fluid, self._X, ids=self._ids, step=step)
         self._make_inverses()
+        if N_lag.shape != self.N.shape:
+            return      # (no estimate across a new marker set: as it was for the next)
         if isinstance(self.N, np.ndarray) and isinstance(N_lag, np.ndarray):
             dN = (self.N - N_lag).__matmul__
         else:   # (either kept in its faces: two sparse-and-small products)
@@ -1022,7 +1136,7 @@ class ImplicitForce:
             r = Ue - U if base is None else Ue - base - U
             res = float(np.linalg.norm(r))
             if rebuild:
-                self._build_N(fluid, self._X, step=step)
+                self._build_N(fluid, self._X, ids=self._ids, step=step)
                 self._make_inverses()
                 # (an inverse that failed within one step -- the solve stalled, not only
                 # a poor one that paid for its rebuild: the next steps make theirs
@@ -1280,6 +1394,12 @@ class ImplicitForce:
                 st["N_groups"] = self._group_labels
             if self._N_ids is not None:
                 st["N_ids"] = self._N_ids
+            if self._lagging:
+                # the inverse kept across new stiffnesses: the C it was made with (a
+                # restart makes the same), and this marker set
+                st["lag_C"], st["lag_n"] = self._inverses[0].C, int(self.n)
+                if self._ids is not None:
+                    st["ids"] = self._ids
         if self.mode == "krylov" and self._its_ref is not None:
             st["its_ref"] = int(self._its_ref)
         if self._history:   # (the next steps' first direction: a restart repeats it)
@@ -1327,32 +1447,51 @@ class ImplicitForce:
         else:
             self.N = _mobility_from_state(st, None)
         self._N_stats = self._stats(self.N)
-        self.n = self.N.shape[0] // 2
+        lagging = "lag_C" in st
+        self.n = int(st["lag_n"]) if lagging else self.N.shape[0] // 2
         self._N_at = np.array(st["N_at"], dtype=float)
         self._N_ids = np.array(st["N_ids"], dtype=np.int64) if "N_ids" in st else None
+        self._ids = np.array(st["ids"], dtype=np.int64) if "ids" in st else self._N_ids
         self._N_step = None
         self.rebuilds = int(st.get("rebuilds", 0))
         self.extensions = int(st.get("extensions", 0))
         self.probes = int(st.get("probes", 0))
         self._spent = int(st.get("spent", 0))
-        self._take_stiffness(K, dt, "dense", labels)
         self._eager = bool(st.get("eager", False))
-        self._make_inverses(factored=st.get("factored"))
+        if not lagging:
+            self._take_stiffness(K, dt, "dense", labels)
+            self._make_inverses(factored=st.get("factored"))
+            return
+        # the inverse kept across new stiffnesses (_lag_inverse): made again from N and
+        # the C it was made with, the same numbers
+        self._take_stiffness(K, dt, "dense", dense=False)
+        self._factored = bool(st.get("factored", False))
+        inv = LaggedInverse(np.array(st["lag_C"], dtype=np.float64),
+                            self._mpi if self._nranks > 1 else None)
+        with self._ph["ib marker space"]:
+            inv.make(self.N, self._factored or self.N.shape[0] // 2 >= FACTOR_FROM)
+        self._inverses = {0: inv}
+        same = self._ids is None or np.array_equal(self._ids, self._N_ids)
+        self._lagging, self._embed = True, None if same else self._embedding(self._ids)
 
-    def _take_stiffness(self, K, dt, mode, labels="apart", Ks=None):
+    def _take_stiffness(self, K, dt, mode, labels="apart", Ks=None, dense=True):
         """K (a dense array or a CondensedStiffness; the object identifies it, see
         :meth:`stale`) as this object's stiffness in ``mode``: c = dt^2 / (hx hy), and the
         dense mode's C = c K, block-diagonal over the groups of markers ``labels`` (a
         group per marker, None: one; default: :meth:`_pieces_apart` at this step's
         markers), with a lagged inverse per group (made from N at first use).  ``Ks``: K
-        as a CondensedStiffness where the caller made it already."""
+        as a CondensedStiffness where the caller made it already.  ``dense`` False: one
+        group, C not formed (the inverse kept: :meth:`_lag_inverse`)."""
         g = self.grid
         self._Ks = _condensed(K) if Ks is None else Ks
         self.c = dt * dt / (g.hx * g.hy)
         self.mode, self._K_at = mode, K
         self._C_version += 1
-        if mode != "dense":
+        if dense:
+            self._lagging, self._embed = False, None
+        if mode != "dense" or not dense:
             self._groups = self._group_labels = None
+            self.C = None
             return
         if isinstance(labels, str):
             labels = self._pieces_apart(self._Ks, self._X)

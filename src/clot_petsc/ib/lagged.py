@@ -169,6 +169,13 @@ class LaggedInverse:
             _linalg.matvec(N, Cd, Nd)
         return r - Nd, Cd
 
+    def solve(self, r):
+        """d = (I + N C)^{-1} r alone, for a caller that multiplies by another C (the
+        inverse lagged in its stiffness as well: :mod:`.implicit`)."""
+        if self.form == "lu":      # (the one form whose C d is not a by-product)
+            return la.lu_solve(self._parts, r, check_finite=False)
+        return self.step(r)[0]
+
     def _apply_CA(self, z, out):
         """out = CA z: on one rank the whole product; on several each rank multiplies
         its block of rows and the blocks are gathered (the product is m^2 flops that
