@@ -168,3 +168,21 @@ def test_restart_with_a_kept_inverse_on_two_ranks(tmp_path):
     p = run_cli(["run", "--restart", part, "--quiet"], n=2)
     assert p.returncode == 0, p.stderr
     same_results(full, part)
+
+
+def test_a_body_breaking_up_stays_in_dense_mode():
+    # 'auto' takes GMRES above dense_max markers; a body whose boundary grows past it as
+    # it breaks up keeps the dense solve and its kept inverse (up to twice dense_max)
+    sim = Simulation(sc.resolve("clot_quick", SNAPPING))
+    ms = sim.integrator.coupling("clot").marker_solve
+    ms.dense_max = 35                        # (30 boundary beads at the build, 43 later)
+    above = 0
+    for _ in range(200):
+        sim.step()
+        assert ms.mode == "dense"
+        above += ms.n > ms.dense_max
+    assert above > 50 and ms.choose_mode(ms.n) == "krylov"
+    # ... but not past AUTO_DENSE_GROWTH times it
+    ms.dense_max = 20
+    run(40, sim=sim)
+    assert ms.mode == "krylov"

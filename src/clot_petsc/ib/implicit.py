@@ -91,7 +91,9 @@ decisions are broadcast from rank 0 all the same, so that ranks can never disagr
 the number of (collective) projections.
 
 ``'auto'`` (the default) takes the dense solve up to ``AUTO_DENSE_MAX`` markers and the
-Krylov solve above (docs/benchmarks/large.md measured where the crossover is).
+Krylov solve above (docs/benchmarks/large.md measured where the crossover is); a body in
+dense mode whose boundary grows as it breaks up stays in dense mode, its inverse kept,
+up to ``AUTO_DENSE_GROWTH`` times that many markers.
 """
 from __future__ import annotations
 
@@ -117,6 +119,9 @@ from .mobility import BoxMobility, FaceMobility
 #: a rebuild on a fine grid as (2 n)^3 (docs/benchmarks/marker_iterations.md,
 #: marker_iterations_krylov.md)
 AUTO_DENSE_MAX = 2500
+#: ... and keeps it, with its inverse kept across the snaps (ImplicitForce._lag_inverse),
+#: for a body whose boundary grows as it breaks up, up to this many times that
+AUTO_DENSE_GROWTH = 2
 SOLVERS = ("auto", "dense", "krylov")
 #: how the dense mode's N is made: read off the lattice Green's function of the
 #: projection (:mod:`.mobility`, no pressure solve) or probed, one projection per column
@@ -622,7 +627,13 @@ class ImplicitForce:
         # edges changed (CA is remade from it with the new stiffness, and N rebuilt by
         # the solve's accuracy test where it has become poor); extended by identity to
         # a new set of beads; rebuilt where neither is known
-        had_N = mode == "dense" and self.mode == "dense" and self.N is not None
+        # (a body that breaks up in dense mode stays dense, its inverse kept, while its
+        # markers are at most AUTO_DENSE_GROWTH times dense_max: 'auto' would otherwise
+        # switch to GMRES and its tens of projections a step, with a new preconditioner
+        # at each new stiffness, in the middle of the break-up)
+        grown = (mode == "krylov" and self.solver == "auto" and labels is None
+                 and n <= AUTO_DENSE_GROWTH * self.dense_max)
+        had_N = (mode == "dense" or grown) and self.mode == "dense" and self.N is not None
         by_id = had_N and ids is not None and self._N_ids is not None
         same = (np.array_equal(ids, self._N_ids) if by_id
                 else had_N and self._N_at.shape == X.shape)
