@@ -27,6 +27,22 @@ def run_cli(args, n=None, timeout=300, cwd=None):
     return run_mpi(["-m", "clot_petsc"] + list(args), n=n, timeout=timeout, cwd=cwd, check=False)
 
 
+def stopped_run_continues(args, tmp_path, stop_after, n=None):
+    """Run the CLI's ``run`` ARGS whole, and again stopped after step ``stop_after`` (a
+    SIGTERM through --stop-after) and restarted from its checkpoint, serially (n=None)
+    or on n ranks: the two must end the same bit for bit (test_restart.same_results)."""
+    import signal
+    from test_restart import same_results
+    full, part = tmp_path / "full", tmp_path / "part"
+    p = run_cli(args + ["--out", full], n=n)
+    assert p.returncode == 0, p.stderr
+    p = run_cli(args + ["--out", part, "--stop-after", str(stop_after)], n=n)
+    assert p.returncode == 128 + signal.SIGTERM, p.stderr
+    p = run_cli(["run", "--restart", part, "--quiet"], n=n)
+    assert p.returncode == 0, p.stderr
+    same_results(full, part)
+
+
 def restart_continues(scene, overrides, tmp_path, steps=8, restored=None):
     """Run ``scene`` with ``overrides`` for ``steps`` steps, checkpoint it, restore it
     into a new Simulation (``restored(sim)``: checks on it before it goes on) and run

@@ -155,19 +155,11 @@ def test_kept_inverse_same_answer_on_two_ranks(tmp_path):
 
 @pytest.mark.mpi
 def test_restart_with_a_kept_inverse_on_two_ranks(tmp_path):
-    import signal
-    from conftest import run_cli
-    from test_restart import same_results
-    args = ["run", "clot_quick", *SNAPPING, "time.steps=160", "--quiet"]
-    full, part = tmp_path / "full", tmp_path / "part"
-    assert run_cli(args + ["--out", full], n=2).returncode == 0
+    from conftest import stopped_run_continues
     # (stopped at step 100: the inverse is kept there, in a marker set it was not made
     # for, as test_restart_with_a_kept_inverse_continues_bit_for_bit checks serially)
-    p = run_cli(args + ["--out", part, "--stop-after", "100"], n=2)
-    assert p.returncode == 128 + signal.SIGTERM, p.stderr
-    p = run_cli(["run", "--restart", part, "--quiet"], n=2)
-    assert p.returncode == 0, p.stderr
-    same_results(full, part)
+    stopped_run_continues(["run", "clot_quick", *SNAPPING, "time.steps=160", "--quiet"],
+                          tmp_path, 100, n=2)
 
 
 def test_a_body_breaking_up_stays_in_dense_mode():

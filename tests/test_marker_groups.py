@@ -8,7 +8,7 @@ from clot_petsc import scene as sc
 from clot_petsc.clot.network import BOUNDARY
 from clot_petsc.markerspace import BlockDiagonal
 from clot_petsc.simulation import Simulation
-from conftest import restart_continues, run_cli
+from conftest import restart_continues, run_cli, stopped_run_continues
 
 #: three soft clots 3.5 apart in a 10 x 1 channel (gaps of 2.9 channel heights)
 APART = ["domain.lx=10", "domain.nx=200", "clot.centers=[1.0, 4.5, 8.0]",
@@ -120,18 +120,9 @@ def test_long_vessel_same_on_two_and_three_ranks_as_one(tmp_path):
 def test_long_vessel_restart_on_two_ranks_equals_uninterrupted(tmp_path):
     # each rank checkpoints nothing of its own: the groups' lagged N are gathered from
     # their owners into the checkpoint, and each owner takes its own back
-    import signal
-    from test_restart import same_results
     args = ["run", "long_vessel", "domain.nx=800", "domain.ny=20", "time.steps=12",
             "clot.n_boundary=40", "output.plots=false", "--quiet"]
-    full, part = tmp_path / "full", tmp_path / "part"
-    p = run_cli(args + ["--out", full], n=2)
-    assert p.returncode == 0, p.stderr
-    p = run_cli(args + ["--out", part, "--stop-after", "5"], n=2)
-    assert p.returncode == 128 + signal.SIGTERM, p.stderr
-    p = run_cli(["run", "--restart", part, "--quiet"], n=2)
-    assert p.returncode == 0, p.stderr
-    same_results(full, part)
+    stopped_run_continues(args, tmp_path, 5, n=2)
 
 
 def test_auto_takes_the_dense_solve_by_the_largest_group():
