@@ -225,10 +225,9 @@ def main():
         if p_self:
             # (the limit the finest three extrapolate to, where they converge)
             p, d = p_self[-1], rs[-1]["cd"] - rs[-2]["cd"]
-            limit = ("" if not np.isfinite(p) else
-                     f"; the finest three extrapolate to {rs[-1]['cd'] + d / (2 ** p - 1):.4f} "
-                     f"({100 * ((rs[-1]['cd'] + d / (2 ** p - 1)) / CD_REF - 1):+.2f} % of "
-                     "the reference)")
+            cd = rs[-1]["cd"] + d / (2 ** p - 1) if np.isfinite(p) else None
+            limit = ("" if cd is None else f"; the finest three extrapolate to {cd:.4f} "
+                     f"({100 * (cd / CD_REF - 1):+.2f} % of the reference)")
             notes.append(f"- {name} ({CONFIGS[name]['label']}): self-convergence order "
                          f"{', '.join(f'{p:.2f}' for p in p_self)} from the differences of "
                          f"consecutive grids{limit}")

@@ -35,8 +35,7 @@ KEY = "500x100|ms=0.5|k=1|nb=400|dt=0.001|chorin|ranks=1"
 
 
 def _simulation():
-    sys.path.insert(0, str(ROOT / "bench"))
-    import snap_convergence as snap
+    import snap_convergence as snap   # (beside this script)
     from clot_petsc import scene as sc
     from clot_petsc.simulation import Simulation
     c = snap.parse_key(KEY)

@@ -1,6 +1,7 @@
 """The projection of a probe made on boxes of cells (Stepper.probe_pressure,
 probe_projected, add_probes) against the whole grid's (project_probe, and the
-combination of its projected increments): shared by tests/test_probe_boxes.py (1 rank) and tests/mpi/probe_boxes_check.py."""
+combination of its projected increments): shared by tests/test_probe_boxes.py (1 rank)
+and tests/mpi/probe_boxes_check.py."""
 import numpy as np
 
 from clot_petsc.fluid.stepper import Stepper

@@ -1474,14 +1474,13 @@ class ImplicitForce:
             self._make_inverses(factored=st.get("factored"))
             return
         # the inverse kept across new stiffnesses (_lag_inverse): made again from N and
-        # the C it was made with, the same numbers
+        # the C it was made with, the same numbers (then marked kept, not before:
+        # _make_inverses would replace it with this C's)
         self._take_stiffness(K, dt, "dense", dense=False)
-        self._factored = bool(st.get("factored", False))
-        inv = LaggedInverse(np.array(st["lag_C"], dtype=np.float64),
-                            self._mpi if self._nranks > 1 else None)
-        with self._ph["ib marker space"]:
-            inv.make(self.N, self._factored or self.N.shape[0] // 2 >= FACTOR_FROM)
-        self._inverses = {0: inv}
+        self._inverses = {0: LaggedInverse(np.array(st["lag_C"], dtype=np.float64),
+                                           self._mpi if self._nranks > 1 else None)}
+        self._lagging = False
+        self._make_inverses(factored=st.get("factored"))
         same = self._ids is None or np.array_equal(self._ids, self._N_ids)
         self._lagging, self._embed = True, None if same else self._embedding(self._ids)
 
